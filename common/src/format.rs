@@ -1,0 +1,264 @@
+//! The JSON genome format (documented in `docs/genome.md`, version [`FORMAT_VERSION`]).
+//!
+//! ```json
+//! {"format_version": 1,
+//!  "controller": {"type": "sine"},
+//!  "body": {"modules": [
+//!     {"angle": 0, "children": [1, null, null], "sine": {"amplitude": 0.5, "phase": 0.1, "offset": 0.0}},
+//!     {"angle": 90, "children": [null, null, null], "sine": {"amplitude": 0.2, "phase": -0.3, "offset": 0.4}}]}}
+//! ```
+//!
+//! Modules are listed in depth-first pre-order (list position = DFS index) and name their
+//! children by that index. Per-module controller data sits in the module object (`sine`,
+//! `network` or `clone`); shared networks sit in `controller` (`clones` for copy, `network` for
+//! centralized). Decoding rejects unknown fields; [`crate::validate`] then checks everything a
+//! type cannot, and every error names the offending path, e.g. `body.modules[7].angle`.
+
+use crate::body::{Angle, Body, Module, SLOTS};
+use crate::controller::neat_genome::Network;
+use crate::controller::sine::SineParams;
+use crate::genome::{CloneIndex, Genome};
+use crate::presets::ControllerKind;
+use crate::validate::{self, ValidationError};
+use serde::{Deserialize, Serialize};
+
+/// The genome format version this build reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// The top-level JSON object.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct GenomeJson {
+    pub format_version: u32,
+    pub controller: ControllerJson,
+    pub body: BodyJson,
+}
+
+/// The `controller` object: its type and the networks shared by the whole body.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct ControllerJson {
+    #[serde(rename = "type")]
+    pub kind: ControllerKind,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clones: Option<Vec<Network>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub network: Option<Network>,
+}
+
+/// The `body` object.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct BodyJson {
+    pub modules: Vec<ModuleJson>,
+}
+
+/// One module gene.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct ModuleJson {
+    pub angle: Angle,
+    pub children: Vec<Option<usize>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sine: Option<SineParams>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub network: Option<Network>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clone: Option<u64>,
+}
+
+/// A genome that could not be decoded or failed validation: every problem found, each with its
+/// path.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}", .errors.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n"))]
+pub struct GenomeError {
+    /// The problems, in document order.
+    pub errors: Vec<ValidationError>,
+}
+
+impl Genome {
+    /// Decodes and validates a JSON genome.
+    pub fn from_json(text: &str) -> Result<Genome, GenomeError> {
+        let mut de = serde_json::Deserializer::from_str(text);
+        let json: GenomeJson = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+            let path = e.path().to_string();
+            GenomeError {
+                errors: vec![ValidationError::new(
+                    if path == "." { String::new() } else { path },
+                    e.into_inner().to_string(),
+                )],
+            }
+        })?;
+        de.end().map_err(|e| GenomeError {
+            errors: vec![ValidationError::new("", e.to_string())],
+        })?;
+        let errors = validate::genome_json(&json);
+        if !errors.is_empty() {
+            return Err(GenomeError { errors });
+        }
+        Ok(from_valid_json(json))
+    }
+
+    /// Decodes and validates a genome from an already-parsed JSON value.
+    pub fn from_json_value(value: serde_json::Value) -> Result<Genome, GenomeError> {
+        let json: GenomeJson = serde_path_to_error::deserialize(value).map_err(|e| {
+            let path = e.path().to_string();
+            GenomeError {
+                errors: vec![ValidationError::new(
+                    if path == "." { String::new() } else { path },
+                    e.into_inner().to_string(),
+                )],
+            }
+        })?;
+        let errors = validate::genome_json(&json);
+        if !errors.is_empty() {
+            return Err(GenomeError { errors });
+        }
+        Ok(from_valid_json(json))
+    }
+
+    /// The genome as compact JSON (one line).
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(&to_json(self)).expect("genomes serialize")
+    }
+
+    /// The genome as indented JSON.
+    pub fn to_json_pretty(&self) -> String {
+        serde_json::to_string_pretty(&to_json(self)).expect("genomes serialize")
+    }
+}
+
+fn module_json<L>(m: &Module<L>) -> ModuleJson {
+    ModuleJson {
+        angle: m.angle,
+        children: m.children.to_vec(),
+        sine: None,
+        network: None,
+        clone: None,
+    }
+}
+
+fn to_json(g: &Genome) -> GenomeJson {
+    let (modules, clones, network): (Vec<ModuleJson>, _, _) = match g {
+        Genome::Sine { body } => (
+            body.modules()
+                .iter()
+                .map(|m| ModuleJson {
+                    sine: Some(m.local),
+                    ..module_json(m)
+                })
+                .collect(),
+            None,
+            None,
+        ),
+        Genome::Decentralized { body } => (
+            body.modules()
+                .iter()
+                .map(|m| ModuleJson {
+                    network: Some(m.local.clone()),
+                    ..module_json(m)
+                })
+                .collect(),
+            None,
+            None,
+        ),
+        Genome::Copy { body, clones } => (
+            body.modules()
+                .iter()
+                .map(|m| ModuleJson {
+                    clone: Some(u64::from(m.local)),
+                    ..module_json(m)
+                })
+                .collect(),
+            Some(clones.to_vec()),
+            None,
+        ),
+        Genome::Centralized { body, network } => (
+            body.modules().iter().map(module_json).collect(),
+            None,
+            Some(network.clone()),
+        ),
+    };
+    GenomeJson {
+        format_version: FORMAT_VERSION,
+        controller: ControllerJson {
+            kind: g.kind(),
+            clones,
+            network,
+        },
+        body: BodyJson { modules },
+    }
+}
+
+/// Converts a validated document. Validation guarantees every unwrap below.
+fn from_valid_json(json: GenomeJson) -> Genome {
+    fn body<L>(modules: Vec<ModuleJson>, mut local: impl FnMut(ModuleJson) -> L) -> Body<L> {
+        Body::from_modules_unchecked(
+            modules
+                .into_iter()
+                .map(|m| {
+                    let mut children = [None; SLOTS];
+                    children.copy_from_slice(&m.children);
+                    Module {
+                        angle: m.angle,
+                        children,
+                        local: local(m),
+                    }
+                })
+                .collect(),
+        )
+    }
+    let modules = json.body.modules;
+    let c = json.controller;
+    match c.kind {
+        ControllerKind::Sine => Genome::Sine {
+            body: body(modules, |m| m.sine.expect("validated")),
+        },
+        ControllerKind::Decentralized => Genome::Decentralized {
+            body: body(modules, |m| m.network.expect("validated")),
+        },
+        ControllerKind::Copy => {
+            let [a, b]: [Network; 2] = c.clones.expect("validated").try_into().expect("validated");
+            Genome::Copy {
+                body: body(modules, |m| m.clone.expect("validated") as CloneIndex),
+                clones: [a, b],
+            }
+        }
+        ControllerKind::Centralized => Genome::Centralized {
+            body: body(modules, |_| ()),
+            network: c.network.expect("validated"),
+        },
+    }
+}
+
+/// Splits a text holding genomes into documents and decodes each.
+///
+/// Two layouts are accepted: JSON lines (one genome per line; detected when the first non-empty
+/// line is a complete JSON value), where a bad line does not affect the others; or one or more
+/// (pretty-printed) JSON documents one after another, where decoding stops at a syntax error.
+pub fn decode_documents(text: &str) -> Vec<Result<Genome, GenomeError>> {
+    let syntax = |e: serde_json::Error| GenomeError {
+        errors: vec![ValidationError::new("", format!("invalid JSON: {e}"))],
+    };
+    let first = text.lines().find(|l| !l.trim().is_empty());
+    let json_lines =
+        first.is_some_and(|l| serde_json::from_str::<serde::de::IgnoredAny>(l).is_ok());
+    if json_lines {
+        return text
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(Genome::from_json)
+            .collect();
+    }
+    let mut out = Vec::new();
+    for value in serde_json::Deserializer::from_str(text).into_iter::<serde_json::Value>() {
+        match value {
+            Ok(v) => out.push(Genome::from_json_value(v)),
+            Err(e) => {
+                out.push(Err(syntax(e)));
+                break;
+            }
+        }
+    }
+    out
+}

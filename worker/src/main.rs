@@ -1,0 +1,5 @@
+//! `modbots-worker`: the worker's command line. All logic lives in the library.
+
+fn main() -> std::process::ExitCode {
+    modbots_worker::cli::main()
+}
