@@ -199,7 +199,7 @@ impl<L> Body<L> {
         walk(self, 0)
     }
 
-    /// DFS indices in breadth-first order (the order pruning and body mutation visit modules).
+    /// DFS indices in breadth-first order, children in slot order (the order pruning scans).
     pub fn breadth_first(&self) -> Vec<usize> {
         let mut order = vec![0];
         let mut head = 0;
@@ -209,32 +209,6 @@ impl<L> Body<L> {
             order.extend(self.modules[i].children.iter().flatten());
         }
         order
-    }
-
-    /// The parent's DFS index of every module (`None` for the root).
-    pub fn parents(&self) -> Vec<Option<usize>> {
-        let mut parents = vec![None; self.modules.len()];
-        for (i, m) in self.modules.iter().enumerate() {
-            for &c in m.children.iter().flatten() {
-                parents[c] = Some(i);
-            }
-        }
-        parents
-    }
-
-    /// Converts back into the owned tree form.
-    pub fn into_tree(self) -> TreeNode<L> {
-        let mut slots: Vec<Option<Module<L>>> = self.modules.into_iter().map(Some).collect();
-        fn take<L>(slots: &mut [Option<Module<L>>], i: usize) -> TreeNode<L> {
-            let m = slots[i].take().expect("each module is visited once");
-            let children = m.children.map(|c| c.map(|c| Box::new(take(slots, c))));
-            TreeNode {
-                angle: m.angle,
-                children,
-                local: m.local,
-            }
-        }
-        take(&mut slots, 0)
     }
 
     /// Replaces every payload, keeping the shape.
@@ -281,6 +255,32 @@ impl Default for InitialBody {
 }
 
 impl InitialBody {
+    /// Rejects parameters under which no body could ever be accepted (rejection sampling would
+    /// then never end), naming the field.
+    pub fn check(&self) -> Result<(), String> {
+        if !(2..=8).contains(&self.depth) {
+            return Err(format!(
+                "initial_body.depth must be 2..=8, got {}",
+                self.depth
+            ));
+        }
+        if !(self.mu.is_finite() && self.sd.is_finite() && self.sd > 0.0) {
+            return Err(format!(
+                "initial_body.mu must be finite and initial_body.sd finite and > 0, got {} and {}",
+                self.mu, self.sd
+            ));
+        }
+        let largest = (3usize.pow(self.depth) - 1) / 2;
+        if self.min_modules < 1 || self.min_modules > largest.min(MAX_MODULES) {
+            return Err(format!(
+                "initial_body.min_modules must be 1..={}, got {}",
+                largest.min(MAX_MODULES),
+                self.min_modules
+            ));
+        }
+        Ok(())
+    }
+
     /// Draws a random body shape by rejection sampling (bodies under `min_modules` or over
     /// [`MAX_MODULES`] are redrawn). Each module's angle is uniform; payloads are made afterwards
     /// by the caller, so the shape draws are independent of the controller.
@@ -357,13 +357,11 @@ mod tests {
         let mut root = TreeNode::leaf(Angle::D0, 'r');
         root.children[0] = Some(Box::new(a));
         root.children[2] = Some(Box::new(TreeNode::leaf(Angle::D270, 'b')));
-        let body = Body::from_tree(root.clone());
+        let body = Body::from_tree(root);
         let order: String = body.modules().iter().map(|m| m.local).collect();
         assert_eq!(order, "racb");
         assert_eq!(body.modules()[0].children, [Some(1), None, Some(3)]);
         assert_eq!(body.depth(), 3);
         assert_eq!(body.breadth_first(), vec![0, 1, 3, 2]);
-        assert_eq!(body.parents(), vec![None, Some(0), Some(1), Some(0)]);
-        assert_eq!(body.into_tree(), root);
     }
 }

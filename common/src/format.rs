@@ -72,7 +72,7 @@ pub(crate) struct ModuleJson {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{}", .errors.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n"))]
 pub struct GenomeError {
-    /// The problems, in document order.
+    /// The problems: decoding stops at its first; validation reports all it finds.
     pub errors: Vec<ValidationError>,
 }
 
@@ -99,22 +99,15 @@ impl Genome {
         Ok(from_valid_json(json))
     }
 
-    /// Decodes and validates a genome from an already-parsed JSON value.
-    pub fn from_json_value(value: serde_json::Value) -> Result<Genome, GenomeError> {
-        let json: GenomeJson = serde_path_to_error::deserialize(value).map_err(|e| {
-            let path = e.path().to_string();
-            GenomeError {
-                errors: vec![ValidationError::new(
-                    if path == "." { String::new() } else { path },
-                    e.into_inner().to_string(),
-                )],
-            }
-        })?;
-        let errors = validate::genome_json(&json);
-        if !errors.is_empty() {
-            return Err(GenomeError { errors });
+    /// Checks a genome built in memory (not decoded) against every rule of the format, e.g.
+    /// after converting it from another representation.
+    pub fn validate(&self) -> Result<(), GenomeError> {
+        let errors = validate::genome_json(&to_json(self));
+        if errors.is_empty() {
+            Ok(())
+        } else {
+            Err(GenomeError { errors })
         }
-        Ok(from_valid_json(json))
     }
 
     /// The genome as compact JSON (one line).
@@ -231,34 +224,42 @@ fn from_valid_json(json: GenomeJson) -> Genome {
     }
 }
 
-/// Splits a text holding genomes into documents and decodes each.
+/// Splits a text holding genomes into documents and decodes each with [`Genome::from_json`].
 ///
-/// Two layouts are accepted: JSON lines (one genome per line; detected when the first non-empty
-/// line is a complete JSON value), where a bad line does not affect the others; or one or more
-/// (pretty-printed) JSON documents one after another, where decoding stops at a syntax error.
+/// Accepted: one or more JSON documents one after another (pretty-printed or not), or JSON
+/// lines. When the text is not a clean sequence of documents but some line is a complete JSON
+/// object on its own, it is read as JSON lines: each non-empty line is one genome, and a bad line
+/// does not affect the others. Otherwise the documents before the syntax error are decoded and
+/// the error is reported as the last entry.
 pub fn decode_documents(text: &str) -> Vec<Result<Genome, GenomeError>> {
-    let syntax = |e: serde_json::Error| GenomeError {
-        errors: vec![ValidationError::new("", format!("invalid JSON: {e}"))],
-    };
-    let first = text.lines().find(|l| !l.trim().is_empty());
-    let json_lines =
-        first.is_some_and(|l| serde_json::from_str::<serde::de::IgnoredAny>(l).is_ok());
-    if json_lines {
-        return text
-            .lines()
-            .filter(|l| !l.trim().is_empty())
-            .map(Genome::from_json)
-            .collect();
-    }
-    let mut out = Vec::new();
-    for value in serde_json::Deserializer::from_str(text).into_iter::<serde_json::Value>() {
-        match value {
-            Ok(v) => out.push(Genome::from_json_value(v)),
-            Err(e) => {
-                out.push(Err(syntax(e)));
-                break;
+    let mut stream = serde_json::Deserializer::from_str(text).into_iter::<serde::de::IgnoredAny>();
+    let mut slices = Vec::new();
+    let mut start = 0;
+    let failure = loop {
+        match stream.next() {
+            None => break None,
+            Some(Ok(_)) => {
+                let end = stream.byte_offset();
+                slices.push(&text[start..end]);
+                start = end;
             }
+            Some(Err(e)) => break Some(e),
         }
+    };
+    let Some(error) = failure else {
+        return slices.into_iter().map(Genome::from_json).collect();
+    };
+    let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+    // A complete object on one line (a pretty document has lines like `null` that parse too).
+    let line_is_document = |l: &&str| {
+        l.trim_start().starts_with('{') && serde_json::from_str::<serde::de::IgnoredAny>(l).is_ok()
+    };
+    if lines.iter().any(line_is_document) {
+        return lines.into_iter().map(Genome::from_json).collect();
     }
+    let mut out: Vec<_> = slices.into_iter().map(Genome::from_json).collect();
+    out.push(Err(GenomeError {
+        errors: vec![ValidationError::new("", format!("invalid JSON: {error}"))],
+    }));
     out
 }

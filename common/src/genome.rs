@@ -81,7 +81,12 @@ impl Genome {
 
     /// Genotype module count n (the root and unexpressed modules included).
     pub fn module_count(&self) -> usize {
-        self.shape().len()
+        match self {
+            Genome::Sine { body } => body.len(),
+            Genome::Decentralized { body } => body.len(),
+            Genome::Copy { body, .. } => body.len(),
+            Genome::Centralized { body, .. } => body.len(),
+        }
     }
 
     /// The body's shape without controllers (angles and children only).

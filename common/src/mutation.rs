@@ -100,12 +100,17 @@ pub fn mutate_control(
 ) {
     let n = genome.module_count() as f64;
     let sigma = rates.sigma;
+    // Sine and decentralized divide the control rate by n; centralized and copy do not.
+    let rate = if genome.kind().divides_control_by_n() {
+        rates.control / n
+    } else {
+        rates.control
+    };
     match genome {
         Genome::Sine { body } => {
             // Every parameter of every non-root module, p = control / n.
-            let p = rates.control / n;
             for local in body.locals_mut().skip(1) {
-                let m = local.mutate(p, sigma, rng);
+                let m = local.mutate(rate, sigma, rng);
                 log.sine.amplitude += m.amplitude;
                 log.sine.phase += m.phase;
                 log.sine.offset += m.offset;
@@ -113,7 +118,7 @@ pub fn mutate_control(
         }
         Genome::Decentralized { body } => {
             // Every non-root network with r = control / n.
-            let neat = NeatRates::scaled(rates.control / n, sigma);
+            let neat = NeatRates::scaled(rate, sigma);
             for net in body.locals_mut().skip(1) {
                 log.neat
                     .add(&net.mutate(&NeatConfig::THREE_TO_ONE, &neat, rng));
@@ -123,13 +128,13 @@ pub fn mutate_control(
         Genome::Copy { body, clones } => {
             // Every module, root included, switches clone with p = control (undivided) ...
             for clone in body.locals_mut() {
-                if rng.chance(rates.control) {
-                    *clone = 1 - *clone;
+                if rng.chance(rate) {
+                    *clone ^= 1;
                     log.clone_switches += 1;
                 }
             }
             // ... then every clone still in use is mutated with r = control (undivided).
-            let neat = NeatRates::scaled(rates.control, sigma);
+            let neat = NeatRates::scaled(rate, sigma);
             for (index, net) in clones.iter_mut().enumerate() {
                 if body.modules().iter().any(|m| usize::from(m.local) == index) {
                     log.neat
@@ -139,7 +144,7 @@ pub fn mutate_control(
             }
         }
         Genome::Centralized { network, .. } => {
-            let neat = NeatRates::scaled(rates.control, sigma);
+            let neat = NeatRates::scaled(rate, sigma);
             log.neat
                 .add(&network.mutate(&NeatConfig::FORTY_FIVE_TO_FIFTEEN, &neat, rng));
             log.networks_mutated += 1;

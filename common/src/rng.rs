@@ -18,8 +18,9 @@
 //!
 //! # Stream keys
 //! A stream's 256-bit ChaCha key is derived from `(seed, purpose, generation, individual)` by
-//! SplitMix64 absorption: starting from the seed, each part (the purpose as a fixed code, then
-//! the numbers) is XORed into the state and mixed; four further SplitMix64 outputs form the key.
+//! SplitMix64 absorption: starting from the SplitMix64 mix of the seed, each part (the purpose as a fixed code, then
+//! the numbers) is XORed into the state and the state replaced by the SplitMix64 output of it;
+//! four further SplitMix64 outputs form the key.
 //! The derivation is part of the file format in spirit: changing it changes every result, and the
 //! golden-vector tests fail if it does.
 
@@ -85,10 +86,14 @@ pub struct Rng {
 impl Rng {
     /// Opens `stream` of experiment `seed`.
     pub fn new(seed: u64, stream: Stream) -> Self {
-        let mut state = seed;
+        // Absorb: each part is XORed in and the result replaced by its SplitMix64 mix, so every
+        // part reaches every bit of the state (a plain XOR-and-add would be linear and let
+        // different tuples collide).
+        let mut seed_state = seed;
+        let mut state = splitmix64(&mut seed_state);
         for part in stream.parts() {
-            state ^= part;
-            splitmix64(&mut state);
+            let mut s = state ^ part;
+            state = splitmix64(&mut s);
         }
         let mut key = [0u8; 32];
         for chunk in key.chunks_exact_mut(8) {
@@ -164,31 +169,44 @@ mod tests {
     use super::*;
 
     #[test]
-    fn streams_are_distinct_and_reproducible() {
-        let a: Vec<u64> = {
+    fn streams_are_reproducible() {
+        let draw = || {
             let mut r = Rng::new(7, Stream::Initial { individual: 0 });
-            (0..4).map(|_| r.next_u64()).collect()
+            (0..4).map(|_| r.next_u64()).collect::<Vec<_>>()
         };
-        let again: Vec<u64> = {
-            let mut r = Rng::new(7, Stream::Initial { individual: 0 });
-            (0..4).map(|_| r.next_u64()).collect()
-        };
-        assert_eq!(a, again);
-        let others = [
-            Rng::new(8, Stream::Initial { individual: 0 }),
-            Rng::new(7, Stream::Initial { individual: 1 }),
-            Rng::new(7, Stream::Selection { generation: 0 }),
-            Rng::new(
-                7,
-                Stream::Mutation {
-                    generation: 0,
-                    individual: 0,
-                },
-            ),
-        ];
-        for mut r in others {
-            assert_ne!(r.next_u64(), a[0]);
+        assert_eq!(draw(), draw());
+    }
+
+    /// No two (seed, stream) pairs of a realistic range share a stream: nearby seeds give
+    /// independent runs, and no purpose reuses another's numbers.
+    #[test]
+    fn streams_are_distinct_across_seeds_and_purposes() {
+        let mut seen = std::collections::HashSet::new();
+        let mut count = 0;
+        for seed in 0..12u64 {
+            let mut streams = vec![];
+            for i in 0..60 {
+                streams.push(Stream::Initial { individual: i });
+            }
+            for g in 0..520 {
+                streams.push(Stream::Selection { generation: g });
+                for i in 0..50 {
+                    streams.push(Stream::Mutation {
+                        generation: g,
+                        individual: i,
+                    });
+                }
+            }
+            for s in streams {
+                let first = Rng::new(seed, s).next_u64();
+                assert!(
+                    seen.insert(first),
+                    "seed {seed} {s:?} repeats another stream"
+                );
+                count += 1;
+            }
         }
+        assert_eq!(count, 12 * (60 + 520 * 51));
     }
 
     /// Any change of key derivation, ChaCha version or sampler shows up here.

@@ -37,8 +37,12 @@ pub struct EvalSettings {
     pub early_stop_every: u32,
     /// "Not moved": every coordinate of the tracked point within this distance.
     pub early_stop_tolerance: f64,
-    /// World angular speed cap in rad/s applied to every body after each physics step.
+    /// World angular speed cap in rad/s applied to every body after each physics step (the
+    /// original engine's 7 rad/s; 0 turns it off).
     pub angular_speed_cap: f64,
+    /// Health guard: a body moving faster than this (units/s), or any non-finite state, ends the
+    /// episode as `failed`. Falling from spawn reaches about 7; walking a few units/s.
+    pub max_body_speed: f64,
     /// CTRNN update rule and output timing (neat-python 0.92's one-step lag by default).
     pub ctrnn_update: CtrnnUpdate,
 }
@@ -56,6 +60,7 @@ impl Default for EvalSettings {
             early_stop_every: 10,
             early_stop_tolerance: 0.1,
             angular_speed_cap: 7.0,
+            max_body_speed: 100.0,
             ctrnn_update: CtrnnUpdate::Neat092,
         }
     }
@@ -131,12 +136,18 @@ impl EvalSettings {
         let positive = [
             ("physics_step", self.physics_step),
             ("early_stop_tolerance", self.early_stop_tolerance),
-            ("angular_speed_cap", self.angular_speed_cap),
+            ("max_body_speed", self.max_body_speed),
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("eval.{name} must be a finite number > 0, got {v}"));
             }
+        }
+        if !(self.angular_speed_cap.is_finite() && self.angular_speed_cap >= 0.0) {
+            return Err(format!(
+                "eval.angular_speed_cap must be a finite number >= 0 (0 = off), got {}",
+                self.angular_speed_cap
+            ));
         }
         let counts = [
             ("physics_steps_per_control", self.physics_steps_per_control),
@@ -198,9 +209,12 @@ pub struct EvalSettingsArgs {
     /// Early-stop distance per coordinate.
     #[arg(long, allow_hyphen_values = true)]
     pub early_stop_tolerance: Option<f64>,
-    /// Angular speed cap in rad/s.
+    /// Angular speed cap in rad/s (0 = off).
     #[arg(long, allow_hyphen_values = true)]
     pub angular_speed_cap: Option<f64>,
+    /// Health guard: largest body speed in units/s before the episode fails.
+    #[arg(long, allow_hyphen_values = true)]
+    pub max_body_speed: Option<f64>,
     /// CTRNN update rule: neat-0.92 (default, one-step output lag) or corrected.
     #[arg(long, value_name = "RULE")]
     pub ctrnn_update: Option<CtrnnUpdate>,
@@ -236,6 +250,7 @@ impl EvalSettingsArgs {
             early_stop_every,
             early_stop_tolerance,
             angular_speed_cap,
+            max_body_speed,
             ctrnn_update
         );
         s.check()?;

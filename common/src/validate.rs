@@ -10,6 +10,10 @@ use crate::format::{FORMAT_VERSION, GenomeJson, ModuleJson};
 use crate::presets::ControllerKind;
 use std::collections::HashSet;
 
+/// The largest node key accepted. neat numbers nodes from a counter shared by all genomes of a
+/// run, so keys grow into the thousands; this bound only keeps arithmetic on keys safe.
+pub const MAX_NODE_KEY: i64 = 1 << 40;
+
 /// One problem with a genome, at a path.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{}{reason}", if path.is_empty() { String::new() } else { format!("{path}: ") })]

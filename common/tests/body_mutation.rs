@@ -123,28 +123,62 @@ fn expected_attempts_are_about_the_body_rate() {
     assert!((mean - rate).abs() < 0.02, "mean attempts {mean}");
 }
 
-/// New modules inherit the parent's payload; copies carry the copied subtree's payloads.
+/// New modules inherit their parent's payload; copied subtrees carry their own. Payloads here
+/// are the modules' original indices, so where each payload came from is visible.
 #[test]
 fn new_modules_inherit_their_parents_controller() {
-    for i in 0..3000 {
-        let g = initial_sine(21, i);
-        let before = sine_body(g.clone());
+    let (mut add_only, mut copy_only) = (0, 0);
+    for i in 0..20_000 {
+        let shape = InitialBody::default()
+            .sample_shape(&mut Rng::new(21, Stream::Initial { individual: i }));
+        let before = Body::from_tree(shape).map_locals(|k, ()| k);
         let mut body = before.clone();
-        let log = mutate_body(&mut body, 3.0, &mut mutation_rng(21, i));
-        if log.add.applied + log.copy.applied == 0 {
-            continue;
+        let log = mutate_body(&mut body, 2.0, &mut mutation_rng(21, i));
+        let ids: Vec<usize> = body.modules().iter().map(|m| m.local).collect();
+        assert!(
+            ids.iter().all(|&id| id < before.len()),
+            "a payload was invented"
+        );
+        assert_eq!(ids[0], 0, "the root keeps its payload");
+        let parent_of = |c: usize| {
+            body.modules()
+                .iter()
+                .position(|m| m.children.contains(&Some(c)))
+        };
+        let inherited = (1..body.len())
+            .filter(|&c| ids[parent_of(c).unwrap()] == ids[c])
+            .count();
+        let (adds, copies, removes) = (log.add.applied, log.copy.applied, log.remove.applied);
+        if copies == 0 {
+            // Original payloads are unique, so a child with its parent's payload is a new leaf.
+            assert_eq!(inherited as u32, adds, "sample {i}");
+            add_only += 1;
         }
-        // Every module's parameters are some module's parameters from before: nothing new is
-        // drawn for controllers during body mutation.
-        for m in body.modules() {
-            assert!(
-                before.modules().iter().any(|b| b.local == m.local),
-                "module with fresh parameters after body mutation"
-            );
+        if adds == 0 && removes == 0 && log.angle.applied == 0 && copies == 1 {
+            // The one copied subtree and its original are identical, payloads included.
+            let subtree = |root: usize| -> Vec<(usize, u16)> {
+                let mut out = vec![];
+                let mut stack = vec![root];
+                while let Some(k) = stack.pop() {
+                    out.push((ids[k], body.modules()[k].angle.degrees()));
+                    stack.extend(body.modules()[k].children.iter().flatten());
+                }
+                out
+            };
+            for id in 0..before.len() {
+                let copies: Vec<usize> = (0..body.len()).filter(|&k| ids[k] == id).collect();
+                if copies.len() > 1 {
+                    let first = subtree(copies[0]);
+                    assert!(
+                        copies.iter().all(|&k| subtree(k) == first),
+                        "sample {i}: copy differs"
+                    );
+                }
+            }
+            copy_only += 1;
         }
-        // Root parameters never change in body mutation.
-        assert_eq!(body.modules()[0].local, before.modules()[0].local);
     }
+    assert!(add_only > 1000 && copy_only > 100, "{add_only} {copy_only}");
 }
 
 proptest! {

@@ -86,7 +86,7 @@ fn sine_follows_call_times() {
     .unwrap();
     let out = run(&g, &EvalSettings::default(), &[[0.0; 3]; 2], 3);
     for (j, step) in out.iter().enumerate() {
-        let t = (j + 1) as f64 * EvalSettings::default().control_step();
+        let t = (j + 1) as f64 * 0.2;
         let want = 2.0 * libm::sin(2.0 * t + 0.5) - 0.25;
         assert_eq!(step[1].output, want);
         assert_eq!(step[1].action, want, "sine actions are not clipped");

@@ -134,6 +134,10 @@ fn decoding_errors_name_their_path() {
     );
 
     assert!(Genome::from_json("{\"format_version\": 1").is_err());
+
+    // Trailing text after the document.
+    let err = Genome::from_json(&format!("{base} x")).unwrap_err();
+    assert!(err.to_string().contains("trailing"), "{err}");
 }
 
 #[test]
@@ -278,6 +282,25 @@ fn network_validation_errors_name_their_path() {
     rejects(&v, &format!("{net}.nodes"), "output node 0 is missing");
 
     let mut v = dec.clone();
+    v["body"]["modules"][1]["network"]["nodes"][2]["key"] = json!(-5);
+    rejects(&v, &format!("{net}.nodes[2].key"), "got -5");
+
+    let mut v = dec.clone();
+    v["body"]["modules"][1]["network"]["connections"][0]["source"] = json!(42);
+    rejects(
+        &v,
+        &format!("{net}.connections[0].source"),
+        "node 42 does not exist",
+    );
+
+    let mut v = dec.clone();
+    v["body"]["modules"][2]
+        .as_object_mut()
+        .unwrap()
+        .remove("network");
+    rejects(&v, "body.modules[2].network", "missing");
+
+    let mut v = dec.clone();
     v["body"]["modules"][1]["network"]["nodes"][2]["key"] = json!(1);
     rejects(&v, &format!("{net}.nodes[2].key"), "duplicate node key 1");
 
@@ -321,6 +344,59 @@ fn network_validation_errors_name_their_path() {
     v["controller"]["clones"].as_array_mut().unwrap().pop();
     rejects(&v, "controller.clones", "exactly 2 networks");
     let mut v = big(ControllerKind::Copy);
+    v["controller"]["network"] = v["controller"]["clones"][0].clone();
+    rejects(
+        &v,
+        "controller",
+        "has controller.clones (and no controller.network)",
+    );
+    let mut v = big(ControllerKind::Copy);
     v["controller"]["clones"][1]["nodes"][0]["bias"] = json!(1.5);
     rejects(&v, "controller.clones[1].nodes[0].bias", "[-1, 1]");
+}
+
+/// Documents one after another, pretty or not, and JSON lines with bad lines anywhere.
+#[test]
+fn decode_documents_splits_any_layout() {
+    use modbots_common::format::decode_documents;
+    let a = random(ControllerKind::Sine, 1);
+    let b = random(ControllerKind::Copy, 2);
+    let pretty = format!("{}\n{}\n", a.to_json_pretty(), b.to_json_pretty());
+    let docs = decode_documents(&pretty);
+    assert_eq!(docs.len(), 2);
+    assert_eq!(docs[0].as_ref().unwrap(), &a);
+    assert_eq!(docs[1].as_ref().unwrap(), &b);
+
+    // JSON lines whose first line is broken: the other lines still decode.
+    let lines = format!(
+        "{{\"format_version\": 1\n{}\n\n{}\n",
+        a.to_json(),
+        b.to_json()
+    );
+    let docs = decode_documents(&lines);
+    assert_eq!(docs.len(), 3);
+    assert!(docs[0].is_err() && docs[1].is_ok() && docs[2].is_ok());
+
+    // A duplicate field is an error in every layout.
+    let dup = a.to_json().replacen(
+        "\"format_version\":1",
+        "\"format_version\":1,\"format_version\":1",
+        1,
+    );
+    assert!(decode_documents(&dup)[0].is_err());
+    assert!(decode_documents(&format!("{dup}\n{}", b.to_json()))[0].is_err());
+
+    // A pretty document cut short: the complete ones before it, then the error.
+    let cut = format!("{}\n{{\n  \"format_version\": 1,", a.to_json_pretty());
+    let docs = decode_documents(&cut);
+    assert_eq!(docs.len(), 2);
+    assert!(
+        docs[0].is_ok()
+            && docs[1]
+                .as_ref()
+                .unwrap_err()
+                .to_string()
+                .contains("invalid JSON")
+    );
+    assert!(decode_documents("  \n").is_empty());
 }

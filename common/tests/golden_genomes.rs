@@ -12,7 +12,8 @@ use modbots_common::rng::{Rng, Stream};
 use modbots_common::{Genome, MutationRates};
 
 /// For each controller: the initial genomes (seed 1, individuals 0–2), then individual 0 after
-/// five successive mutations at the paper's rates (streams (1, mutation, g, 0), g = 1…5).
+/// five successive mutations at the paper's rates (streams (1, mutation, g, 0), g = 1…5), then
+/// five more at body rate 3 (g = 6…10) so that adds, copies and removals all occur.
 fn vectors(kind: ControllerKind) -> String {
     let mut lines = Vec::new();
     for i in 0..3 {

@@ -1,8 +1,14 @@
 //! The `modbots-worker` command line.
 
+use crate::episode::{Probes, Status, TraceRow, evaluate_with};
 use clap::{Parser, Subcommand};
+use modbots_common::format::decode_documents;
 use modbots_common::settings::EvalSettingsArgs;
+use serde_json::json;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Instant;
 
 /// modbots-worker: evaluates modbots genomes.
 #[derive(Debug, Parser)]
@@ -14,6 +20,18 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Simulate genomes (a JSON document, several, or JSON lines) and print one JSON result per
+    /// genome. Invalid genomes get an `invalid` record; the others are still evaluated, and the
+    /// exit status is then 2.
+    Eval {
+        /// Genome file, or - for standard input.
+        file: PathBuf,
+        /// Write a per-module, per-control-step CSV trace of the (single) genome's episode.
+        #[arg(long, value_name = "FILE.csv")]
+        trace: Option<PathBuf>,
+        #[command(flatten)]
+        settings: EvalSettingsArgs,
+    },
     /// Print the evaluation settings that the given file, preset and flags resolve to, as the
     /// TOML [eval] table (the form a settings file takes).
     Settings {
@@ -22,18 +40,123 @@ enum Command {
     },
 }
 
+/// The trace's CSV header.
+pub const TRACE_HEADER: &str = "step,t,module,sensor_0,sensor_1,sensor_2,output,action,target_angle,joint_angle,root_x,root_y,root_z";
+
 /// Parses the command line and runs the command.
 pub fn main() -> ExitCode {
-    match Cli::parse().command {
-        Command::Settings { settings } => match settings.resolve() {
-            Ok(s) => {
-                print!("{}", s.to_toml_document());
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("modbots-worker: {e}");
-                ExitCode::from(2)
-            }
-        },
+    let result = match Cli::parse().command {
+        Command::Eval {
+            file,
+            trace,
+            settings,
+        } => eval(&file, trace.as_deref(), &settings),
+        Command::Settings { settings } => settings.resolve().map(|s| {
+            print!("{}", s.to_toml_document());
+            ExitCode::SUCCESS
+        }),
+    };
+    result.unwrap_or_else(|e| {
+        eprintln!("modbots-worker: {e}");
+        ExitCode::from(2)
+    })
+}
+
+fn read_input(path: &Path) -> Result<String, String> {
+    let mut text = String::new();
+    if path == Path::new("-") {
+        std::io::stdin()
+            .read_to_string(&mut text)
+            .map_err(|e| format!("cannot read standard input: {e}"))?;
+    } else {
+        text = std::fs::read_to_string(path)
+            .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     }
+    Ok(text)
+}
+
+fn eval(
+    file: &Path,
+    trace_path: Option<&Path>,
+    args: &EvalSettingsArgs,
+) -> Result<ExitCode, String> {
+    let settings = args.resolve()?;
+    let docs = decode_documents(&read_input(file)?);
+    if trace_path.is_some() && docs.len() != 1 {
+        return Err(format!(
+            "--trace needs exactly one genome, the input has {}",
+            docs.len()
+        ));
+    }
+    let mut out = std::io::stdout().lock();
+    let mut invalid = false;
+    let mut rows = Vec::new();
+    for doc in docs {
+        let record = match doc {
+            Err(e) => {
+                invalid = true;
+                json!({"status": "invalid", "error": e.to_string()})
+            }
+            Ok(genome) => {
+                let started = Instant::now();
+                let probes = Probes {
+                    trace: trace_path.map(|_| &mut rows),
+                    ..Probes::default()
+                };
+                let r = evaluate_with(&genome, &settings, probes);
+                let wall_ms = started.elapsed().as_secs_f64() * 1000.0;
+                let mut v = json!({
+                    "status": match r.status { Status::Ok => "ok", Status::Failed { .. } => "failed" },
+                    "fitness": r.fitness,
+                    "expressed": r.expressed,
+                    "expressed_modules": r.expressed.len(),
+                    "genome_modules": r.genome_modules,
+                    "early_stopped": r.early_stopped,
+                    "stop_time": r.stop_time,
+                    "sim_steps": r.sim_steps,
+                    "wall_ms": wall_ms,
+                });
+                if let Status::Failed { reason } = r.status {
+                    v["error"] = json!(reason);
+                }
+                v
+            }
+        };
+        writeln!(out, "{record}").map_err(|e| format!("cannot write output: {e}"))?;
+    }
+    if let Some(path) = trace_path {
+        write_trace(path, &rows)?;
+    }
+    Ok(if invalid {
+        ExitCode::from(2)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+fn write_trace(path: &Path, rows: &[TraceRow]) -> Result<(), String> {
+    let mut text = String::with_capacity(rows.len() * 160);
+    text.push_str(TRACE_HEADER);
+    text.push('\n');
+    use std::fmt::Write as _;
+    for r in rows {
+        let _ = writeln!(
+            text,
+            "{},{:?},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?}",
+            r.step,
+            r.t,
+            r.module,
+            r.sensors[0],
+            r.sensors[1],
+            r.sensors[2],
+            r.output,
+            r.action,
+            r.target_angle,
+            r.joint_angle,
+            r.root[0],
+            r.root[1],
+            r.root[2]
+        );
+    }
+    std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }

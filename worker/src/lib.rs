@@ -1,5 +1,11 @@
-//! The modbots worker. It will own the simulation (layout, rapier world, pruning, sensors,
-//! episode, fitness) and the `Evaluator` service; today it resolves and reports the evaluation
-//! settings every episode will run with, through the same flags `eval` will take.
+//! The modbots worker: it builds a genome's robot in rapier3d, prunes colliding modules, runs the
+//! episode and returns the fitness. It is stateless: an evaluation is a pure function of the
+//! genome, the [`modbots_common::EvalSettings`] and this crate's version.
 
 pub mod cli;
+pub mod episode;
+pub mod geometry;
+pub mod layout;
+pub mod model;
+pub mod prune;
+pub mod sensors;

@@ -65,7 +65,7 @@ struct NodeEval {
 #[derive(Debug, Clone)]
 pub struct Ctrnn {
     inputs: usize,
-    /// Slot of each output key 0..m (None: the output node is never evaluated, reads 0).
+    /// Slot of each output key 0..m (an output that is never evaluated keeps reading 0).
     output_slots: Vec<usize>,
     evals: Vec<NodeEval>,
     /// (source slot, weight), grouped by target in `evals` order, in connection order.
@@ -75,16 +75,18 @@ pub struct Ctrnn {
     time: f64,
     update: CtrnnUpdate,
     time_constant: f64,
+    #[cfg(feature = "reference-math")]
     platform_math: bool,
     scratch: Vec<f64>,
     outputs: Vec<f64>,
 }
 
 impl Ctrnn {
-    /// Compiles `network` with `inputs` input pins and `outputs` output nodes (keys `0..outputs`).
+    /// Compiles `network` with `inputs` input pins and `outputs` output nodes (keys `0..outputs`),
+    /// all states 0 and the clock at 0, as at the start of an evaluation.
     ///
-    /// The network must be valid for that shape (see [`crate::validate`]); connections to
-    /// unknown nodes are a caller bug and panic.
+    /// The network must be valid for that shape (decoded genomes are; in-memory ones can be
+    /// checked with [`crate::Genome::validate`]): a missing node is a caller bug and panics.
     pub fn new(network: &Network, inputs: usize, outputs: usize, update: CtrnnUpdate) -> Self {
         // Slots: input pins 0..k (pin -(i+1) -> slot i), then the nodes in genome order.
         let slot_of = |key: i64| -> usize {
@@ -142,6 +144,7 @@ impl Ctrnn {
             time: 0.0,
             update,
             time_constant: TIME_CONSTANT,
+            #[cfg(feature = "reference-math")]
             platform_math: false,
             scratch: Vec::with_capacity(max_links),
             outputs: vec![0.0; outputs],
@@ -156,20 +159,11 @@ impl Ctrnn {
     }
 
     /// Evaluates activations with the platform's math library instead of `libm`: only for the
-    /// bit-for-bit comparison with neat-python (see [`Activation::apply_platform_math`]).
-    #[doc(hidden)]
+    /// bit-for-bit comparison with neat-python (see `Activation::apply_platform_math`).
+    #[cfg(feature = "reference-math")]
     pub fn with_platform_math(mut self) -> Self {
         self.platform_math = true;
         self
-    }
-
-    /// Sets every state to 0 and the clock to 0, as at the start of an evaluation.
-    pub fn reset(&mut self) {
-        for v in &mut self.values {
-            v.fill(0.0);
-        }
-        self.active = 0;
-        self.time = 0.0;
     }
 
     /// Advances by `advance_time` seconds in Euler steps of at most `time_step` with constant
@@ -200,11 +194,14 @@ impl Ctrnn {
                 );
                 let s = e.aggregation.apply(&mut self.scratch);
                 let x = e.bias + e.response * s;
+                #[cfg(feature = "reference-math")]
                 let z = if self.platform_math {
                     e.activation.apply_platform_math(x)
                 } else {
                     e.activation.apply(x)
                 };
+                #[cfg(not(feature = "reference-math"))]
+                let z = e.activation.apply(x);
                 let previous = match self.update {
                     CtrnnUpdate::Neat092 => ovalues[e.slot],
                     CtrnnUpdate::Corrected => ivalues[e.slot],
@@ -263,8 +260,6 @@ mod tests {
             assert_eq!(fixed.advance(&[x], 0.2, 0.2)[0], z(x));
             prev = z(x);
         }
-        lagged.reset();
-        assert_eq!(lagged.advance(&[1.0], 0.2, 0.2)[0], 0.0);
     }
 
     #[test]

@@ -40,11 +40,12 @@ impl Activation {
     }
 }
 
+#[cfg(feature = "reference-math")]
 impl Activation {
     /// The same functions with the platform's C math library (`f64::sin` etc.) instead of
     /// `libm`. Only for checking the algorithm bit for bit against neat-python, which calls the
-    /// platform's library: results may differ between machines, so evaluations never use it.
-    #[doc(hidden)]
+    /// platform's library: results may differ between machines, so evaluations never use it
+    /// (feature `reference-math`, enabled only for this crate's tests).
     pub fn apply_platform_math(self, z: f64) -> f64 {
         match self {
             Activation::Sin => clamp60(5.0 * z).sin(),
@@ -54,8 +55,8 @@ impl Activation {
     }
 }
 
-/// `max(-60, min(60, z))` exactly as neat writes it (unlike `f64::clamp`, NaN maps to 60, as
-/// Python's `max`/`min` do).
+/// `max(-60, min(60, z))` as neat writes it. (Only finite values reach it in a healthy episode;
+/// for NaN, Rust's `min`/`max` return the other operand, where Python's would keep the NaN.)
 #[allow(clippy::manual_clamp)]
 fn clamp60(z: f64) -> f64 {
     f64::max(-60.0, f64::min(60.0, z))
@@ -115,7 +116,8 @@ impl Aggregation {
                 if n <= 2 {
                     return mean(values);
                 }
-                values.sort_by(f64::total_cmp);
+                // Python's list.sort: stable, by `<` (so -0.0 and 0.0 keep their order).
+                values.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
                 if n % 2 == 1 {
                     values[n / 2]
                 } else {
@@ -197,26 +199,32 @@ impl FloatAttribute {
         self.clamp(rng.normal(self.init_mean, self.init_sd))
     }
 
-    /// neat's `clamp`: `max(min(v, max), min)`, kept in that form for NaN behaviour.
+    /// neat's `clamp`: `max(min(v, max), min)`.
     #[allow(clippy::manual_clamp)]
     pub fn clamp(&self, v: f64) -> f64 {
         f64::max(f64::min(v, self.max), self.min)
     }
 
     /// neat's `mutate_value`: one u; u < m perturbs by N(0, σ), else u < m + q redraws.
-    /// Returns 1 for a perturbation, 2 for a replacement, 0 otherwise (for the log).
-    fn mutate(&self, v: &mut f64, m: f64, q: f64, sigma: f64, rng: &mut Rng) -> u8 {
+    fn mutate(&self, v: &mut f64, m: f64, q: f64, sigma: f64, rng: &mut Rng) -> FloatMutation {
         let u = rng.uniform();
         if u < m {
             *v = self.clamp(*v + rng.normal(0.0, sigma));
-            1
+            FloatMutation::Perturbed
         } else if u < q + m {
             *v = self.init(rng);
-            2
+            FloatMutation::Replaced
         } else {
-            0
+            FloatMutation::Kept
         }
     }
+}
+
+/// What a float attribute mutation did (for the log).
+enum FloatMutation {
+    Kept,
+    Perturbed,
+    Replaced,
 }
 
 /// The network-shape part of a neat config (`config-ctrnn-3to1`, `config-ctrnn-45to15`).
@@ -432,11 +440,11 @@ impl NeatMutations {
     }
 }
 
-fn tally(code: u8, perturb: &mut u32, replace: &mut u32) {
-    match code {
-        1 => *perturb += 1,
-        2 => *replace += 1,
-        _ => {}
+fn tally(outcome: FloatMutation, perturb: &mut u32, replace: &mut u32) {
+    match outcome {
+        FloatMutation::Perturbed => *perturb += 1,
+        FloatMutation::Replaced => *replace += 1,
+        FloatMutation::Kept => {}
     }
 }
 

@@ -34,9 +34,15 @@ pub struct SineMutations {
 }
 
 /// Reflects `v` into `[lo, hi]` (v ← 2·bound − v until it lies inside).
+///
+/// Repeated reflection is periodic with period 2·(hi − lo); a value further out than one period
+/// is first folded by that period (mathematically the same, and it keeps huge perturbations
+/// from needing millions of reflections, or from never moving in floating point).
 pub fn reflect(mut v: f64, lo: f64, hi: f64) -> f64 {
-    // A perturbation wider than the interval needs several reflections; each one moves v
-    // strictly inward for finite v, so this terminates.
+    let period = 2.0 * (hi - lo);
+    if v < lo - period || v > hi + period {
+        v = lo + (v - lo).rem_euclid(period);
+    }
     while v < lo || v > hi {
         if v > hi {
             v = 2.0 * hi - v;
@@ -96,6 +102,10 @@ mod tests {
         assert_eq!(reflect(1.5, -1.0, 1.0), 0.5);
         assert_eq!(reflect(-3.5, -1.0, 1.0), 0.5); // -3.5 -> 1.5 -> 0.5
         assert_eq!(reflect(0.3, -1.0, 1.0), 0.3);
+        // Far outside: folded by the period, then reflected; never hangs.
+        assert_eq!(reflect(12.5, 0.0, 3.0), 0.5); // 12.5 -> 0.5 (two periods of 6)
+        assert!((0.0..=3.0).contains(&reflect(1e17, 0.0, 3.0)));
+        assert!((-1.0..=1.0).contains(&reflect(-1e300, -1.0, 1.0)));
     }
 
     #[test]

@@ -100,22 +100,29 @@ pub(crate) fn run(cmd: GenomeCommand) -> anyhow::Result<ExitCode> {
             sigma,
             log,
         } => {
+            let rates_for = |kind| {
+                let preset = MutationRates::paper(kind);
+                MutationRates {
+                    body: body_rate.unwrap_or(preset.body),
+                    control: control_rate.unwrap_or(preset.control),
+                    sigma: sigma.unwrap_or(preset.sigma),
+                }
+            };
+            // Checked before anything is printed (the presets themselves are valid).
+            if let Some(e) = ControllerKind::ALL
+                .into_iter()
+                .find_map(|k| rates_for(k).check().err())
+            {
+                eprintln!("modbots: {e}");
+                return Ok(ExitCode::from(EXIT_INVALID));
+            }
             let genomes = match decode_all(&read_text(&file)?) {
                 Ok(g) => g,
                 Err(code) => return Ok(code),
             };
             let mut out = std::io::stdout().lock();
             for (k, mut genome) in genomes.into_iter().enumerate() {
-                let preset = MutationRates::paper(genome.kind());
-                let rates = MutationRates {
-                    body: body_rate.unwrap_or(preset.body),
-                    control: control_rate.unwrap_or(preset.control),
-                    sigma: sigma.unwrap_or(preset.sigma),
-                };
-                if let Err(e) = rates.check() {
-                    eprintln!("modbots: {e}");
-                    return Ok(ExitCode::from(EXIT_INVALID));
-                }
+                let rates = rates_for(genome.kind());
                 let stream = Stream::Mutation {
                     generation: 0,
                     individual: k as u64,
@@ -134,7 +141,17 @@ pub(crate) fn run(cmd: GenomeCommand) -> anyhow::Result<ExitCode> {
             steps,
             settings,
         } => {
-            let settings = settings.resolve().map_err(anyhow::Error::msg)?;
+            let settings = match settings.resolve() {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("modbots: {e}");
+                    return Ok(ExitCode::from(EXIT_INVALID));
+                }
+            };
+            if file.as_os_str() == "-" && inputs.as_os_str() == "-" {
+                eprintln!("modbots: the genome and --inputs cannot both be standard input");
+                return Ok(ExitCode::from(EXIT_INVALID));
+            }
             let mut genomes = match decode_all(&read_text(&file)?) {
                 Ok(g) => g,
                 Err(code) => return Ok(code),

@@ -1,0 +1,301 @@
+//! The rapier model of an expressed body (§6.1–§6.3 of the reference).
+//!
+//! **Bodies.** One rigid body per module's distal half, which also carries the proximal halves
+//! of that module's expressed children (they are rigidly attached to it in the original, by a
+//! fixed joint), plus one body for the root's proximal half: n + 1 bodies, n revolute joints and
+//! no fixed joints. This is physically the same multibody as the original's two bodies per
+//! module with fixed attachments, and it is both faster and more accurate than fixed joints
+//! (which drift under impulse solving).
+//!
+//! **Frames.** A distal body's frame is its module's frame moved to the hinge point
+//! (0, 0.754, 0): its origin is on the hinge axis, and for the root it is the tracked point of
+//! the fitness. The root's proximal body uses the root module's frame.
+//!
+//! **Contacts.** The original disables collisions only between bodies joined by a joint: a
+//! module's two halves, and a child's proximal half with its parent's distal half (here one
+//! body, which rapier never self-collides). Every other pair collides, including a module's
+//! distal half with its parent's distal half. A joint's own contact switch would silence those
+//! too, because here they sit on the two bodies the hinge joins; so contacts stay enabled on
+//! joints and a contact-pair hook drops exactly the pairs (module m proximal, module m distal).
+//!
+//! **Damping.** Proximal halves have angular damping 0.05 and distal halves 0 in the original. A
+//! compound body gets 0.05 × the proximal share of its mass (so the root's proximal body 0.05,
+//! a distal body with k children 0.05 · 5k / (5 + 5k)), see `docs/simulation.md`.
+
+use crate::geometry::{
+    BoxShape, CUBE, FACE_PLATES, HINGE, PARENT_PLATE, Rot, SITES, V3, add, half_masses, sub,
+};
+use crate::layout::Layout;
+use crate::prune::FLOOR_Y;
+use modbots_common::EvalSettings;
+use rapier3d::prelude::*;
+
+/// Hinge drive stiffness, torque per radian (the original's 200, force-based).
+pub const STIFFNESS: f32 = 200.0;
+/// Hinge drive damping, torque per rad/s.
+pub const DAMPING: f32 = 5.0;
+/// Hinge limits, radians.
+pub const LIMIT: f32 = std::f32::consts::FRAC_PI_2;
+/// Module friction (combined by averaging: 0.8 against the floor, 0.6 between modules).
+pub const MODULE_FRICTION: f32 = 0.6;
+/// Floor friction.
+pub const FLOOR_FRICTION: f32 = 1.0;
+/// Angular damping of proximal halves (distal halves: 0).
+pub const PROXIMAL_ANGULAR_DAMPING: f32 = 0.05;
+/// Gravity along world y.
+pub const GRAVITY: f32 = -9.81;
+/// Solver iterations. Two, each with two internal PGS iterations, keeps joints as accurate as
+/// rapier's default of four (measured: `modbots-worker bench` reports the joint accuracy).
+pub const SOLVER_ITERATIONS: usize = 2;
+/// Internal PGS iterations per solver iteration.
+pub const PGS_ITERATIONS: usize = 2;
+
+/// What a collider is, stored in its `user_data`: 0 for the floor; otherwise
+/// `(module + 1) << 4 | part`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Part {
+    /// The floor.
+    Floor,
+    /// A module's proximal half (parent plate or cube).
+    Proximal(usize),
+    /// A module's face plate of the given slot (distal half).
+    FacePlate(usize, usize),
+}
+
+impl Part {
+    fn encode(self) -> u128 {
+        match self {
+            Part::Floor => 0,
+            Part::Proximal(m) => ((m as u128 + 1) << 4) | 1,
+            Part::FacePlate(m, slot) => ((m as u128 + 1) << 4) | (2 + slot as u128),
+        }
+    }
+
+    /// Decodes a collider's `user_data`.
+    pub fn decode(data: u128) -> Part {
+        if data == 0 {
+            return Part::Floor;
+        }
+        let module = (data >> 4) as usize - 1;
+        match data & 0xF {
+            1 => Part::Proximal(module),
+            p => Part::FacePlate(module, p as usize - 2),
+        }
+    }
+}
+
+/// Drops contacts between the two halves of one module; every other pair collides.
+pub struct HingePairFilter;
+
+impl PhysicsHooks for HingePairFilter {
+    fn filter_contact_pair(&self, context: &PairFilterContext) -> Option<SolverFlags> {
+        let a = Part::decode(context.colliders[context.collider1].user_data);
+        let b = Part::decode(context.colliders[context.collider2].user_data);
+        match (a, b) {
+            (Part::Proximal(m), Part::FacePlate(k, _))
+            | (Part::FacePlate(k, _), Part::Proximal(m))
+                if m == k =>
+            {
+                None
+            }
+            _ => Some(SolverFlags::COMPUTE_RIGID_IMPULSES),
+        }
+    }
+}
+
+/// A built robot: the world and handles to its parts, by DFS index.
+pub struct Robot {
+    /// The physics world (floor, robot, gravity, solver settings).
+    pub world: PhysicsWorld,
+    /// Which genome modules have bodies.
+    pub expressed: Vec<bool>,
+    /// The root's proximal body.
+    pub root_proximal: RigidBodyHandle,
+    /// Each expressed module's distal body.
+    pub distal: Vec<Option<RigidBodyHandle>>,
+    /// Each expressed module's hinge.
+    pub hinge: Vec<Option<ImpulseJointHandle>>,
+    /// Each hinge's joint frame rotations in its two bodies (for the joint angle).
+    pub hinge_frames: Vec<Option<(Rotation, Rotation)>>,
+    /// Each expressed module's hinge anchor in its two bodies' frames (for the anchor gap).
+    pub hinge_anchors: Vec<Option<(RigidBodyHandle, Vector)>>,
+    /// Each expressed module's child slots that carry an expressed child.
+    pub occupied: Vec<[bool; 3]>,
+}
+
+fn v(a: V3) -> Vector {
+    Vector::new(a[0] as f32, a[1] as f32, a[2] as f32)
+}
+
+fn rotation(r: &Rot) -> Rotation {
+    let [w, x, y, z] = r.quaternion();
+    Rotation::from_xyzw(x as f32, y as f32, z as f32, w as f32).normalize()
+}
+
+fn pose(t: V3, r: &Rot) -> Pose {
+    Pose::from_parts(v(t), rotation(r))
+}
+
+/// The world-frame (at neutral pose) of a module's distal body.
+fn distal_frame(layout: &Layout, m: usize) -> (V3, Rot) {
+    let f = &layout.frames[m];
+    (f.point(HINGE), f.rot)
+}
+
+fn cuboid(b: &BoxShape, at: Pose, mass: f64, part: Part) -> ColliderBuilder {
+    ColliderBuilder::cuboid(b.half[0] as f32, b.half[1] as f32, b.half[2] as f32)
+        .position(at)
+        .mass(mass as f32)
+        .friction(MODULE_FRICTION)
+        .friction_combine_rule(CoefficientCombineRule::Average)
+        .restitution(0.0)
+        .active_hooks(ActiveHooks::FILTER_CONTACT_PAIRS)
+        .user_data(part.encode())
+}
+
+impl Robot {
+    /// Builds the world for the expressed modules of a laid-out body.
+    pub fn build(layout: &Layout, expressed: &[bool], settings: &EvalSettings) -> Robot {
+        let n = layout.len();
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, GRAVITY, 0.0);
+        world.integration_parameters.dt = settings.physics_step as f32;
+        world.integration_parameters.num_solver_iterations = SOLVER_ITERATIONS;
+        world.integration_parameters.num_internal_pgs_iterations = PGS_ITERATIONS;
+
+        let floor = ColliderBuilder::new(SharedShape::halfspace(Vector::Y))
+            .translation(Vector::new(0.0, FLOOR_Y as f32, 0.0))
+            .friction(FLOOR_FRICTION)
+            .friction_combine_rule(CoefficientCombineRule::Average)
+            .restitution(0.0)
+            .user_data(Part::Floor.encode());
+        world.colliders.insert(floor);
+
+        let [plate_mass, cube_mass] = half_masses([&PARENT_PLATE, &CUBE]);
+        let face_masses = half_masses([&FACE_PLATES[0], &FACE_PLATES[1], &FACE_PLATES[2]]);
+        let children = |m: usize| -> Vec<(usize, usize)> {
+            (0..n)
+                .filter(|&c| expressed[c])
+                .filter_map(|c| layout.parent[c].filter(|p| p.0 == m).map(|p| (c, p.1)))
+                .collect()
+        };
+
+        // The root's proximal half.
+        let root = &layout.frames[0];
+        let root_proximal = world.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .pose(pose(root.origin, &root.rot))
+                .angular_damping(PROXIMAL_ANGULAR_DAMPING)
+                .can_sleep(false),
+        );
+        for (b, mass) in [(&PARENT_PLATE, plate_mass), (&CUBE, cube_mass)] {
+            let c = cuboid(b, pose(b.centre, &Rot::IDENTITY), mass, Part::Proximal(0));
+            world
+                .colliders
+                .insert_with_parent(c, root_proximal, &mut world.bodies);
+        }
+
+        let mut distal = vec![None; n];
+        let mut occupied = vec![[false; 3]; n];
+        for m in (0..n).filter(|&m| expressed[m]) {
+            let kids = children(m);
+            let proximal_share = 5.0 * kids.len() as f32 / (5.0 + 5.0 * kids.len() as f32);
+            let (origin, rot) = distal_frame(layout, m);
+            let body = world.bodies.insert(
+                RigidBodyBuilder::dynamic()
+                    .pose(pose(origin, &rot))
+                    .angular_damping(PROXIMAL_ANGULAR_DAMPING * proximal_share)
+                    .can_sleep(false),
+            );
+            for (slot, plate) in FACE_PLATES.iter().enumerate() {
+                let at = pose(sub(plate.centre, HINGE), &Rot::IDENTITY);
+                let c = cuboid(plate, at, face_masses[slot], Part::FacePlate(m, slot));
+                world
+                    .colliders
+                    .insert_with_parent(c, body, &mut world.bodies);
+            }
+            // Children's proximal halves, in this body's frame.
+            for (c, slot) in kids {
+                occupied[m][slot] = true;
+                let rel = child_frame_in_distal(layout, m, c, slot);
+                for (b, mass) in [(&PARENT_PLATE, plate_mass), (&CUBE, cube_mass)] {
+                    let at = pose(add(rel.0, rel.1.apply(b.centre)), &rel.1);
+                    let col = cuboid(b, at, mass, Part::Proximal(c));
+                    world
+                        .colliders
+                        .insert_with_parent(col, body, &mut world.bodies);
+                }
+            }
+            distal[m] = Some(body);
+        }
+
+        let mut hinge = vec![None; n];
+        let mut hinge_frames = vec![None; n];
+        let mut hinge_anchors = vec![None; n];
+        for c in (0..n).filter(|&c| expressed[c]) {
+            // Joint frame 1: the hinge in the body holding c's proximal half.
+            let (body1, frame1) = match layout.parent[c] {
+                None => (root_proximal, pose(HINGE, &Rot::IDENTITY)),
+                Some((p, slot)) => {
+                    let (t, r) = child_frame_in_distal(layout, p, c, slot);
+                    (
+                        distal[p].expect("parents of expressed modules are expressed"),
+                        pose(add(t, r.apply(HINGE)), &r),
+                    )
+                }
+            };
+            let body2 = distal[c].expect("expressed");
+            let joint = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+                .local_frame1(frame1)
+                .local_frame2(Pose::IDENTITY)
+                .limits(JointAxis::AngX, [-LIMIT, LIMIT])
+                .motor_model(JointAxis::AngX, MotorModel::ForceBased)
+                .motor_position(JointAxis::AngX, 0.0, STIFFNESS, DAMPING)
+                .contacts_enabled(true)
+                .build();
+            hinge[c] = Some(world.impulse_joints.insert(body1, body2, joint, true));
+            hinge_frames[c] = Some((frame1.rotation, Rotation::IDENTITY));
+            hinge_anchors[c] = Some((body1, frame1.translation));
+        }
+
+        Robot {
+            world,
+            expressed: expressed.to_vec(),
+            root_proximal,
+            distal,
+            hinge,
+            hinge_frames,
+            hinge_anchors,
+            occupied,
+        }
+    }
+
+    /// The hinge angle of module `m` (radians; positive rotates the distal half about module +x
+    /// by the right-hand rule), as rapier's revolute joint measures it.
+    pub fn hinge_angle(&self, m: usize) -> Option<f64> {
+        let (f1, f2) = self.hinge_frames[m]?;
+        let (b1, _) = self.hinge_anchors[m]?;
+        let r1 = *self.world.bodies[b1].rotation() * f1;
+        let r2 = *self.world.bodies[self.distal[m]?].rotation() * f2;
+        let err = r1.inverse() * r2;
+        let x = f64::from(err.x).clamp(-1.0, 1.0);
+        let sign = if r1.dot(r2) < 0.0 { -1.0 } else { 1.0 };
+        Some(sign * 2.0 * libm::asin(x))
+    }
+
+    /// Distance between the two anchor points of module `m`'s hinge (0 for a perfect joint).
+    pub fn anchor_gap(&self, m: usize) -> Option<f64> {
+        let (b1, anchor1) = self.hinge_anchors[m]?;
+        let p1 = self.world.bodies[b1].position().transform_point(anchor1);
+        let p2 = self.world.bodies[self.distal[m]?].translation();
+        Some(f64::from((p1 - p2).length()))
+    }
+}
+
+/// Child `c` (in `slot` of `p`) as (origin, rotation) in the frame of `p`'s distal body.
+fn child_frame_in_distal(layout: &Layout, p: usize, c: usize, slot: usize) -> (V3, Rot) {
+    let pf = &layout.frames[p];
+    let cf = &layout.frames[c];
+    let rel_rot = pf.rot.transpose().mul(&cf.rot);
+    (sub(SITES[slot], HINGE), rel_rot)
+}
