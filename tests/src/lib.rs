@@ -37,7 +37,8 @@ pub fn run(name: &str, args: &[&str], stdin: Option<&str>) -> Output {
     {
         let mut pipe = child.stdin.take().expect("stdin pipe");
         if let Some(text) = stdin {
-            pipe.write_all(text.as_bytes()).expect("write stdin");
+            // The binary may exit before reading (a usage error): a broken pipe is its answer.
+            let _ = pipe.write_all(text.as_bytes());
         }
     }
     child.wait_with_output().expect("wait for binary")
