@@ -32,6 +32,22 @@ enum Command {
         #[command(flatten)]
         settings: EvalSettingsArgs,
     },
+    /// Time full episodes (early stop off) of random bodies on one thread and report the cost
+    /// and the joint accuracy as JSON (compare with ../shared/bench/mujoco_peer.py).
+    Bench {
+        /// Number of bodies.
+        #[arg(long, default_value_t = 100)]
+        count: u64,
+        /// Seed of the bodies.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Controller of the bodies.
+        #[arg(long, default_value = "sine")]
+        controller: modbots_common::ControllerKind,
+        /// Exactly this many modules per body (default: the paper's initial distribution).
+        #[arg(long)]
+        modules: Option<usize>,
+    },
     /// Print the evaluation settings that the given file, preset and flags resolve to, as the
     /// TOML [eval] table (the form a settings file takes).
     Settings {
@@ -51,6 +67,28 @@ pub fn main() -> ExitCode {
             trace,
             settings,
         } => eval(&file, trace.as_deref(), &settings),
+        Command::Bench {
+            count,
+            seed,
+            controller,
+            modules,
+        } => {
+            if count == 0 || modules.is_some_and(|k| !(1..=50).contains(&k)) {
+                Err("--count must be at least 1 and --modules 1..=50".to_string())
+            } else {
+                let report = crate::bench::run(&crate::bench::BenchConfig {
+                    count,
+                    seed,
+                    controller,
+                    modules,
+                });
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&report).expect("report serializes")
+                );
+                Ok(ExitCode::SUCCESS)
+            }
+        }
         Command::Settings { settings } => settings.resolve().map(|s| {
             print!("{}", s.to_toml_document());
             ExitCode::SUCCESS

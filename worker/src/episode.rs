@@ -82,6 +82,8 @@ pub struct Accuracy {
     pub limit_excess_deg: f64,
     /// Largest distance between a hinge's two anchor points.
     pub anchor_gap: f64,
+    /// Largest world angular speed of any body after a physics step (after the cap), rad/s.
+    pub max_angular_speed: f64,
 }
 
 /// Faults injected by tests to exercise the health guard.
@@ -190,7 +192,6 @@ fn run(
     let hinges: Vec<(usize, ImpulseJointHandle)> = (0..n)
         .filter_map(|m| robot.hinge[m].map(|h| (m, h)))
         .collect();
-    let hooks = crate::model::HingePairFilter;
     let rays = FaceRays::default();
     let mut controller = RobotController::new(genome, settings);
     let mut sensors = vec![[0.0; 3]; n];
@@ -313,7 +314,7 @@ fn run(
             }
         }
         for _ in 0..physics_per_control {
-            robot.world.step_with_events(&hooks, &());
+            robot.world.step();
             sim_steps += 1;
             if let Some(fault) = probes.fault {
                 inject(&mut robot, fault, sim_steps);
@@ -333,6 +334,10 @@ fn run(
                 );
             }
             if controlling && let Some(acc) = probes.accuracy.as_deref_mut() {
+                for &h in &handles {
+                    let w = f64::from(robot.world.bodies[h].angvel().length());
+                    acc.max_angular_speed = acc.max_angular_speed.max(w);
+                }
                 for &(m, _) in &hinges {
                     let angle = robot.hinge_angle(m).unwrap_or(0.0).abs();
                     let excess = (angle - std::f64::consts::FRAC_PI_2).max(0.0).to_degrees();

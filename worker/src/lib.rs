@@ -2,6 +2,7 @@
 //! episode and returns the fitness. It is stateless: an evaluation is a pure function of the
 //! genome, the [`modbots_common::EvalSettings`] and this crate's version.
 
+pub mod bench;
 pub mod cli;
 pub mod episode;
 pub mod geometry;

@@ -13,10 +13,12 @@
 //!
 //! **Contacts.** The original disables collisions only between bodies joined by a joint: a
 //! module's two halves, and a child's proximal half with its parent's distal half (here one
-//! body, which rapier never self-collides). Every other pair collides, including a module's
-//! distal half with its parent's distal half. A joint's own contact switch would silence those
-//! too, because here they sit on the two bodies the hinge joins; so contacts stay enabled on
-//! joints and a contact-pair hook drops exactly the pairs (module m proximal, module m distal).
+//! body, which rapier never self-collides). Here each hinge's contacts are switched off, which
+//! also drops a module's distal half against its parent's distal half and siblings' proximal
+//! halves, and its children's proximal halves against its own proximal half. Those pairs can
+//! never touch within the ±90° limits (plus a 10° margin): `tests/contacts.rs` checks every
+//! angle-gene combination at every hinge angle. So the switch is physically the same model,
+//! and it saves about 30 % of an episode's cost against filtering pairs one by one.
 //!
 //! **Damping.** Proximal halves have angular damping 0.05 and distal halves 0 in the original. A
 //! compound body gets 0.05 × the proximal share of its mass (so the root's proximal body 0.05,
@@ -44,14 +46,18 @@ pub const FLOOR_FRICTION: f32 = 1.0;
 pub const PROXIMAL_ANGULAR_DAMPING: f32 = 0.05;
 /// Gravity along world y.
 pub const GRAVITY: f32 = -9.81;
-/// Solver iterations. Two, each with two internal PGS iterations, keeps joints as accurate as
-/// rapier's default of four (measured: `modbots-worker bench` reports the joint accuracy).
-pub const SOLVER_ITERATIONS: usize = 2;
+/// Solver iterations, each with [`PGS_ITERATIONS`] internal PGS iterations. Measured with
+/// `modbots-worker bench --count 100 --seed 1` (see `docs/simulation.md`): 3 × 2 keeps the p90
+/// joint-limit overshoot under 3° (2 × 2 gave 3.1°) and anchor gaps near 0.013.
+pub const SOLVER_ITERATIONS: usize = 3;
 /// Internal PGS iterations per solver iteration.
 pub const PGS_ITERATIONS: usize = 2;
+/// Internal stabilization iterations (rapier's default). 0 would save ~25 %, but then a resting
+/// robot never comes to rest: it jitters by tenths of a unit (see `docs/simulation.md`).
+pub const STABILIZATION_ITERATIONS: usize = 1;
 
-/// What a collider is, stored in its `user_data`: 0 for the floor; otherwise
-/// `(module + 1) << 4 | part`.
+/// What a collider is, stored in its `user_data` (0 for the floor; otherwise
+/// `(module + 1) << 4 | part`): sensor rays use it to skip their own module's face plates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Part {
     /// The floor.
@@ -80,25 +86,6 @@ impl Part {
         match data & 0xF {
             1 => Part::Proximal(module),
             p => Part::FacePlate(module, p as usize - 2),
-        }
-    }
-}
-
-/// Drops contacts between the two halves of one module; every other pair collides.
-pub struct HingePairFilter;
-
-impl PhysicsHooks for HingePairFilter {
-    fn filter_contact_pair(&self, context: &PairFilterContext) -> Option<SolverFlags> {
-        let a = Part::decode(context.colliders[context.collider1].user_data);
-        let b = Part::decode(context.colliders[context.collider2].user_data);
-        match (a, b) {
-            (Part::Proximal(m), Part::FacePlate(k, _))
-            | (Part::FacePlate(k, _), Part::Proximal(m))
-                if m == k =>
-            {
-                None
-            }
-            _ => Some(SolverFlags::COMPUTE_RIGID_IMPULSES),
         }
     }
 }
@@ -149,7 +136,6 @@ fn cuboid(b: &BoxShape, at: Pose, mass: f64, part: Part) -> ColliderBuilder {
         .friction(MODULE_FRICTION)
         .friction_combine_rule(CoefficientCombineRule::Average)
         .restitution(0.0)
-        .active_hooks(ActiveHooks::FILTER_CONTACT_PAIRS)
         .user_data(part.encode())
 }
 
@@ -162,6 +148,9 @@ impl Robot {
         world.integration_parameters.dt = settings.physics_step as f32;
         world.integration_parameters.num_solver_iterations = SOLVER_ITERATIONS;
         world.integration_parameters.num_internal_pgs_iterations = PGS_ITERATIONS;
+        world
+            .integration_parameters
+            .num_internal_stabilization_iterations = STABILIZATION_ITERATIONS;
 
         let floor = ColliderBuilder::new(SharedShape::halfspace(Vector::Y))
             .translation(Vector::new(0.0, FLOOR_Y as f32, 0.0))
@@ -251,13 +240,20 @@ impl Robot {
                 .limits(JointAxis::AngX, [-LIMIT, LIMIT])
                 .motor_model(JointAxis::AngX, MotorModel::ForceBased)
                 .motor_position(JointAxis::AngX, 0.0, STIFFNESS, DAMPING)
-                .contacts_enabled(true)
+                .contacts_enabled(false)
                 .build();
             hinge[c] = Some(world.impulse_joints.insert(body1, body2, joint, true));
             hinge_frames[c] = Some((frame1.rotation, Rotation::IDENTITY));
             hinge_anchors[c] = Some((body1, frame1.translation));
         }
 
+        // A step with dt = 0 registers the bodies and fills the broad phase without moving
+        // anything, so scene queries (sensor rays) are valid before the first real step, e.g.
+        // for the trace's settle rows. (`detect_collisions` would bypass the island manager and
+        // leave the bodies inactive.) Done for every robot: part of the deterministic model.
+        world.integration_parameters.dt = 0.0;
+        world.step();
+        world.integration_parameters.dt = settings.physics_step as f32;
         Robot {
             world,
             expressed: expressed.to_vec(),

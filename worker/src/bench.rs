@@ -1,0 +1,169 @@
+//! `modbots-worker bench`: episode cost and joint accuracy on the paper's body distribution,
+//! defined as the MuJoCo peer benchmark (`../shared/bench/`) defines them, so the two can be
+//! compared as a ratio measured in one run.
+//!
+//! Each body is timed in a full 22 s episode with early stop off, on one thread, in CPU time of
+//! that thread; world building (layout, pruning, the rapier world) is timed separately. The
+//! joint accuracy comes from a second, untimed run of the same episode with the accuracy probe,
+//! so measuring it does not slow the timed run. Episodes are bit-identical, so both runs see the
+//! same motion.
+
+use crate::episode::{Accuracy, Probes, Status, prepare, run_prepared};
+use modbots_common::body::InitialBody;
+use modbots_common::rng::{Rng, Stream};
+use modbots_common::{ControllerKind, EvalSettings, Genome};
+use serde::Serialize;
+
+/// What to benchmark.
+#[derive(Debug, Clone)]
+pub struct BenchConfig {
+    /// Number of bodies.
+    pub count: u64,
+    /// Seed of the bodies (body i is initial genome i of this seed).
+    pub seed: u64,
+    /// Controller of the bodies.
+    pub controller: ControllerKind,
+    /// Exactly this many modules per body (drawn from the initial distribution by rejection),
+    /// or the distribution itself.
+    pub modules: Option<usize>,
+}
+
+/// The benchmark's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// 1000 ÷ the median CPU milliseconds of one episode (building excluded).
+    pub episodes_per_core_second: f64,
+    /// Median CPU ms of one episode.
+    pub episode_ms_median: f64,
+    /// 90th-percentile CPU ms of one episode.
+    pub episode_ms_p90: f64,
+    /// Median CPU ms to build a robot's world (layout, pruning, bodies, joints).
+    pub build_ms_median: f64,
+    /// Physics steps per CPU second over all episodes.
+    pub steps_per_second: f64,
+    /// 90th percentile over episodes of each episode's largest joint-limit overshoot during
+    /// control, degrees.
+    pub limit_excess_deg_p90: f64,
+    /// 90th percentile over episodes of each episode's largest hinge anchor gap during control.
+    pub anchor_gap_p90: f64,
+    /// Largest angular speed seen after any physics step, rad/s (the cap is 7).
+    pub max_angular_speed: f64,
+    /// Episodes measured.
+    pub count: u64,
+    /// Mean genotype and expressed module counts of the bodies.
+    pub modules_mean: f64,
+    /// Mean expressed modules.
+    pub expressed_mean: f64,
+    /// Episodes that ended `failed` (they are still timed).
+    pub failed: u64,
+    /// Controller of the bodies.
+    pub controller: String,
+    /// Seed of the bodies.
+    pub seed: u64,
+}
+
+/// CPU time of the calling thread, in milliseconds.
+fn thread_cpu_ms() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_THREAD_CPUTIME_ID is valid
+    // on every Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID)");
+    ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 / 1e6
+}
+
+fn percentile(values: &mut [f64], p: f64) -> f64 {
+    values.sort_by(f64::total_cmp);
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    // Nearest-rank on the sorted values, linear between neighbours.
+    let pos = p * (values.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    values[lo] + (values[hi] - values[lo]) * (pos - lo as f64)
+}
+
+/// The bodies of a benchmark configuration.
+pub fn bodies(config: &BenchConfig) -> Vec<Genome> {
+    let shape = InitialBody::default();
+    let mut out = Vec::new();
+    let mut i = 0u64;
+    while (out.len() as u64) < config.count {
+        let g = Genome::random(
+            config.controller,
+            &shape,
+            &mut Rng::new(config.seed, Stream::Initial { individual: i }),
+        );
+        i += 1;
+        if config.modules.is_none_or(|k| g.module_count() == k) {
+            out.push(g);
+        }
+        assert!(
+            i < 10_000_000,
+            "no body of the requested size in 10 million draws"
+        );
+    }
+    out
+}
+
+/// Runs the benchmark.
+pub fn run(config: &BenchConfig) -> BenchReport {
+    let settings = EvalSettings {
+        early_stop: false,
+        ..EvalSettings::default()
+    };
+    let genomes = bodies(config);
+    let (mut episode_ms, mut build_ms, mut excess, mut gaps) = (vec![], vec![], vec![], vec![]);
+    let (mut steps, mut failed, mut modules, mut expressed, mut max_w) =
+        (0u64, 0u64, 0usize, 0usize, 0.0f64);
+    for g in &genomes {
+        let t0 = thread_cpu_ms();
+        let prepared = prepare(g, &settings);
+        let t1 = thread_cpu_ms();
+        let r = run_prepared(prepared, g, &settings, Probes::default());
+        let t2 = thread_cpu_ms();
+        build_ms.push(t1 - t0);
+        episode_ms.push(t2 - t1);
+        steps += r.sim_steps;
+        failed += u64::from(matches!(r.status, Status::Failed { .. }));
+        modules += g.module_count();
+        expressed += r.expressed.len();
+
+        let mut acc = Accuracy::default();
+        let again = run_prepared(
+            prepare(g, &settings),
+            g,
+            &settings,
+            Probes {
+                accuracy: Some(&mut acc),
+                ..Probes::default()
+            },
+        );
+        debug_assert_eq!(again, r, "episodes are deterministic");
+        excess.push(acc.limit_excess_deg);
+        gaps.push(acc.anchor_gap);
+        max_w = max_w.max(acc.max_angular_speed);
+    }
+    let total_ms: f64 = episode_ms.iter().sum();
+    let n = genomes.len() as f64;
+    let median = percentile(&mut episode_ms.clone(), 0.5);
+    BenchReport {
+        episodes_per_core_second: 1000.0 / median,
+        episode_ms_median: median,
+        episode_ms_p90: percentile(&mut episode_ms, 0.9),
+        build_ms_median: percentile(&mut build_ms, 0.5),
+        steps_per_second: steps as f64 / (total_ms / 1000.0),
+        limit_excess_deg_p90: percentile(&mut excess, 0.9),
+        anchor_gap_p90: percentile(&mut gaps, 0.9),
+        max_angular_speed: max_w,
+        count: genomes.len() as u64,
+        modules_mean: modules as f64 / n,
+        expressed_mean: expressed as f64 / n,
+        failed,
+        controller: config.controller.name().into(),
+        seed: config.seed,
+    }
+}
