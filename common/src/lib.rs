@@ -8,6 +8,7 @@
 
 pub mod body;
 pub mod controller;
+pub mod experiment;
 pub mod format;
 pub mod genome;
 pub mod mutation;

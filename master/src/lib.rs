@@ -1,4 +1,8 @@
-//! The modbots master: today the genome tools of the command line; the GA, the scheduler, the
-//! store and the experiments service grow here.
+//! The modbots master: the GA, its evaluation (local threads today; gRPC workers next), the
+//! SQLite run store with exact resume, and the `modbots` command line.
 
 pub mod cli;
+pub mod ga;
+pub mod local;
+pub mod run;
+pub mod store;

@@ -295,3 +295,33 @@ fn child_frame_in_distal(layout: &Layout, p: usize, c: usize, slot: usize) -> (V
     let rel_rot = pf.rot.transpose().mul(&cf.rot);
     (sub(SITES[slot], HINGE), rel_rot)
 }
+
+/// The rapier3d version this model is pinned to (checked against `Cargo.lock` by a test).
+pub const RAPIER_VERSION: &str = "0.36.1";
+
+/// Identifies everything besides the genome and the settings that a result depends on: the
+/// worker's version, the engine and the model's fixed physics settings. Results are only
+/// comparable (and cacheable) between identical fingerprints.
+pub fn engine_fingerprint() -> String {
+    format!(
+        "modbots-worker {} rapier3d {RAPIER_VERSION} f32 enhanced-determinism solver {SOLVER_ITERATIONS}x{PGS_ITERATIONS}+{STABILIZATION_ITERATIONS} drive {STIFFNESS}/{DAMPING} limit {LIMIT} friction {MODULE_FRICTION}/{FLOOR_FRICTION} damping {PROXIMAL_ANGULAR_DAMPING} gravity {GRAVITY}",
+        env!("CARGO_PKG_VERSION")
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_pinned_rapier_version_is_the_one_built() {
+        let lock = include_str!("../../Cargo.lock");
+        let entry = format!(
+            "name = \"rapier3d\"\nversion = \"{}\"",
+            super::RAPIER_VERSION
+        );
+        assert!(
+            lock.contains(&entry),
+            "Cargo.lock's rapier3d is not {}",
+            super::RAPIER_VERSION
+        );
+    }
+}

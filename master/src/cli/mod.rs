@@ -3,6 +3,7 @@
 
 mod genome;
 mod input;
+mod run;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -20,6 +21,8 @@ enum Command {
     /// Create, check, mutate and run genomes without a simulator.
     #[command(subcommand)]
     Genome(genome::GenomeCommand),
+    /// Run (or resume) an experiment: the GA on local threads, stored in SQLite.
+    Run(run::RunArgs),
 }
 
 /// Exit status for input that was read but is invalid (bad genome, bad CSV): 2, as for usage
@@ -31,6 +34,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Genome(cmd) => genome::run(cmd),
+        Command::Run(args) => run::main(args),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,184 @@
+//! `modbots run` end to end, in separate processes: a run is a pure function of its
+//! configuration, whatever the thread count or the fitness-cache setting, and a run killed
+//! mid-way and resumed stores exactly what an uninterrupted run stores.
+
+use modbots_tests::{binary, run, stderr};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("modbots-run-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// One stored individual's columns, in `individuals` order.
+type Stored = (
+    i64,
+    i64,
+    String,
+    String,
+    Option<u64>,
+    Option<i64>,
+    Option<String>,
+    String,
+    bool,
+);
+
+/// Every stored individual, without wall times: (generation, index, genome, status, fitness
+/// bits, parent, mutations, expressed, cached).
+fn individuals(dir: &Path) -> Vec<Stored> {
+    let c = rusqlite::Connection::open(dir.join("run.sqlite")).unwrap();
+    let mut q = c
+        .prepare("SELECT generation, idx, genome, status, fitness, parent, mutations, expressed, cached FROM individuals ORDER BY generation, idx")
+        .unwrap();
+    q.query_map([], |r| {
+        Ok((
+            r.get(0)?,
+            r.get(1)?,
+            r.get(2)?,
+            r.get(3)?,
+            r.get::<_, Option<f64>>(4)?.map(f64::to_bits),
+            r.get(5)?,
+            r.get(6)?,
+            r.get(7)?,
+            r.get(8)?,
+        ))
+    })
+    .unwrap()
+    .collect::<Result<_, _>>()
+    .unwrap()
+}
+
+fn run_to_end(dir: &Path, extra: &[&str]) {
+    let mut args = vec!["run", "--out", dir.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let out = run("modbots", &args, None);
+    assert!(out.status.success(), "{}", stderr(&out));
+}
+
+const SMALL: [&str; 6] = [
+    "--controller",
+    "sine",
+    "--generations",
+    "4",
+    "--population",
+    "10",
+];
+
+#[test]
+fn runs_do_not_depend_on_threads_or_the_cache() {
+    let (one, two, nocache) = (tmp("one"), tmp("two"), tmp("nocache"));
+    run_to_end(&one, &[&SMALL[..], &["--threads", "1"]].concat());
+    run_to_end(&two, &[&SMALL[..], &["--threads", "2"]].concat());
+    let a = individuals(&one);
+    assert_eq!(a.len(), 50);
+    assert_eq!(a, individuals(&two), "1 and 2 threads disagree");
+
+    let config = nocache.with_extension("toml");
+    std::fs::write(
+        &config,
+        "controller = \"sine\"\ngenerations = 4\npopulation = 10\nreuse_fitness = false\n",
+    )
+    .unwrap();
+    run_to_end(&nocache, &[config.to_str().unwrap(), "--threads", "2"]);
+    let b = individuals(&nocache);
+    // Same genomes and fitnesses; only the `cached` flags differ.
+    let strip = |v: &[Stored]| {
+        v.iter()
+            .map(|r| (r.0, r.1, r.2.clone(), r.4))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(strip(&a), strip(&b), "the fitness cache changed a result");
+    assert!(
+        a.iter().any(|r| r.8),
+        "no fitness was ever reused: the cache was not exercised"
+    );
+    assert!(b.iter().all(|r| !r.8));
+    for d in [one, two, nocache] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+    std::fs::remove_file(config).unwrap();
+}
+
+#[test]
+fn a_killed_run_resumes_exactly() {
+    let (whole, killed) = (tmp("whole"), tmp("killed"));
+    let args = [
+        "--controller",
+        "copy",
+        "--generations",
+        "8",
+        "--population",
+        "10",
+        "--threads",
+        "2",
+    ];
+    run_to_end(&whole, &args);
+
+    let mut child = Command::new(binary("modbots"))
+        .args(["run", "--out", killed.to_str().unwrap()])
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Kill it (SIGKILL: no chance to clean up) once generation 3 is committed.
+    let reader = BufReader::new(child.stderr.take().unwrap());
+    for line in reader.lines() {
+        if line.unwrap().starts_with("gen    3/") {
+            child.kill().unwrap();
+            break;
+        }
+    }
+    child.wait().unwrap();
+    let partial = individuals(&killed);
+    assert!(
+        partial.len() >= 40 && partial.len() < 90,
+        "{} individuals stored before the kill",
+        partial.len()
+    );
+
+    let out = run(
+        "modbots",
+        &[&["run", "--out", killed.to_str().unwrap()][..], &args].concat(),
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("resumed after generation"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(
+        individuals(&killed),
+        individuals(&whole),
+        "the resumed run differs"
+    );
+
+    // A different configuration in the same directory is refused, and nothing is lost.
+    let bad = run(
+        "modbots",
+        &[
+            "run",
+            "--out",
+            killed.to_str().unwrap(),
+            "--controller",
+            "sine",
+            "--generations",
+            "8",
+        ],
+        None,
+    );
+    assert!(!bad.status.success());
+    assert!(
+        stderr(&bad).contains("different configuration"),
+        "{}",
+        stderr(&bad)
+    );
+    assert_eq!(individuals(&killed), individuals(&whole));
+    for d in [whole, killed] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
