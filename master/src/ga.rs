@@ -110,24 +110,30 @@ pub fn fitness_stats(fitness: &[Option<f64>]) -> Option<(f64, f64, f64, f64)> {
 mod tests {
     use super::*;
 
+    /// Replays the tournament draws by hand: every winner is the first-drawn aspirant among
+    /// those with the highest fitness, and a failed individual loses to any real fitness.
     #[test]
-    fn tournaments_prefer_fitness_then_the_earliest_draw_and_rank_failures_last() {
-        let f = [Some(1.0), None, Some(3.0), Some(3.0)];
-        let mut rng = Rng::new(1, Stream::Selection { generation: 0 });
-        let winners = select_parents(&f, 4, 2000, &mut rng);
-        // A failed individual wins only when it is the only one drawn: never with 4 draws
-        // unless all four are index 1 (probability 1/256).
-        let failed = winners.iter().filter(|&&w| w == 1).count();
-        assert!(failed < 25, "{failed}");
-        // Between the two equal fitnesses the earlier-drawn wins, so both win about equally.
-        let (a, b) = (
-            winners.iter().filter(|&&w| w == 2).count(),
-            winners.iter().filter(|&&w| w == 3).count(),
+    fn tournaments_pick_the_first_drawn_best_and_rank_failures_last() {
+        let f = [Some(1.0), None, Some(3.0), Some(3.0), Some(2.0)];
+        let winners = select_parents(
+            &f,
+            4,
+            3000,
+            &mut Rng::new(1, Stream::Selection { generation: 0 }),
         );
-        assert!((a as f64 - b as f64).abs() < 150.0, "{a} {b}");
-        // Size 1 is uniform selection.
-        let uniform = select_parents(&f, 1, 4000, &mut rng);
-        assert!(uniform.iter().filter(|&&w| w == 1).count() > 800);
+        let mut replay = Rng::new(1, Stream::Selection { generation: 0 });
+        let rank = |i: usize| f[i].unwrap_or(f64::NEG_INFINITY);
+        for &w in &winners {
+            let drawn: Vec<usize> = (0..4).map(|_| replay.below(f.len())).collect();
+            let best = drawn
+                .iter()
+                .map(|&i| rank(i))
+                .fold(f64::NEG_INFINITY, f64::max);
+            let first_best = *drawn.iter().find(|&&i| rank(i) == best).unwrap();
+            assert_eq!(w, first_best, "aspirants {drawn:?}");
+        }
+        // Both orders of the tie occur, so the rule was exercised.
+        assert!(winners.contains(&2) && winners.contains(&3));
     }
 
     #[test]

@@ -4,5 +4,7 @@
 pub mod cli;
 pub mod ga;
 pub mod local;
+pub mod remote;
 pub mod run;
 pub mod store;
+pub mod wire;

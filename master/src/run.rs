@@ -7,6 +7,7 @@
 
 use crate::ga;
 use crate::local::LocalEvaluator;
+use crate::remote::RemotePool;
 use crate::store::{GenerationRow, IndividualRow, SCHEMA_VERSION, Store};
 use anyhow::{Context, bail};
 use modbots_common::Genome;
@@ -33,6 +34,8 @@ pub struct RunSummary {
     pub resumed_after: Option<u64>,
     /// Best fitness over the whole run, and where.
     pub best: Option<(f64, u64, usize)>,
+    /// The run had already finished: nothing was run or written.
+    pub finished_before: bool,
 }
 
 /// The fitness-cache key of a genome: a hash of exactly what an evaluation depends on.
@@ -95,9 +98,31 @@ fn evaluation_of(r: &IndividualRow) -> anyhow::Result<Evaluation> {
     })
 }
 
+/// Where evaluations run: local threads, or remote workers over gRPC. Either way results come
+/// back by position, so a run's results do not depend on the choice.
+pub enum Evaluators {
+    /// In-process threads.
+    Local(LocalEvaluator),
+    /// Remote workers.
+    Remote(RemotePool),
+}
+
+impl Evaluators {
+    fn evaluate(
+        &self,
+        genomes: &[&Genome],
+        settings: &modbots_common::EvalSettings,
+    ) -> Vec<Evaluation> {
+        match self {
+            Evaluators::Local(l) => l.evaluate(genomes, settings),
+            Evaluators::Remote(r) => r.evaluate(genomes, settings),
+        }
+    }
+}
+
 struct Runner {
     config: ExperimentConfig,
-    evaluator: LocalEvaluator,
+    evaluator: Evaluators,
     engine: String,
     settings_json: String,
     cache: HashMap<[u8; 32], Evaluation>,
@@ -217,12 +242,12 @@ fn check_resumable(
     Ok(())
 }
 
-/// Runs (or resumes) the experiment in `dir` on `threads` local threads. `progress` is called
-/// after each committed generation.
+/// Runs (or resumes) the experiment in `dir` with `evaluators`. `progress` is called after each
+/// committed generation.
 pub fn run(
     config: ExperimentConfig,
     dir: &Path,
-    threads: usize,
+    evaluators: Evaluators,
     mut progress: impl FnMut(&GenerationRow),
 ) -> anyhow::Result<RunSummary> {
     config.check().map_err(anyhow::Error::msg)?;
@@ -230,11 +255,12 @@ pub fn run(
         .with_context(|| format!("cannot create the run directory {}", dir.display()))?;
     let path = dir.join(STORE_FILE);
     let mut store = Store::open(&path)?;
+    store.check_schema()?;
     let engine = engine_fingerprint();
     let settings_json = serde_json::to_string(&config.eval).expect("settings serialize");
     let mut runner = Runner {
         config: config.clone(),
-        evaluator: LocalEvaluator::new(threads),
+        evaluator: evaluators,
         engine: engine.clone(),
         settings_json,
         cache: HashMap::new(),
@@ -267,7 +293,29 @@ pub fn run(
                     "this run was made with engine `{stored_engine}`, this build is `{engine}`: its results would differ, so it cannot be resumed here"
                 );
             }
+            if last == config.generations && store.meta("outcome")?.as_deref() == Some("finished") {
+                // Nothing to do, and nothing is rewritten.
+                let best = store
+                    .generation(last)?
+                    .and_then(|g| g.best_so_far.zip(g.best_so_far_at))
+                    .map(|(f, (g, i))| (f, g, i));
+                store.close()?;
+                return Ok(RunSummary {
+                    store: path,
+                    generations_run: 0,
+                    resumed_after: None,
+                    best,
+                    finished_before: true,
+                });
+            }
             let rows = store.individuals(last)?;
+            if rows.len() != config.population {
+                bail!(
+                    "the store's generation {last} has {} individuals, the configuration {}",
+                    rows.len(),
+                    config.population
+                );
+            }
             let genomes = rows
                 .iter()
                 .map(|r| {
@@ -342,11 +390,13 @@ pub fn run(
         generations_run += 1;
     }
     store.set_meta(&[("ended_unix", now()), ("outcome", "finished".into())])?;
+    store.close()?;
     Ok(RunSummary {
         store: path,
         generations_run,
         resumed_after: last,
         best,
+        finished_before: false,
     })
 }
 

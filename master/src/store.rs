@@ -150,6 +150,28 @@ impl Store {
         Ok(Store { conn })
     }
 
+    /// Ends the owner's session cleanly: checkpoints the WAL into the database and switches the
+    /// file back to a rollback journal, so that readers (analysis tools, possibly on a network
+    /// filesystem) can open `run.sqlite` alone, without WAL shared memory. The next owner
+    /// switches it to WAL again.
+    pub fn close(self) -> anyhow::Result<()> {
+        self.conn
+            .execute_batch("PRAGMA wal_checkpoint(TRUNCATE); PRAGMA journal_mode = DELETE;")
+            .context("cannot close the store")?;
+        Ok(())
+    }
+
+    /// Refuses a store written by another schema version.
+    pub fn check_schema(&self) -> anyhow::Result<()> {
+        match self.meta("schema_version")? {
+            None => Ok(()),
+            Some(v) if v == SCHEMA_VERSION.to_string() => Ok(()),
+            Some(v) => {
+                bail!("the store has schema version {v}; this build reads version {SCHEMA_VERSION}")
+            }
+        }
+    }
+
     /// A `meta` value.
     pub fn meta(&self, key: &str) -> anyhow::Result<Option<String>> {
         Ok(self

@@ -48,6 +48,15 @@ enum Command {
         #[arg(long)]
         modules: Option<usize>,
     },
+    /// Serve the Evaluator gRPC service (stateless; SIGTERM stops it gracefully).
+    Serve {
+        /// Address to listen on (loopback by default).
+        #[arg(long, default_value = "127.0.0.1:50061")]
+        listen: String,
+        /// Episodes in parallel (default: the machine's cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// Print the evaluation settings that the given file, preset and flags resolve to, as the
     /// TOML [eval] table (the form a settings file takes).
     Settings {
@@ -89,6 +98,7 @@ pub fn main() -> ExitCode {
                 Ok(ExitCode::SUCCESS)
             }
         }
+        Command::Serve { listen, threads } => serve(&listen, threads),
         Command::Settings { settings } => settings.resolve().map(|s| {
             print!("{}", s.to_toml_document());
             ExitCode::SUCCESS
@@ -197,4 +207,24 @@ fn write_trace(path: &Path, rows: &[TraceRow]) -> Result<(), String> {
         );
     }
     std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+fn serve(listen: &str, threads: Option<usize>) -> Result<ExitCode, String> {
+    let threads =
+        threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let runtime =
+        tokio::runtime::Runtime::new().map_err(|e| format!("cannot start the runtime: {e}"))?;
+    runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind(listen)
+            .await
+            .map_err(|e| format!("cannot listen on {listen}: {e}"))?;
+        let addr = listener.local_addr().map_err(|e| e.to_string())?;
+        // The bound address on stdout, so a parent that asked for port 0 learns the port.
+        println!("listening on {addr}");
+        eprintln!("modbots-worker: serving on {addr} with {threads} threads");
+        crate::service::serve(listener, threads)
+            .await
+            .map_err(|e| format!("server error: {e}"))
+    })?;
+    Ok(ExitCode::SUCCESS)
 }

@@ -107,9 +107,29 @@ pub struct Probes<'a> {
     pub fault: Option<Fault>,
 }
 
-/// Evaluates a genome.
+/// Evaluates a genome. A panic inside the engine (which a pathological state can provoke before
+/// the health guard sees it) becomes a `failed` result with the panic's message: it is as
+/// deterministic as any other outcome, and a run must be able to record it and go on.
 pub fn evaluate(genome: &Genome, settings: &EvalSettings) -> Evaluation {
-    evaluate_with(genome, settings, Probes::default())
+    let run = std::panic::AssertUnwindSafe(|| evaluate_with(genome, settings, Probes::default()));
+    std::panic::catch_unwind(run).unwrap_or_else(|panic| {
+        let message = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".into());
+        Evaluation {
+            status: Status::Failed {
+                reason: format!("the simulation panicked: {message}"),
+            },
+            fitness: None,
+            expressed: Vec::new(),
+            genome_modules: genome.module_count(),
+            early_stopped: false,
+            stop_time: 0.0,
+            sim_steps: 0,
+        }
+    })
 }
 
 /// The robot, built and pruned, ready for an episode (world building is separate so that
@@ -194,6 +214,9 @@ fn run(
         .collect();
     let rays = FaceRays::default();
     let mut controller = RobotController::new(genome, settings);
+    // Sine is open loop: its episodes cast no rays (unless a trace records them).
+    let reads_sensors = !matches!(genome, Genome::Sine { .. });
+    let mut applied = vec![0.0f32; n];
     let mut sensors = vec![[0.0; 3]; n];
     let mut actions = vec![
         ModuleAction {
@@ -258,7 +281,7 @@ fn run(
             );
         }
         let controlling = k >= settle;
-        if controlling || probes.trace.is_some() {
+        if (controlling && reads_sensors) || probes.trace.is_some() {
             rays.read(&robot, &mut sensors);
         }
         if controlling {
@@ -302,15 +325,17 @@ fn run(
             );
         }
         if controlling {
-            // The root is un-actuated: its target stays 0 (the forcing rule already gave 0).
+            // Only changed targets touch a joint: `get_mut` marks it modified in rapier. The
+            // root's target stays 0 (the forcing rule), so its motor is never touched.
             for &(m, h) in &hinges {
-                let joint = robot.world.impulse_joints.get_mut(h, false).expect("hinge");
-                joint.data.set_motor_position(
-                    JointAxis::AngX,
-                    targets[m] as f32,
-                    STIFFNESS,
-                    DAMPING,
-                );
+                let target = targets[m] as f32;
+                if target != applied[m] {
+                    let joint = robot.world.impulse_joints.get_mut(h, false).expect("hinge");
+                    joint
+                        .data
+                        .set_motor_position(JointAxis::AngX, target, STIFFNESS, DAMPING);
+                    applied[m] = target;
+                }
             }
         }
         for _ in 0..physics_per_control {

@@ -10,3 +10,5 @@ pub mod layout;
 pub mod model;
 pub mod prune;
 pub mod sensors;
+pub mod service;
+pub mod wire;

@@ -1,6 +1,9 @@
-//! `modbots run`: runs or resumes an experiment on local threads, stored in SQLite.
+//! `modbots run`: runs or resumes an experiment on local threads or gRPC workers, stored in
+//! SQLite.
 
-use crate::run::{STORE_FILE, run};
+use crate::local::LocalEvaluator;
+use crate::remote::RemotePool;
+use crate::run::{Evaluators, STORE_FILE, run};
 use anyhow::Context;
 use clap::Args;
 use modbots_common::ControllerKind;
@@ -25,9 +28,15 @@ pub(crate) struct RunArgs {
     /// Population (overrides the file).
     #[arg(long)]
     population: Option<usize>,
-    /// Evaluation threads (default: the machine's cores).
-    #[arg(long)]
+    /// Local evaluation threads (default: the machine's cores).
+    #[arg(long, conflicts_with = "workers")]
     threads: Option<usize>,
+    /// Evaluate on these gRPC workers instead (host:port,host:port,...).
+    #[arg(long, value_delimiter = ',')]
+    workers: Vec<String>,
+    /// Seconds a worker may take for one evaluation before its job is re-dispatched.
+    #[arg(long, default_value_t = 300)]
+    job_timeout: u64,
     /// Run directory (default runs/<controller>-seed<seed>). An existing run there is resumed.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -67,14 +76,31 @@ pub(crate) fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         eprintln!("modbots: {e}");
         return Ok(ExitCode::from(super::EXIT_INVALID));
     }
-    let threads = args
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let (evaluators, where_) = if args.workers.is_empty() {
+        let threads = args
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        (
+            Evaluators::Local(LocalEvaluator::new(threads)),
+            format!("{threads} local threads"),
+        )
+    } else {
+        let pool = RemotePool::connect(
+            &args.workers,
+            std::time::Duration::from_secs(args.job_timeout.max(1)),
+        )?;
+        let description = format!(
+            "{} workers ({} threads)",
+            args.workers.len(),
+            pool.threads()
+        );
+        (Evaluators::Remote(pool), description)
+    };
     let dir = args.out.unwrap_or_else(|| {
         PathBuf::from(format!("runs/{}-seed{}", config.controller, config.seed))
     });
     eprintln!(
-        "modbots: {} seed {}, population {}, {} generations, {threads} threads, store {}",
+        "modbots: {} seed {}, population {}, {} generations, {where_}, store {}",
         config.controller,
         config.seed,
         config.population,
@@ -82,7 +108,7 @@ pub(crate) fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         dir.join(STORE_FILE).display()
     );
     let total = config.generations;
-    let summary = run(config, &dir, threads, |g| {
+    let summary = run(config, &dir, evaluators, |g| {
         let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
         eprintln!(
             "gen {:>4}/{total}  best {}  mean {}  best-so-far {}  modules {:.1} (expressed {:.1})  cached {}  failed {}  {:.1}s",
@@ -97,7 +123,11 @@ pub(crate) fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             g.wall_seconds
         );
     })?;
-    if let Some(g) = summary.resumed_after {
+    if summary.finished_before {
+        eprintln!(
+            "modbots: this run has already finished all {total} generations; nothing to do (use --generations to extend it)"
+        );
+    } else if let Some(g) = summary.resumed_after {
         eprintln!("modbots: resumed after generation {g}");
     }
     match summary.best {

@@ -1,0 +1,14 @@
+//! Compiles `modbots/v1/*.proto` with protox (pure Rust: no system protoc needed).
+
+fn main() {
+    let files = ["modbots/v1/genome.proto", "modbots/v1/evaluator.proto"];
+    for f in &files {
+        println!("cargo:rerun-if-changed={f}");
+    }
+    let fds = protox::compile(files, ["."]).expect("the .proto files compile");
+    tonic_prost_build::configure()
+        .build_server(true)
+        .build_client(true)
+        .compile_fds(fds)
+        .expect("code generation");
+}

@@ -1,0 +1,15 @@
+//! The `modbots.v1` wire contract: generated protobuf and gRPC types (from `proto/modbots/v1`),
+//! and the one place where they are converted to and from the domain types of
+//! `modbots-common`. Nothing outside the two sides' wire modules should see these types.
+
+/// Generated protobuf messages and gRPC client/server code.
+#[allow(missing_docs, clippy::all, clippy::pedantic)]
+pub mod pb {
+    tonic::include_proto!("modbots.v1");
+}
+
+mod convert;
+
+pub use convert::{
+    WireError, genome_from_proto, genome_to_proto, settings_from_proto, settings_to_proto,
+};
