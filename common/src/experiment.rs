@@ -154,6 +154,12 @@ impl ExperimentConfig {
                 self.tournament
             ));
         }
+        if self.population < self.tournament {
+            return Err(format!(
+                "population {} is smaller than the tournament size {}",
+                self.population, self.tournament
+            ));
+        }
         self.rates.check().map_err(|e| format!("rates: {e}"))?;
         self.initial_body.check()?;
         self.eval.check()
@@ -179,6 +185,10 @@ mod tests {
                 "population",
             ),
             ("controller = \"copy\"\ntournament = 0\n", "tournament"),
+            (
+                "controller = \"copy\"\npopulation = 3\n",
+                "smaller than the tournament",
+            ),
             ("controller = \"copy\"\npopulaton = 5\n", "populaton"),
             ("controller = \"hybrid\"\n", "hybrid"),
             (

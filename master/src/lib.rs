@@ -4,6 +4,7 @@
 pub mod cli;
 pub mod ga;
 pub mod local;
+pub mod local_workers;
 pub mod remote;
 pub mod run;
 pub mod store;

@@ -209,6 +209,62 @@ fn stats(
     (row, best)
 }
 
+/// What a run directory holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredRun {
+    /// Its configuration.
+    pub config: ExperimentConfig,
+    /// Its last committed generation.
+    pub last_generation: u64,
+    /// Whether it finished.
+    pub finished: bool,
+}
+
+/// The run stored in `dir`, if any (None for a missing or empty store).
+pub fn stored_run(dir: &Path) -> anyhow::Result<Option<StoredRun>> {
+    let path = dir.join(STORE_FILE);
+    if !path.exists() {
+        return Ok(None);
+    }
+    let store = Store::open(&path)?;
+    store.check_schema()?;
+    let Some(last) = store.last_generation()? else {
+        store.close()?;
+        return Ok(None);
+    };
+    let text = store
+        .meta("config")?
+        .context("the store has generations but no configuration")?;
+    let config = ExperimentConfig::from_toml(&text)
+        .map_err(|e| anyhow::anyhow!("stored configuration: {e}"))?;
+    let finished =
+        store.meta("outcome")?.as_deref() == Some("finished") && last >= config.generations;
+    store.close()?;
+    Ok(Some(StoredRun {
+        config,
+        last_generation: last,
+        finished,
+    }))
+}
+
+/// The lines in which two configurations differ, as "stored:/given:" pairs.
+pub fn config_diff(stored: &ExperimentConfig, given: &ExperimentConfig) -> String {
+    let (a, b) = (stored.to_toml(), given.to_toml());
+    let (a, b): (Vec<&str>, Vec<&str>) = (a.lines().collect(), b.lines().collect());
+    let mut out = Vec::new();
+    for line in &a {
+        if !b.contains(line) {
+            out.push(format!("  stored: {line}"));
+        }
+    }
+    for line in &b {
+        if !a.contains(line) {
+            out.push(format!("  given:  {line}"));
+        }
+    }
+    out.join("\n")
+}
+
 /// Checks that a stored configuration can be continued with `config`: everything must be
 /// equal except `generations`, which may grow (extending a finished run).
 fn check_resumable(
@@ -221,16 +277,9 @@ fn check_resumable(
         ..stored.clone()
     };
     if &same_but_length != config {
-        let (a, b) = (stored.to_toml(), config.to_toml());
-        let diff: Vec<String> = a
-            .lines()
-            .zip(b.lines())
-            .filter(|(x, y)| x != y)
-            .map(|(x, y)| format!("  stored: {x}\n  given:  {y}"))
-            .collect();
         bail!(
             "this run directory holds a run with a different configuration; use another directory, or the stored configuration:\n{}",
-            diff.join("\n")
+            config_diff(stored, config)
         );
     }
     if config.generations < last {

@@ -51,6 +51,50 @@ fn individuals(dir: &Path) -> Vec<Stored> {
     .unwrap()
 }
 
+/// Every stored generation's statistics without wall-clock columns.
+fn generations(dir: &Path) -> Vec<Vec<Option<f64>>> {
+    let c = rusqlite::Connection::open(dir.join("run.sqlite")).unwrap();
+    let mut q = c
+        .prepare(
+            "SELECT generation, max, mean, median, min, best_so_far, best_so_far_generation, best_so_far_index,
+                    mean_genome_modules, mean_expressed_modules, evaluations, cache_hits, failures
+             FROM generations ORDER BY generation",
+        )
+        .unwrap();
+    q.query_map([], |r| {
+        (0..13)
+            .map(|i| r.get::<_, Option<f64>>(i))
+            .collect::<Result<Vec<_>, _>>()
+    })
+    .unwrap()
+    .collect::<Result<_, _>>()
+    .unwrap()
+}
+
+/// Refusals: each exits 2 with a message naming the problem.
+#[test]
+fn bad_runs_are_refused_clearly() {
+    let dir = tmp("refuse");
+    for (args, needle) in [
+        (vec!["--population", "3"], "smaller than the tournament"),
+        (vec!["--controller", "hybrid"], "hybrid"),
+        (
+            vec!["--workers", "127.0.0.1:1"],
+            "cannot connect to worker 127.0.0.1:1",
+        ),
+    ] {
+        let mut a = vec!["run", "--out", dir.to_str().unwrap(), "--generations", "1"];
+        a.extend(args);
+        let out = run("modbots", &a, None);
+        assert_eq!(out.status.code(), Some(2), "{a:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(needle), "{a:?}: {}", stderr(&out));
+    }
+    let out = run("modbots", &["resume", dir.to_str().unwrap()], None);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("holds no run"), "{}", stderr(&out));
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 fn run_to_end(dir: &Path, extra: &[&str]) {
     let mut args = vec!["run", "--out", dir.to_str().unwrap()];
     args.extend_from_slice(extra);
@@ -71,10 +115,15 @@ const SMALL: [&str; 6] = [
 fn runs_do_not_depend_on_threads_or_the_cache() {
     let (one, two, nocache) = (tmp("one"), tmp("two"), tmp("nocache"));
     run_to_end(&one, &[&SMALL[..], &["--threads", "1"]].concat());
-    run_to_end(&two, &[&SMALL[..], &["--threads", "2"]].concat());
+    // The default: two local worker processes over loopback gRPC.
+    run_to_end(&two, &SMALL);
     let a = individuals(&one);
     assert_eq!(a.len(), 50);
-    assert_eq!(a, individuals(&two), "1 and 2 threads disagree");
+    assert_eq!(
+        a,
+        individuals(&two),
+        "1 in-process thread and 2 local workers disagree"
+    );
 
     let config = nocache.with_extension("toml");
     std::fs::write(
@@ -82,7 +131,7 @@ fn runs_do_not_depend_on_threads_or_the_cache() {
         "controller = \"sine\"\ngenerations = 4\npopulation = 10\nreuse_fitness = false\n",
     )
     .unwrap();
-    run_to_end(&nocache, &[config.to_str().unwrap(), "--threads", "2"]);
+    run_to_end(&nocache, &["--config", config.to_str().unwrap()]);
     let b = individuals(&nocache);
     // Same genomes and fitnesses; only the `cached` flags differ.
     let strip = |v: &[Stored]| {
@@ -140,11 +189,19 @@ fn a_killed_run_resumes_exactly() {
         partial.len()
     );
 
-    let out = run(
+    // `run` again refuses and names `resume`; `resume` finishes it, identical to the whole run.
+    let again = run(
         "modbots",
         &[&["run", "--out", killed.to_str().unwrap()][..], &args].concat(),
         None,
     );
+    assert_eq!(again.status.code(), Some(2));
+    assert!(
+        stderr(&again).contains("unfinished") && stderr(&again).contains("modbots resume"),
+        "{}",
+        stderr(&again)
+    );
+    let out = run("modbots", &["resume", killed.to_str().unwrap()], None);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
         stderr(&out).contains("resumed after generation"),
@@ -156,8 +213,21 @@ fn a_killed_run_resumes_exactly() {
         individuals(&whole),
         "the resumed run differs"
     );
+    assert_eq!(
+        generations(&killed),
+        generations(&whole),
+        "the resumed run's statistics differ"
+    );
 
-    // A different configuration in the same directory is refused, and nothing is lost.
+    // Resuming a finished run says so, exits 0 and changes nothing.
+    let done = run("modbots", &["resume", killed.to_str().unwrap()], None);
+    assert!(
+        done.status.success() && stderr(&done).contains("already finished"),
+        "{}",
+        stderr(&done)
+    );
+
+    // A different run in the same directory is refused, and nothing is lost.
     let bad = run(
         "modbots",
         &[
@@ -171,12 +241,8 @@ fn a_killed_run_resumes_exactly() {
         ],
         None,
     );
-    assert!(!bad.status.success());
-    assert!(
-        stderr(&bad).contains("different configuration"),
-        "{}",
-        stderr(&bad)
-    );
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(stderr(&bad).contains("different run"), "{}", stderr(&bad));
     assert_eq!(individuals(&killed), individuals(&whole));
     for d in [whole, killed] {
         std::fs::remove_dir_all(d).unwrap();

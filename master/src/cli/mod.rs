@@ -1,6 +1,7 @@
 //! The `modbots` command line: argument parsing and dispatch. Each command group lives in its
 //! own file and returns an exit status; errors that end a command are printed here.
 
+mod export;
 mod genome;
 mod input;
 mod run;
@@ -21,8 +22,21 @@ enum Command {
     /// Create, check, mutate and run genomes without a simulator.
     #[command(subcommand)]
     Genome(genome::GenomeCommand),
-    /// Run (or resume) an experiment: the GA on local threads, stored in SQLite.
+    /// Run an experiment: the GA on local worker processes (default 2), remote workers or
+    /// threads, stored in SQLite under the run directory.
     Run(run::RunArgs),
+    /// Continue a run from its last committed generation (or extend a finished one).
+    Resume(run::ResumeArgs),
+    /// Export a run's generations and individuals as CSV.
+    Export(export::ExportArgs),
+    /// Serve the worker library's Evaluator (the local workers `run` starts).
+    #[command(name = "worker-serve", hide = true)]
+    WorkerServe {
+        #[arg(long)]
+        listen: String,
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+    },
 }
 
 /// Exit status for input that was read but is invalid (bad genome, bad CSV): 2, as for usage
@@ -34,7 +48,12 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Genome(cmd) => genome::run(cmd),
-        Command::Run(args) => run::main(args),
+        Command::Run(args) => run::run_main(args),
+        Command::Resume(args) => run::resume_main(args),
+        Command::Export(args) => export::main(args),
+        Command::WorkerServe { listen, threads } => {
+            crate::local_workers::serve_child(&listen, threads).map(|()| ExitCode::SUCCESS)
+        }
     };
     match result {
         Ok(code) => code,

@@ -1,64 +1,96 @@
-//! `modbots run`: runs or resumes an experiment on local threads or gRPC workers, stored in
-//! SQLite.
+//! `modbots run` and `modbots resume`: the GA on local worker processes, remote gRPC workers
+//! or in-process threads, stored in SQLite.
 
+use super::EXIT_INVALID;
 use crate::local::LocalEvaluator;
+use crate::local_workers::LocalWorkers;
 use crate::remote::RemotePool;
-use crate::run::{Evaluators, STORE_FILE, run};
+use crate::run::{Evaluators, STORE_FILE, config_diff, run, stored_run};
 use anyhow::Context;
 use clap::Args;
 use modbots_common::ControllerKind;
 use modbots_common::experiment::ExperimentConfig;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
+
+/// Where evaluations run.
+#[derive(Debug, Args)]
+pub(crate) struct EvaluatorArgs {
+    /// Local worker processes (children of this command, on loopback ports; default 2).
+    #[arg(long, conflicts_with_all = ["workers", "threads"])]
+    local_workers: Option<usize>,
+    /// Threads per local worker process.
+    #[arg(long, default_value_t = 1)]
+    worker_threads: usize,
+    /// Remote gRPC workers instead (host:port,host:port,...).
+    #[arg(long, value_delimiter = ',', conflicts_with = "threads")]
+    workers: Vec<String>,
+    /// In-process threads instead of worker processes.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Seconds a worker may take for one evaluation before its job is re-dispatched.
+    #[arg(long, default_value_t = 300)]
+    job_timeout: u64,
+}
 
 #[derive(Debug, Args)]
 pub(crate) struct RunArgs {
-    /// Experiment TOML (omitted fields take the paper's values). Without it, the paper's
-    /// experiment for --controller.
+    /// Experiment TOML (omitted fields take the paper's values).
+    #[arg(long)]
     config: Option<PathBuf>,
-    /// Controller (without a config file; default sine).
+    /// Controller (default: the config file's, else sine).
     #[arg(long)]
     controller: Option<ControllerKind>,
     /// Seed (overrides the file).
     #[arg(long)]
     seed: Option<u64>,
-    /// Offspring generations (overrides the file; a finished run can be extended).
+    /// Offspring generations (overrides the file).
     #[arg(long)]
     generations: Option<u64>,
     /// Population (overrides the file).
     #[arg(long)]
     population: Option<usize>,
-    /// Local evaluation threads (default: the machine's cores).
-    #[arg(long, conflicts_with = "workers")]
-    threads: Option<usize>,
-    /// Evaluate on these gRPC workers instead (host:port,host:port,...).
-    #[arg(long, value_delimiter = ',')]
-    workers: Vec<String>,
-    /// Seconds a worker may take for one evaluation before its job is re-dispatched.
-    #[arg(long, default_value_t = 300)]
-    job_timeout: u64,
-    /// Run directory (default runs/<controller>-seed<seed>). An existing run there is resumed.
+    /// Run directory (default: runs/<controller>-seed<seed>). It must not hold another run.
     #[arg(long)]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    evaluators: EvaluatorArgs,
 }
 
-pub(crate) fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
+#[derive(Debug, Args)]
+pub(crate) struct ResumeArgs {
+    /// The run directory.
+    run: PathBuf,
+    /// Extend the run to this many generations.
+    #[arg(long)]
+    generations: Option<u64>,
+    #[command(flatten)]
+    evaluators: EvaluatorArgs,
+}
+
+fn invalid(message: impl std::fmt::Display) -> anyhow::Result<ExitCode> {
+    eprintln!("modbots: {message}");
+    Ok(ExitCode::from(EXIT_INVALID))
+}
+
+pub(crate) fn run_main(args: RunArgs) -> anyhow::Result<ExitCode> {
     let mut config = match &args.config {
         Some(path) => {
-            if args.controller.is_some() {
-                eprintln!(
-                    "modbots: give the controller in the config file or with --controller, not both"
-                );
-                return Ok(ExitCode::from(super::EXIT_INVALID));
-            }
             let text = std::fs::read_to_string(path)
                 .with_context(|| format!("cannot read {}", path.display()))?;
+            // --controller replaces the file's controller before defaults are resolved, so rates
+            // the file leaves out take the new controller's presets.
+            let text = match (args.controller, text.parse::<toml::Table>()) {
+                (Some(c), Ok(mut table)) => {
+                    table.insert("controller".into(), toml::Value::String(c.name().into()));
+                    table.to_string()
+                }
+                _ => text,
+            };
             match ExperimentConfig::from_toml(&text) {
                 Ok(c) => c,
-                Err(e) => {
-                    eprintln!("modbots: {}: {e}", path.display());
-                    return Ok(ExitCode::from(super::EXIT_INVALID));
-                }
+                Err(e) => return invalid(format!("{}: {e}", path.display())),
             }
         }
         None => ExperimentConfig::paper(args.controller.unwrap_or(ControllerKind::Sine), 1),
@@ -73,32 +105,90 @@ pub(crate) fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         config.population = p;
     }
     if let Err(e) = config.check() {
-        eprintln!("modbots: {e}");
-        return Ok(ExitCode::from(super::EXIT_INVALID));
+        return invalid(e);
     }
-    let (evaluators, where_) = if args.workers.is_empty() {
-        let threads = args
-            .threads
-            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-        (
-            Evaluators::Local(LocalEvaluator::new(threads)),
-            format!("{threads} local threads"),
-        )
-    } else {
-        let pool = RemotePool::connect(
-            &args.workers,
-            std::time::Duration::from_secs(args.job_timeout.max(1)),
-        )?;
-        let description = format!(
-            "{} workers ({} threads)",
-            args.workers.len(),
-            pool.threads()
-        );
-        (Evaluators::Remote(pool), description)
-    };
     let dir = args.out.unwrap_or_else(|| {
         PathBuf::from(format!("runs/{}-seed{}", config.controller, config.seed))
     });
+    if let Some(stored) = stored_run(&dir)? {
+        if stored.config == config {
+            let state = if stored.finished {
+                "finished"
+            } else {
+                "unfinished"
+            };
+            return invalid(format!(
+                "{} already holds this run ({state}, {} generations committed); continue it with `modbots resume {}`",
+                dir.display(),
+                stored.last_generation,
+                dir.display()
+            ));
+        }
+        return invalid(format!(
+            "{} already holds a different run; choose another --out. Differences:\n{}",
+            dir.display(),
+            config_diff(&stored.config, &config)
+        ));
+    }
+    execute(config, &dir, &args.evaluators)
+}
+
+pub(crate) fn resume_main(args: ResumeArgs) -> anyhow::Result<ExitCode> {
+    let Some(stored) = stored_run(&args.run)? else {
+        return invalid(format!(
+            "{} holds no run to resume (no committed generation in {})",
+            args.run.display(),
+            STORE_FILE
+        ));
+    };
+    let mut config = stored.config.clone();
+    if let Some(g) = args.generations {
+        config.generations = g;
+    }
+    if stored.finished && config.generations == stored.config.generations {
+        eprintln!(
+            "modbots: {} has already finished all {} generations; nothing to do (--generations N extends it)",
+            args.run.display(),
+            config.generations
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    execute(config, &args.run, &args.evaluators)
+}
+
+fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::Result<ExitCode> {
+    // Local worker processes live as long as this function.
+    let mut _children = None;
+    let (evaluators, where_) = if let Some(threads) = e.threads {
+        (
+            Evaluators::Local(LocalEvaluator::new(threads)),
+            format!("{threads} in-process threads"),
+        )
+    } else {
+        let addresses = if e.workers.is_empty() {
+            let count = e.local_workers.unwrap_or(2).max(1);
+            let children = LocalWorkers::start(count, e.worker_threads.max(1))?;
+            let a = children.addresses.clone();
+            _children = Some(children);
+            a
+        } else {
+            e.workers.clone()
+        };
+        let pool = match RemotePool::connect(&addresses, Duration::from_secs(e.job_timeout.max(1)))
+        {
+            Ok(p) => p,
+            Err(err) => return invalid(format!("{err:#}")),
+        };
+        let description = match &_children {
+            Some(_) => format!(
+                "{} local worker processes ({} threads)",
+                addresses.len(),
+                pool.threads()
+            ),
+            None => format!("{} workers ({} threads)", addresses.len(), pool.threads()),
+        };
+        (Evaluators::Remote(pool), description)
+    };
     eprintln!(
         "modbots: {} seed {}, population {}, {} generations, {where_}, store {}",
         config.controller,
@@ -108,7 +198,7 @@ pub(crate) fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         dir.join(STORE_FILE).display()
     );
     let total = config.generations;
-    let summary = run(config, &dir, evaluators, |g| {
+    let summary = run(config, dir, evaluators, |g| {
         let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
         eprintln!(
             "gen {:>4}/{total}  best {}  mean {}  best-so-far {}  modules {:.1} (expressed {:.1})  cached {}  failed {}  {:.1}s",
@@ -123,11 +213,7 @@ pub(crate) fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             g.wall_seconds
         );
     })?;
-    if summary.finished_before {
-        eprintln!(
-            "modbots: this run has already finished all {total} generations; nothing to do (use --generations to extend it)"
-        );
-    } else if let Some(g) = summary.resumed_after {
+    if let Some(g) = summary.resumed_after {
         eprintln!("modbots: resumed after generation {g}");
     }
     match summary.best {
