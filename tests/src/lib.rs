@@ -44,6 +44,13 @@ pub fn run(name: &str, args: &[&str], stdin: Option<&str>) -> Output {
     child.wait_with_output().expect("wait for binary")
 }
 
+/// A fresh (removed if present) scratch directory path for one test of this process.
+pub fn scratch_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("modbots-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
 /// Standard output as text.
 pub fn stdout(o: &Output) -> String {
     String::from_utf8(o.stdout.clone()).expect("utf-8 stdout")

@@ -9,9 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("modbots-dist-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    modbots_tests::scratch_dir(&format!("dist-{name}"))
 }
 
 fn stored(dir: &Path) -> Vec<(i64, i64, String, Option<u64>)> {
