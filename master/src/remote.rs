@@ -87,8 +87,13 @@ impl RemotePool {
         self.workers.iter().map(|w| w.threads).sum()
     }
 
-    /// Evaluates every genome; `results[i]` belongs to `genomes[i]`.
-    pub fn evaluate(&self, genomes: &[&Genome], settings: &EvalSettings) -> Vec<Evaluation> {
+    /// Evaluates every genome; `results[i]` belongs to `genomes[i]`. Fails only when every
+    /// worker has been quarantined with jobs still pending (no usable worker is left).
+    pub fn evaluate(
+        &self,
+        genomes: &[&Genome],
+        settings: &EvalSettings,
+    ) -> anyhow::Result<Vec<Evaluation>> {
         let jobs: Arc<Vec<(pb::EvalJob, usize)>> = Arc::new(
             genomes
                 .iter()
@@ -117,10 +122,17 @@ impl RemotePool {
             }
         });
         let mut s = shared.lock().expect("scheduler lock");
-        s.results
+        if s.remaining > 0 {
+            bail!(
+                "every worker was quarantined with {} of {} jobs not done",
+                s.remaining,
+                genomes.len()
+            );
+        }
+        Ok(s.results
             .iter_mut()
             .map(|r| r.take().expect("every job done"))
-            .collect()
+            .collect())
     }
 }
 

@@ -112,9 +112,9 @@ impl Evaluators {
         &self,
         genomes: &[&Genome],
         settings: &modbots_common::EvalSettings,
-    ) -> Vec<Evaluation> {
+    ) -> anyhow::Result<Vec<Evaluation>> {
         match self {
-            Evaluators::Local(l) => l.evaluate(genomes, settings),
+            Evaluators::Local(l) => Ok(l.evaluate(genomes, settings)),
             Evaluators::Remote(r) => r.evaluate(genomes, settings),
         }
     }
@@ -131,7 +131,11 @@ struct Runner {
 impl Runner {
     /// Evaluates a generation's genomes, reusing cached results when enabled. Returns each
     /// result and whether it came from the cache.
-    fn evaluate(&mut self, genomes: &[Genome], json: &[String]) -> Vec<(Evaluation, bool)> {
+    fn evaluate(
+        &mut self,
+        genomes: &[Genome],
+        json: &[String],
+    ) -> anyhow::Result<Vec<(Evaluation, bool)>> {
         let keys: Vec<[u8; 32]> = json
             .iter()
             .map(|j| cache_key(&self.engine, &self.settings_json, j))
@@ -154,7 +158,7 @@ impl Runner {
             todo.push(i);
         }
         let batch: Vec<&Genome> = todo.iter().map(|&i| &genomes[i]).collect();
-        let results = self.evaluator.evaluate(&batch, &self.config.eval);
+        let results = self.evaluator.evaluate(&batch, &self.config.eval)?;
         for (&i, r) in todo.iter().zip(results) {
             if self.config.reuse_fitness {
                 self.cache.insert(keys[i], r.clone());
@@ -166,9 +170,10 @@ impl Runner {
                 out[i] = Some((self.cache[k].clone(), true));
             }
         }
-        out.into_iter()
+        Ok(out
+            .into_iter()
             .map(|o| o.expect("every genome has a result"))
-            .collect()
+            .collect())
     }
 }
 
@@ -414,7 +419,15 @@ pub fn run(
                 (c, p, l)
             };
         let json: Vec<String> = children.iter().map(Genome::to_json).collect();
-        let results = runner.evaluate(&children, &json);
+        let results = match runner.evaluate(&children, &json) {
+            Ok(r) => r,
+            Err(e) => {
+                // Committed generations stay; the run can be resumed once workers are back.
+                let _ = store.set_meta(&[("outcome", format!("failed: {e:#}"))]);
+                let _ = store.close();
+                return Err(e.context(format!("generation {generation} could not be evaluated; `modbots resume` continues the run")));
+            }
+        };
         let rows: Vec<IndividualRow> = results
             .iter()
             .enumerate()
@@ -431,7 +444,10 @@ pub fn run(
             })
             .collect();
         let (stats_row, new_best) = stats(generation, &rows, best, started.elapsed().as_secs_f64());
-        store.commit_generation(&stats_row, &rows)?;
+        if let Err(e) = store.commit_generation(&stats_row, &rows) {
+            let _ = store.set_meta(&[("outcome", format!("failed: {e:#}"))]);
+            return Err(e);
+        }
         progress(&stats_row);
         best = new_best;
         fitness = rows.iter().map(|r| r.fitness).collect();

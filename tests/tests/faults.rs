@@ -1,0 +1,223 @@
+//! Faulty workers beside a good one: a worker that answers garbage is quarantined, one that
+//! hangs is timed out; their jobs are re-dispatched, and the stored results equal a local run's.
+//! Genomes that trip the health guard are stored `failed` with their reason, and the run ends.
+
+use modbots_proto::pb;
+use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
+use modbots_tests::{WorkerProcess, run, scratch_dir, stderr};
+use std::path::Path;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status};
+
+#[derive(Clone, Copy)]
+enum Fault {
+    /// Answers every job with an OK status but no fitness.
+    Garbage,
+    /// Accepts jobs and never answers.
+    Hang,
+}
+
+#[tonic::async_trait]
+impl Evaluator for FakeWorker {
+    type EvaluateStream = ReceiverStream<Result<pb::EvalResult, Status>>;
+
+    async fn evaluate(
+        &self,
+        request: Request<pb::EvaluateRequest>,
+    ) -> Result<Response<Self::EvaluateStream>, Status> {
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        let jobs = request.into_inner().jobs;
+        let fault = self.0;
+        tokio::spawn(async move {
+            for job in jobs {
+                match fault {
+                    Fault::Garbage => {
+                        let r = pb::EvalResult {
+                            job_id: job.job_id,
+                            status: pb::EvalStatus::Ok as i32,
+                            fitness: None,
+                            ..Default::default()
+                        };
+                        let _ = tx.send(Ok(r)).await;
+                    }
+                    Fault::Hang => {
+                        tokio::time::sleep(std::time::Duration::from_secs(3600)).await;
+                        drop(tx);
+                        return;
+                    }
+                }
+            }
+        });
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
+
+    async fn info(
+        &self,
+        _: Request<pb::InfoRequest>,
+    ) -> Result<Response<pb::InfoResponse>, Status> {
+        Ok(Response::new(pb::InfoResponse {
+            version: "fake".into(),
+            threads: 1,
+            engine_fingerprint: modbots_worker::model::engine_fingerprint(),
+        }))
+    }
+}
+
+struct FakeWorker(Fault);
+
+/// Serves a fake worker on a loopback port in a background thread; returns its address.
+fn start_fake(fault: Fault) -> String {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Runtime::new().unwrap();
+        rt.block_on(async move {
+            let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+            tx.send(listener.local_addr().unwrap().to_string()).unwrap();
+            tonic::transport::Server::builder()
+                .add_service(EvaluatorServer::new(FakeWorker(fault)))
+                .serve_with_incoming(tokio_stream::wrappers::TcpListenerStream::new(listener))
+                .await
+                .unwrap();
+        });
+    });
+    rx.recv().unwrap()
+}
+
+fn stored(dir: &Path) -> Vec<(i64, i64, String, Option<u64>)> {
+    let c = rusqlite::Connection::open(dir.join("run.sqlite")).unwrap();
+    let mut q = c
+        .prepare(
+            "SELECT generation, idx, genome, fitness FROM individuals ORDER BY generation, idx",
+        )
+        .unwrap();
+    q.query_map([], |r| {
+        Ok((
+            r.get(0)?,
+            r.get(1)?,
+            r.get(2)?,
+            r.get::<_, Option<f64>>(3)?.map(f64::to_bits),
+        ))
+    })
+    .unwrap()
+    .collect::<Result<_, _>>()
+    .unwrap()
+}
+
+const ARGS: [&str; 6] = [
+    "--controller",
+    "sine",
+    "--generations",
+    "2",
+    "--population",
+    "6",
+];
+
+#[test]
+fn garbage_and_hanging_workers_do_not_change_results() {
+    let local = scratch_dir("faults-local");
+    let out = run(
+        "modbots",
+        &[
+            &["run", "--threads", "1", "--out", local.to_str().unwrap()][..],
+            &ARGS,
+        ]
+        .concat(),
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+
+    let good = WorkerProcess::start(1);
+    let (garbage, hang) = (start_fake(Fault::Garbage), start_fake(Fault::Hang));
+    let workers = format!("{},{garbage},{hang}", good.address);
+    let dir = scratch_dir("faults-remote");
+    let out = run(
+        "modbots",
+        &[
+            &[
+                "run",
+                "--workers",
+                &workers,
+                "--job-timeout",
+                "1",
+                "--out",
+                dir.to_str().unwrap(),
+            ][..],
+            &ARGS,
+        ]
+        .concat(),
+        None,
+    );
+    let log = stderr(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(
+        log.contains(&format!("worker {garbage} sent a malformed result"))
+            && log.contains("quarantined"),
+        "{log}"
+    );
+    assert!(
+        log.contains(&format!("worker {hang} missed the 1s deadline")),
+        "{log}"
+    );
+    assert_eq!(
+        stored(&dir),
+        stored(&local),
+        "faulty workers changed the results"
+    );
+    std::fs::remove_dir_all(local).unwrap();
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn genomes_that_trip_the_health_guard_are_stored_failed_and_the_run_finishes() {
+    let dir = scratch_dir("faults-failed");
+    let config = dir.with_extension("toml");
+    // A speed limit no falling robot can keep: every episode fails in its first step.
+    std::fs::write(
+        &config,
+        "controller = \"copy\"\npopulation = 6\ngenerations = 1\n[eval]\nmax_body_speed = 0.001\n",
+    )
+    .unwrap();
+    let out = run(
+        "modbots",
+        &[
+            "run",
+            "--threads",
+            "2",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let c = rusqlite::Connection::open(dir.join("run.sqlite")).unwrap();
+    let (n, failed, with_fitness, reasons): (i64, i64, i64, i64) = c
+        .query_row(
+            "SELECT COUNT(*), SUM(status = 'failed'), COUNT(fitness), SUM(error LIKE '%exceeds the health limit%') FROM individuals",
+            [],
+            |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
+        )
+        .unwrap();
+    assert_eq!((n, failed, with_fitness, reasons), (12, 12, 0, 12));
+    let (failures, max): (i64, Option<f64>) = c
+        .query_row(
+            "SELECT failures, max FROM generations WHERE generation = 1",
+            [],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
+        .unwrap();
+    assert_eq!(
+        (failures, max),
+        (6, None),
+        "statistics leave failures out and count them"
+    );
+    let outcome: String = c
+        .query_row("SELECT value FROM meta WHERE key = 'outcome'", [], |r| {
+            r.get(0)
+        })
+        .unwrap();
+    assert_eq!(outcome, "finished");
+    std::fs::remove_dir_all(dir).unwrap();
+    std::fs::remove_file(config).unwrap();
+}
