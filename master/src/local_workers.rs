@@ -116,7 +116,11 @@ pub fn serve_child(listen: &str, threads: usize) -> anyhow::Result<()> {
     unsafe {
         libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
     }
-    let runtime = tokio::runtime::Runtime::new().context("cannot start the runtime")?;
+    // One thread for the gRPC side; episodes run on blocking threads.
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the runtime")?;
     runtime.block_on(async {
         let listener = tokio::net::TcpListener::bind(listen)
             .await

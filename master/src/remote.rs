@@ -48,7 +48,13 @@ impl RemotePool {
     /// Connects to every address, checks each worker's engine fingerprint against this
     /// build's, and refuses the pool if any differs.
     pub fn connect(addresses: &[String], deadline: Duration) -> anyhow::Result<RemotePool> {
-        let runtime = tokio::runtime::Runtime::new().context("cannot start the runtime")?;
+        // The scheduler only waits on the network: one runtime thread leaves the cores to the
+        // workers (local ones share this machine).
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .context("cannot start the runtime")?;
         let expected = engine_fingerprint();
         let workers = runtime.block_on(async {
             let mut workers = Vec::new();
@@ -57,6 +63,7 @@ impl RemotePool {
                 let channel = Endpoint::from_shared(uri)
                     .with_context(|| format!("bad worker address {address:?}"))?
                     .connect_timeout(Duration::from_secs(10))
+                    .tcp_nodelay(true)
                     .connect()
                     .await
                     .with_context(|| format!("cannot connect to worker {address}"))?;
@@ -155,7 +162,7 @@ async fn slot(
         };
         let Some(i) = job else {
             // Nothing pending, but jobs are in flight elsewhere and may come back.
-            tokio::time::sleep(Duration::from_millis(20)).await;
+            tokio::time::sleep(Duration::from_millis(2)).await;
             continue;
         };
         let (message, modules) = &jobs[i];

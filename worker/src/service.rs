@@ -105,7 +105,14 @@ pub async fn serve(
     listener: tokio::net::TcpListener,
     threads: usize,
 ) -> Result<(), tonic::transport::Error> {
-    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
+    use tokio_stream::StreamExt;
+    // Small request/response messages: without TCP_NODELAY, Nagle's algorithm and delayed ACKs
+    // add tens of milliseconds to every call.
+    let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener).map(|s| {
+        s.inspect(|stream| {
+            let _ = stream.set_nodelay(true);
+        })
+    });
     tonic::transport::Server::builder()
         .add_service(EvaluatorService::new(threads).server())
         .serve_with_incoming_shutdown(incoming, shutdown_signal())
