@@ -5,6 +5,7 @@ pub mod cli;
 pub mod ga;
 pub mod local;
 pub mod local_workers;
+pub mod register;
 pub mod remote;
 pub mod run;
 pub mod store;

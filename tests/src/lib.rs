@@ -44,9 +44,13 @@ pub fn run(name: &str, args: &[&str], stdin: Option<&str>) -> Output {
     child.wait_with_output().expect("wait for binary")
 }
 
-/// A fresh (removed if present) scratch directory path for one test of this process.
+/// A fresh (removed if present) scratch directory path for one test of this process. All of a
+/// process's scratch directories share one parent, so run registers (`index.sqlite` beside the
+/// run directories) stay private to the test process.
 pub fn scratch_dir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("modbots-{name}-{}", std::process::id()));
+    let parent = std::env::temp_dir().join(format!("modbots-tests-{}", std::process::id()));
+    std::fs::create_dir_all(&parent).expect("scratch parent");
+    let d = parent.join(name);
     let _ = std::fs::remove_dir_all(&d);
     d
 }

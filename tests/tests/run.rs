@@ -217,6 +217,18 @@ fn a_killed_run_resumes_exactly() {
         "the resumed run's statistics differ"
     );
 
+    // The register beside the run directories lists the run with its outcome.
+    let register =
+        rusqlite::Connection::open(killed.parent().unwrap().join("index.sqlite")).unwrap();
+    let (outcome, last): (String, i64) = register
+        .query_row(
+            "SELECT outcome, last_generation FROM runs WHERE dir LIKE '%' || ?1",
+            [killed.file_name().unwrap().to_str().unwrap()],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
+        .unwrap();
+    assert_eq!((outcome.as_str(), last), ("finished", 8));
+
     // Resuming a finished run says so, exits 0 and changes nothing.
     let done = run("modbots", &["resume", killed.to_str().unwrap()], None);
     assert!(

@@ -197,8 +197,16 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
         config.generations,
         dir.join(STORE_FILE).display()
     );
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    start_log(dir)?;
+    tracing::info!(controller = %config.controller, seed = config.seed, population = config.population,
+        generations = config.generations, evaluators = %where_, "run started");
+    crate::register::record(dir, &config, "running", None, None)?;
     let total = config.generations;
-    let summary = run(config, dir, evaluators, |g| {
+    let register_config = config.clone();
+    let result = run(config, dir, evaluators, |g| {
+        tracing::info!(generation = g.generation, max = ?g.max, mean = ?g.mean, best_so_far = ?g.best_so_far,
+            cache_hits = g.cache_hits, failures = g.failures, wall_seconds = g.wall_seconds, "generation committed");
         let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
         eprintln!(
             "gen {:>4}/{total}  best {}  mean {}  best-so-far {}  modules {:.1} (expressed {:.1})  cached {}  failed {}  {:.1}s",
@@ -212,7 +220,30 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
             g.failures,
             g.wall_seconds
         );
-    })?;
+    });
+    let summary = match result {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!("run failed: {e:#}");
+            let _ = crate::register::record(
+                dir,
+                &register_config,
+                &format!("failed: {e:#}"),
+                None,
+                None,
+            );
+            return Err(e);
+        }
+    };
+    let last = register_config.generations;
+    crate::register::record(
+        dir,
+        &register_config,
+        "finished",
+        Some(last),
+        summary.best.map(|b| b.0),
+    )?;
+    tracing::info!(best = ?summary.best, "run finished");
     if let Some(g) = summary.resumed_after {
         eprintln!("modbots: resumed after generation {g}");
     }
@@ -227,4 +258,23 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
         ),
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Sends `tracing` events (the run's progress, worker faults, from every thread) to `run.log`
+/// in the run directory.
+fn start_log(dir: &Path) -> anyhow::Result<()> {
+    let path = dir.join("run.log");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    let subscriber = tracing_subscriber::fmt()
+        .with_writer(std::sync::Mutex::new(file))
+        .with_ansi(false)
+        .with_target(false)
+        .finish();
+    // One run per process: the first subscriber stays.
+    let _ = tracing::subscriber::set_global_default(subscriber);
+    Ok(())
 }
