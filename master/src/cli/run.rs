@@ -204,12 +204,24 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
     crate::register::record(dir, &config, "running", None, None)?;
     let total = config.generations;
     let register_config = config.clone();
+    // A progress bar on a terminal; one line per generation otherwise (logs, pipes, tests).
+    use std::io::IsTerminal;
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(total + 1);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("gen {pos}/{len} {wide_bar} {msg}")
+                .expect("progress template"),
+        );
+        bar
+    });
     let result = run(config, dir, evaluators, |g| {
         tracing::info!(generation = g.generation, max = ?g.max, mean = ?g.mean, best_so_far = ?g.best_so_far,
             cache_hits = g.cache_hits, failures = g.failures, wall_seconds = g.wall_seconds, "generation committed");
         let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
-        eprintln!(
-            "gen {:>4}/{total}  best {}  mean {}  best-so-far {}  modules {:.1} (expressed {:.1})  cached {}  failed {}  {:.1}s",
+        let simulated = g.evaluations - g.cache_hits;
+        let rate = simulated as f64 / g.wall_seconds.max(1e-9);
+        let line = format!(
+            "gen {:>4}/{total}  best {}  mean {}  best-so-far {}  modules {:.1} (expressed {:.1})  cached {}  failed {}  {:.1}s  {rate:.1} eval/s",
             g.generation,
             fmt(g.max),
             fmt(g.mean),
@@ -220,7 +232,23 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
             g.failures,
             g.wall_seconds
         );
+        match &bar {
+            Some(bar) => {
+                bar.set_position(g.generation + 1);
+                bar.set_message(format!(
+                    "best {}  mean {}  best-so-far {}  {rate:.1} eval/s  failed {}",
+                    fmt(g.max),
+                    fmt(g.mean),
+                    fmt(g.best_so_far),
+                    g.failures
+                ));
+            }
+            None => eprintln!("{line}"),
+        }
     });
+    if let Some(bar) = &bar {
+        bar.finish();
+    }
     let summary = match result {
         Ok(s) => s,
         Err(e) => {
