@@ -1,6 +1,7 @@
 //! The modbots master: the GA, its evaluation (local threads today; gRPC workers next), the
 //! SQLite run store with exact resume, and the `modbots` command line.
 
+pub mod bench;
 pub mod cli;
 pub mod ga;
 pub mod local;

@@ -191,3 +191,25 @@ fn random_sine_genome() -> pb::Genome {
 fn default_settings() -> pb::EvalSettings {
     modbots_proto::settings_to_proto(&modbots_common::EvalSettings::default())
 }
+
+/// The scheduler benchmark runs against its null workers and accounts for every job.
+#[test]
+fn the_scheduler_benchmark_dispatches_every_job() {
+    let out = run(
+        "modbots",
+        &[
+            "bench-scheduler",
+            "--jobs",
+            "300",
+            "--workers",
+            "2",
+            "--threads",
+            "4",
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report: serde_json::Value = serde_json::from_str(&modbots_tests::stdout(&out)).unwrap();
+    assert_eq!(report["jobs"], 300);
+    assert!(report["dispatches_per_second"].as_f64().unwrap() > 0.0);
+}

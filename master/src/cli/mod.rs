@@ -29,6 +29,18 @@ enum Command {
     Resume(run::ResumeArgs),
     /// Export a run's generations and individuals as CSV.
     Export(export::ExportArgs),
+    /// Measure the scheduler's dispatch rate against null workers over loopback gRPC.
+    BenchScheduler {
+        /// Jobs to dispatch.
+        #[arg(long, default_value_t = 20_000)]
+        jobs: usize,
+        /// Null workers.
+        #[arg(long, default_value_t = 4)]
+        workers: usize,
+        /// In-flight jobs per worker.
+        #[arg(long, default_value_t = 16)]
+        threads: u32,
+    },
     /// Serve the worker library's Evaluator (the local workers `run` starts).
     #[command(name = "worker-serve", hide = true)]
     WorkerServe {
@@ -51,6 +63,17 @@ pub fn main() -> ExitCode {
         Command::Run(args) => run::run_main(args),
         Command::Resume(args) => run::resume_main(args),
         Command::Export(args) => export::main(args),
+        Command::BenchScheduler {
+            jobs,
+            workers,
+            threads,
+        } => crate::bench::run(jobs.max(1), workers.max(1), threads.max(1)).map(|r| {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&r).expect("report serializes")
+            );
+            ExitCode::SUCCESS
+        }),
         Command::WorkerServe { listen, threads } => {
             crate::local_workers::serve_child(&listen, threads).map(|()| ExitCode::SUCCESS)
         }
