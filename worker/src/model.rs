@@ -300,12 +300,14 @@ fn child_frame_in_distal(layout: &Layout, p: usize, c: usize, slot: usize) -> (V
 pub const RAPIER_VERSION: &str = "0.36.1";
 
 /// Identifies everything besides the genome and the settings that a result depends on: the
-/// worker's version, the engine and the model's fixed physics settings. Results are only
+/// worker's version, a hash of the model's sources (`build.rs`), the engine and the model's
+/// fixed physics settings. Results are only
 /// comparable (and cacheable) between identical fingerprints.
 pub fn engine_fingerprint() -> String {
     format!(
-        "modbots-worker {} rapier3d {RAPIER_VERSION} f32 enhanced-determinism solver {SOLVER_ITERATIONS}x{PGS_ITERATIONS}+{STABILIZATION_ITERATIONS} drive {STIFFNESS}/{DAMPING} limit {LIMIT} friction {MODULE_FRICTION}/{FLOOR_FRICTION} damping {PROXIMAL_ANGULAR_DAMPING} gravity {GRAVITY}",
-        env!("CARGO_PKG_VERSION")
+        "modbots-worker {} model {} rapier3d {RAPIER_VERSION} f32 enhanced-determinism solver {SOLVER_ITERATIONS}x{PGS_ITERATIONS}+{STABILIZATION_ITERATIONS} drive {STIFFNESS}/{DAMPING} limit {LIMIT} friction {MODULE_FRICTION}/{FLOOR_FRICTION} damping {PROXIMAL_ANGULAR_DAMPING} gravity {GRAVITY}",
+        env!("CARGO_PKG_VERSION"),
+        env!("MODBOTS_MODEL_HASH")
     )
 }
 
