@@ -123,3 +123,25 @@ impl Drop for WorkerProcess {
         let _ = self.child.wait();
     }
 }
+
+/// A run's stored individuals as (generation, index, genome, fitness bits), in population
+/// order: what two runs must agree on exactly.
+pub fn stored_results(dir: &std::path::Path) -> Vec<(i64, i64, String, Option<u64>)> {
+    let c = rusqlite::Connection::open(dir.join("run.sqlite")).expect("open run store");
+    let mut q = c
+        .prepare(
+            "SELECT generation, idx, genome, fitness FROM individuals ORDER BY generation, idx",
+        )
+        .expect("query");
+    q.query_map([], |r| {
+        Ok((
+            r.get(0)?,
+            r.get(1)?,
+            r.get(2)?,
+            r.get::<_, Option<f64>>(3)?.map(f64::to_bits),
+        ))
+    })
+    .expect("rows")
+    .collect::<Result<_, _>>()
+    .expect("rows")
+}

@@ -5,31 +5,11 @@ use modbots_proto::pb;
 use modbots_proto::pb::evaluator_client::EvaluatorClient;
 use modbots_tests::{WorkerProcess, binary, run, stderr};
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
 fn tmp(name: &str) -> PathBuf {
     modbots_tests::scratch_dir(&format!("dist-{name}"))
-}
-
-fn stored(dir: &Path) -> Vec<(i64, i64, String, Option<u64>)> {
-    let c = rusqlite::Connection::open(dir.join("run.sqlite")).unwrap();
-    let mut q = c
-        .prepare(
-            "SELECT generation, idx, genome, fitness FROM individuals ORDER BY generation, idx",
-        )
-        .unwrap();
-    q.query_map([], |r| {
-        Ok((
-            r.get(0)?,
-            r.get(1)?,
-            r.get(2)?,
-            r.get::<_, Option<f64>>(3)?.map(f64::to_bits),
-        ))
-    })
-    .unwrap()
-    .collect::<Result<_, _>>()
-    .unwrap()
 }
 
 const ARGS: [&str; 6] = [
@@ -75,8 +55,8 @@ fn two_workers_give_the_local_result_even_when_one_is_killed() {
     );
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(
-        stored(&remote),
-        stored(&local),
+        modbots_tests::stored_results(&remote),
+        modbots_tests::stored_results(&local),
         "two workers disagree with local threads"
     );
 
@@ -113,8 +93,8 @@ fn two_workers_give_the_local_result_even_when_one_is_killed() {
     }
     assert!(master.wait().unwrap().success(), "{log}");
     assert_eq!(
-        stored(&killed),
-        stored(&local),
+        modbots_tests::stored_results(&killed),
+        modbots_tests::stored_results(&local),
         "losing a worker changed the results:\n{log}"
     );
     for d in [local, remote, killed] {

@@ -5,7 +5,6 @@
 use modbots_proto::pb;
 use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
 use modbots_tests::{WorkerProcess, run, scratch_dir, stderr};
-use std::path::Path;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
 
@@ -83,26 +82,6 @@ fn start_fake(fault: Fault) -> String {
     rx.recv().unwrap()
 }
 
-fn stored(dir: &Path) -> Vec<(i64, i64, String, Option<u64>)> {
-    let c = rusqlite::Connection::open(dir.join("run.sqlite")).unwrap();
-    let mut q = c
-        .prepare(
-            "SELECT generation, idx, genome, fitness FROM individuals ORDER BY generation, idx",
-        )
-        .unwrap();
-    q.query_map([], |r| {
-        Ok((
-            r.get(0)?,
-            r.get(1)?,
-            r.get(2)?,
-            r.get::<_, Option<f64>>(3)?.map(f64::to_bits),
-        ))
-    })
-    .unwrap()
-    .collect::<Result<_, _>>()
-    .unwrap()
-}
-
 const ARGS: [&str; 6] = [
     "--controller",
     "sine",
@@ -159,8 +138,8 @@ fn garbage_and_hanging_workers_do_not_change_results() {
         "{log}"
     );
     assert_eq!(
-        stored(&dir),
-        stored(&local),
+        modbots_tests::stored_results(&dir),
+        modbots_tests::stored_results(&local),
         "faulty workers changed the results"
     );
     std::fs::remove_dir_all(local).unwrap();
