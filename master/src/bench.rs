@@ -56,8 +56,13 @@ impl Evaluator for NullWorker {
     }
 }
 
-/// Starts `count` null workers in a background thread; returns their addresses.
-fn start_null_workers(count: usize, threads: u32) -> Vec<String> {
+/// Serves `count` instances of an `Evaluator` (made by `make`) on loopback ports from a
+/// background thread, and returns their addresses: the harness for null and deliberately faulty
+/// workers (benchmarks here, fault tests in `tests/`).
+pub fn serve_on_loopback<S: Evaluator>(
+    count: usize,
+    make: impl Fn() -> S + Send + 'static,
+) -> Vec<String> {
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let runtime = tokio::runtime::Runtime::new().expect("runtime");
@@ -72,7 +77,7 @@ fn start_null_workers(count: usize, threads: u32) -> Vec<String> {
                 let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
                 servers.push(tokio::spawn(
                     tonic::transport::Server::builder()
-                        .add_service(EvaluatorServer::new(NullWorker { threads }))
+                        .add_service(EvaluatorServer::new(make()))
                         .serve_with_incoming(incoming),
                 ));
             }
@@ -82,7 +87,7 @@ fn start_null_workers(count: usize, threads: u32) -> Vec<String> {
         });
     });
     (0..count)
-        .map(|_| rx.recv().expect("null worker address"))
+        .map(|_| rx.recv().expect("worker address"))
         .collect()
 }
 
@@ -103,7 +108,7 @@ pub struct SchedulerReport {
 
 /// Dispatches `jobs` jobs (random sine genomes) to `workers` null workers.
 pub fn run(jobs: usize, workers: usize, threads: u32) -> anyhow::Result<SchedulerReport> {
-    let addresses = start_null_workers(workers, threads);
+    let addresses = serve_on_loopback(workers, move || NullWorker { threads });
     let pool = RemotePool::connect(&addresses, Duration::from_secs(30))?;
     let genomes: Vec<Genome> = (0..jobs as u64)
         .map(|i| {

@@ -3,7 +3,7 @@
 //! Genomes that trip the health guard are stored `failed` with their reason, and the run ends.
 
 use modbots_proto::pb;
-use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
+use modbots_proto::pb::evaluator_server::Evaluator;
 use modbots_tests::{WorkerProcess, run, scratch_dir, stderr};
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
@@ -64,22 +64,9 @@ impl Evaluator for FakeWorker {
 
 struct FakeWorker(Fault);
 
-/// Serves a fake worker on a loopback port in a background thread; returns its address.
+/// Serves a fake worker on a loopback port; returns its address.
 fn start_fake(fault: Fault) -> String {
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let rt = tokio::runtime::Runtime::new().unwrap();
-        rt.block_on(async move {
-            let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-            tx.send(listener.local_addr().unwrap().to_string()).unwrap();
-            tonic::transport::Server::builder()
-                .add_service(EvaluatorServer::new(FakeWorker(fault)))
-                .serve_with_incoming(tokio_stream::wrappers::TcpListenerStream::new(listener))
-                .await
-                .unwrap();
-        });
-    });
-    rx.recv().unwrap()
+    modbots_master::bench::serve_on_loopback(1, move || FakeWorker(fault)).remove(0)
 }
 
 const ARGS: [&str; 6] = [

@@ -152,7 +152,7 @@ pub fn prepare(genome: &Genome, settings: &EvalSettings) -> Prepared {
 /// Evaluates a genome, recording what `probes` asks for.
 pub fn evaluate_with(genome: &Genome, settings: &EvalSettings, probes: Probes) -> Evaluation {
     let prepared = prepare(genome, settings);
-    run(prepared, genome, settings, probes)
+    run_prepared(prepared, genome, settings, probes)
 }
 
 fn tracked(robot: &Robot) -> [f64; 3] {
@@ -194,7 +194,9 @@ fn after_physics_step(
     Ok(())
 }
 
-fn run(
+/// Runs an already prepared robot (see [`prepare`]); building is kept out so benchmarks can
+/// time the episode alone.
+pub fn run_prepared(
     prepared: Prepared,
     genome: &Genome,
     settings: &EvalSettings,
@@ -386,14 +388,4 @@ fn inject(robot: &mut Robot, fault: Fault, step: u64) {
         }
         _ => {}
     }
-}
-
-/// Runs an already prepared robot (see [`prepare`]).
-pub fn run_prepared(
-    prepared: Prepared,
-    genome: &Genome,
-    settings: &EvalSettings,
-    probes: Probes,
-) -> Evaluation {
-    run(prepared, genome, settings, probes)
 }

@@ -102,15 +102,17 @@ pub struct Robot {
     pub distal: Vec<Option<RigidBodyHandle>>,
     /// Each expressed module's hinge.
     pub hinge: Vec<Option<ImpulseJointHandle>>,
-    /// Each hinge's joint frame rotations in its two bodies (for the joint angle).
-    pub hinge_frames: Vec<Option<(Rotation, Rotation)>>,
+    /// Each hinge's joint-frame rotation in the body holding the module's proximal half (in
+    /// the distal body the joint frame is the body frame itself).
+    pub hinge_frames: Vec<Option<Rotation>>,
     /// Each expressed module's hinge anchor in its two bodies' frames (for the anchor gap).
     pub hinge_anchors: Vec<Option<(RigidBodyHandle, Vector)>>,
     /// Each expressed module's child slots that carry an expressed child.
     pub occupied: Vec<[bool; 3]>,
 }
 
-fn v(a: V3) -> Vector {
+/// A layout vector (f64) as rapier's (f32): the one rounding between layout and engine.
+pub(crate) fn v(a: V3) -> Vector {
     Vector::new(a[0] as f32, a[1] as f32, a[2] as f32)
 }
 
@@ -243,7 +245,7 @@ impl Robot {
                 .contacts_enabled(false)
                 .build();
             hinge[c] = Some(world.impulse_joints.insert(body1, body2, joint, true));
-            hinge_frames[c] = Some((frame1.rotation, Rotation::IDENTITY));
+            hinge_frames[c] = Some(frame1.rotation);
             hinge_anchors[c] = Some((body1, frame1.translation));
         }
 
@@ -269,10 +271,10 @@ impl Robot {
     /// The hinge angle of module `m` (radians; positive rotates the distal half about module +x
     /// by the right-hand rule), as rapier's revolute joint measures it.
     pub fn hinge_angle(&self, m: usize) -> Option<f64> {
-        let (f1, f2) = self.hinge_frames[m]?;
+        let f1 = self.hinge_frames[m]?;
         let (b1, _) = self.hinge_anchors[m]?;
         let r1 = *self.world.bodies[b1].rotation() * f1;
-        let r2 = *self.world.bodies[self.distal[m]?].rotation() * f2;
+        let r2 = *self.world.bodies[self.distal[m]?].rotation();
         let err = r1.inverse() * r2;
         let x = f64::from(err.x).clamp(-1.0, 1.0);
         let sign = if r1.dot(r2) < 0.0 { -1.0 } else { 1.0 };

@@ -7,7 +7,7 @@
 //! change. A ray that hits nothing reads −1; absent and unexpressed modules read 0.
 
 use crate::geometry::{HINGE, NORMALS, PARENT_PLATE, RAY_INSET, SITES, scale, sub};
-use crate::model::{Part, Robot};
+use crate::model::{Part, Robot, v};
 use modbots_common::controller::robot::Sensors;
 use rapier3d::prelude::*;
 
@@ -25,7 +25,6 @@ pub struct FaceRays {
 impl Default for FaceRays {
     fn default() -> Self {
         let origin = |s: usize| sub(sub(SITES[s], HINGE), scale(NORMALS[s], RAY_INSET));
-        let v = |a: [f64; 3]| Vector::new(a[0] as f32, a[1] as f32, a[2] as f32);
         FaceRays {
             origins: [0, 1, 2].map(|s| v(origin(s))),
             dirs: [0, 1, 2].map(|s| v(NORMALS[s])),
