@@ -115,6 +115,11 @@ impl Genome {
         serde_json::to_string(&to_json(self)).expect("genomes serialize")
     }
 
+    /// The genome's JSON form as a value, without printing it (for converters that walk it).
+    pub fn to_json_value(&self) -> serde_json::Value {
+        serde_json::to_value(to_json(self)).expect("genomes serialize")
+    }
+
     /// The genome as indented JSON.
     pub fn to_json_pretty(&self) -> String {
         serde_json::to_string_pretty(&to_json(self)).expect("genomes serialize")

@@ -1,9 +1,19 @@
-//! `modbots bench-scheduler`: how fast the scheduler dispatches jobs, against null workers over
-//! loopback gRPC (they answer each job at once without simulating), so the figure is the
-//! master's own cost per job plus the transport's. The store is not involved.
+//! The master's benchmarks.
+//!
+//! * `modbots bench-scheduler`: how fast the scheduler dispatches jobs to null workers, which
+//!   answer each job at once without simulating. In process (links that answer directly), the
+//!   figure is the master's own cost per job; over loopback gRPC it adds the transport's. The
+//!   store is not involved.
+//! * `modbots bench-distribution`: the same short run on 2 local worker processes (1 thread
+//!   each) and on 2 threads in one process, to show what distribution costs.
 
-use crate::remote::RemotePool;
+use crate::local::LocalEvaluator;
+use crate::local_workers::LocalWorkers;
+use crate::remote::{Link, RemotePool};
+use crate::run::{Evaluators, RunSummary};
+use crate::store::GenerationRow;
 use modbots_common::body::InitialBody;
+use modbots_common::experiment::ExperimentConfig;
 use modbots_common::rng::{Rng, Stream};
 use modbots_common::{ControllerKind, EvalSettings, Genome};
 use modbots_proto::pb;
@@ -18,6 +28,30 @@ struct NullWorker {
     threads: u32,
 }
 
+/// The null worker's answer to a job.
+fn null_result(job: &pb::EvalJob) -> pb::EvalResult {
+    let modules = job.genome.as_ref().map_or(1, |g| g.modules.len().max(1));
+    pb::EvalResult {
+        job_id: job.job_id.clone(),
+        status: pb::EvalStatus::Ok as i32,
+        fitness: Some(0.0),
+        expressed: (0..modules as u32).collect(),
+        genome_modules: modules as u32,
+        stop_time: 22.0,
+        ..Default::default()
+    }
+}
+
+/// An in-process link to a null worker: no transport at all, so only the scheduler is timed.
+#[derive(Clone)]
+struct NullLink;
+
+impl Link for NullLink {
+    async fn call(&mut self, job: pb::EvalJob) -> Result<Option<pb::EvalResult>, Status> {
+        Ok(Some(null_result(&job)))
+    }
+}
+
 #[tonic::async_trait]
 impl Evaluator for NullWorker {
     type EvaluateStream = ReceiverStream<Result<pb::EvalResult, Status>>;
@@ -29,17 +63,7 @@ impl Evaluator for NullWorker {
         let jobs = request.into_inner().jobs;
         let (tx, rx) = tokio::sync::mpsc::channel(jobs.len().max(1));
         for job in jobs {
-            let modules = job.genome.as_ref().map_or(1, |g| g.modules.len().max(1));
-            let r = pb::EvalResult {
-                job_id: job.job_id,
-                status: pb::EvalStatus::Ok as i32,
-                fitness: Some(0.0),
-                expressed: (0..modules as u32).collect(),
-                genome_modules: modules as u32,
-                stop_time: 22.0,
-                ..Default::default()
-            };
-            let _ = tx.send(Ok(r)).await;
+            let _ = tx.send(Ok(null_result(&job))).await;
         }
         Ok(Response::new(ReceiverStream::new(rx)))
     }
@@ -91,26 +115,32 @@ pub fn serve_on_loopback<S: Evaluator>(
         .collect()
 }
 
-/// The benchmark's result.
+/// One dispatch measurement.
 #[derive(Debug, Clone, serde::Serialize)]
-pub struct SchedulerReport {
+pub struct Dispatch {
     /// Jobs dispatched and answered.
     pub jobs: usize,
+    /// Wall seconds for all jobs (converting the genomes to jobs included).
+    pub seconds: f64,
+    /// Jobs per second.
+    pub dispatches_per_second: f64,
+}
+
+/// The scheduler benchmark's result.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SchedulerReport {
     /// Null workers.
     pub workers: usize,
     /// In-flight jobs per worker.
     pub threads_per_worker: u32,
-    /// Wall seconds for all jobs.
-    pub seconds: f64,
-    /// Jobs per second over loopback gRPC.
-    pub dispatches_per_second: f64,
+    /// Against in-process null links: the master's own cost.
+    pub in_process: Dispatch,
+    /// Against null `Evaluator` services over loopback gRPC.
+    pub loopback_grpc: Dispatch,
 }
 
-/// Dispatches `jobs` jobs (random sine genomes) to `workers` null workers.
-pub fn run(jobs: usize, workers: usize, threads: u32) -> anyhow::Result<SchedulerReport> {
-    let addresses = serve_on_loopback(workers, move || NullWorker { threads });
-    let pool = RemotePool::connect(&addresses, Duration::from_secs(30))?;
-    let genomes: Vec<Genome> = (0..jobs as u64)
+fn random_genomes(count: usize) -> Vec<Genome> {
+    (0..count as u64)
         .map(|i| {
             Genome::random(
                 ControllerKind::Sine,
@@ -118,17 +148,138 @@ pub fn run(jobs: usize, workers: usize, threads: u32) -> anyhow::Result<Schedule
                 &mut Rng::new(1, Stream::Initial { individual: i }),
             )
         })
-        .collect();
+        .collect()
+}
+
+fn dispatch<L: Link>(pool: &RemotePool<L>, genomes: &[Genome]) -> anyhow::Result<Dispatch> {
     let refs: Vec<&Genome> = genomes.iter().collect();
     let started = Instant::now();
     let results = pool.evaluate(&refs, &EvalSettings::default())?;
     let seconds = started.elapsed().as_secs_f64();
-    anyhow::ensure!(results.len() == jobs, "lost results");
+    anyhow::ensure!(results.len() == genomes.len(), "lost results");
+    Ok(Dispatch {
+        jobs: genomes.len(),
+        seconds,
+        dispatches_per_second: genomes.len() as f64 / seconds,
+    })
+}
+
+/// Dispatches `in_process_jobs` jobs (random sine genomes) to `workers` in-process null links,
+/// then `grpc_jobs` to as many null workers over loopback gRPC.
+pub fn run(
+    in_process_jobs: usize,
+    grpc_jobs: usize,
+    workers: usize,
+    threads: u32,
+) -> anyhow::Result<SchedulerReport> {
+    let links = (0..workers)
+        .map(|w| (format!("null-{w}"), NullLink, threads as usize))
+        .collect();
+    let pool = RemotePool::with_links(links, Duration::from_secs(30))?;
+    let in_process = dispatch(&pool, &random_genomes(in_process_jobs))?;
+
+    let addresses = serve_on_loopback(workers, move || NullWorker { threads });
+    let pool = RemotePool::connect(&addresses, Duration::from_secs(30))?;
+    let loopback_grpc = dispatch(&pool, &random_genomes(grpc_jobs))?;
     Ok(SchedulerReport {
-        jobs,
         workers,
         threads_per_worker: threads,
-        seconds,
-        dispatches_per_second: jobs as f64 / seconds,
+        in_process,
+        loopback_grpc,
+    })
+}
+
+/// One timed run of the distribution benchmark.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Trial {
+    /// `workers` (2 local worker processes, 1 thread each) or `threads` (2 in one process).
+    pub evaluators: String,
+    /// Wall seconds of the run (worker start-up excluded).
+    pub seconds: f64,
+    /// Simulated evaluations (cache hits excluded) per wall second.
+    pub evaluations_per_second: f64,
+}
+
+/// The distribution benchmark's result.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DistributionReport {
+    /// The experiment: controller, seed and generations (paper settings otherwise).
+    pub controller: String,
+    /// Seed.
+    pub seed: u64,
+    /// Offspring generations.
+    pub generations: u64,
+    /// Simulated evaluations per run (the same in every trial).
+    pub evaluations: usize,
+    /// Every trial, in the order run (alternating).
+    pub trials: Vec<Trial>,
+    /// Best evaluations per second on worker processes ÷ best on threads.
+    pub efficiency: f64,
+    /// Every trial produced the same generation statistics, bit for bit.
+    pub identical: bool,
+}
+
+/// Runs the experiment `repeats` times on each kind of evaluator, alternating, in scratch
+/// directories under the system's temporary directory (removed afterwards).
+pub fn distribution(
+    config: ExperimentConfig,
+    repeats: usize,
+) -> anyhow::Result<DistributionReport> {
+    let mut trials = Vec::new();
+    // Each trial's generation statistics without their wall times.
+    let mut outcomes: Vec<Vec<GenerationRow>> = Vec::new();
+    let mut evaluations = 0;
+    for trial in 0..repeats * 2 {
+        let dir = std::env::temp_dir().join(format!(
+            "modbots-bench-distribution-{}-{trial}",
+            std::process::id()
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+        // Worker processes live as long as this trial.
+        let (evaluators, name, _children) = if trial % 2 == 0 {
+            let children = LocalWorkers::start(2, 1)?;
+            let pool = RemotePool::connect(&children.addresses, Duration::from_secs(600))?;
+            (Evaluators::Remote(pool), "workers", Some(children))
+        } else {
+            (Evaluators::Local(LocalEvaluator::new(2)), "threads", None)
+        };
+        let mut stats = Vec::new();
+        let mut simulated = 0;
+        let started = Instant::now();
+        let summary: anyhow::Result<RunSummary> =
+            crate::run::run(config.clone(), &dir, evaluators, |g| {
+                simulated += g.evaluations - g.cache_hits;
+                stats.push(GenerationRow {
+                    wall_seconds: 0.0,
+                    ..g.clone()
+                });
+            });
+        let seconds = started.elapsed().as_secs_f64();
+        let _ = std::fs::remove_dir_all(&dir);
+        summary?;
+        evaluations = simulated;
+        outcomes.push(stats);
+        trials.push(Trial {
+            evaluators: name.into(),
+            seconds,
+            evaluations_per_second: simulated as f64 / seconds,
+        });
+    }
+    let best = |name: &str| {
+        trials
+            .iter()
+            .filter(|t| t.evaluators == name)
+            .map(|t| t.evaluations_per_second)
+            .fold(0.0, f64::max)
+    };
+    let identical = outcomes.windows(2).all(|w| w[0] == w[1]);
+    Ok(DistributionReport {
+        controller: config.controller.to_string(),
+        seed: config.seed,
+        generations: config.generations,
+        evaluations,
+        efficiency: best("workers") / best("threads"),
+        trials,
+        identical,
     })
 }

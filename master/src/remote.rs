@@ -21,19 +21,50 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tonic::transport::{Channel, Endpoint};
 
+/// How the scheduler reaches one worker: one job out, at most one result back. The gRPC
+/// client is the real link; benchmarks plug in an in-process one to time the scheduler alone.
+pub trait Link: Clone + Send + 'static {
+    /// Sends one job and waits for its result (`None`: the worker closed without one).
+    fn call(
+        &mut self,
+        job: pb::EvalJob,
+    ) -> impl std::future::Future<Output = Result<Option<pb::EvalResult>, tonic::Status>> + Send;
+}
+
+impl Link for EvaluatorClient<Channel> {
+    async fn call(&mut self, job: pb::EvalJob) -> Result<Option<pb::EvalResult>, tonic::Status> {
+        let mut stream = self
+            .evaluate(pb::EvaluateRequest { jobs: vec![job] })
+            .await?
+            .into_inner();
+        stream.message().await
+    }
+}
+
 /// One connected worker.
 #[derive(Clone)]
-struct Worker {
+struct Worker<L> {
     address: String,
-    client: EvaluatorClient<Channel>,
+    client: L,
     threads: usize,
 }
 
-/// A pool of remote workers.
-pub struct RemotePool {
+/// A pool of workers behind links of type `L`: remote gRPC workers unless a benchmark says
+/// otherwise.
+pub struct RemotePool<L: Link = EvaluatorClient<Channel>> {
     runtime: tokio::runtime::Runtime,
-    workers: Vec<Worker>,
+    workers: Vec<Worker<L>>,
     deadline: Duration,
+}
+
+/// The scheduler's runtime: it only waits on links, so one thread leaves the cores to the
+/// workers (local ones share this machine).
+fn scheduler_runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .context("cannot start the runtime")
 }
 
 struct Shared {
@@ -48,13 +79,7 @@ impl RemotePool {
     /// Connects to every address, checks each worker's engine fingerprint against this
     /// build's, and refuses the pool if any differs.
     pub fn connect(addresses: &[String], deadline: Duration) -> anyhow::Result<RemotePool> {
-        // The scheduler only waits on the network: one runtime thread leaves the cores to the
-        // workers (local ones share this machine).
-        let runtime = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .enable_all()
-            .build()
-            .context("cannot start the runtime")?;
+        let runtime = scheduler_runtime()?;
         let expected = engine_fingerprint();
         let workers = runtime.block_on(async {
             let mut workers = Vec::new();
@@ -88,6 +113,29 @@ impl RemotePool {
             deadline,
         })
     }
+}
+
+impl<L: Link> RemotePool<L> {
+    /// A pool over already made links, each named and with its thread count (for benchmarks
+    /// and tests: no fingerprint check, as the links are this process's own).
+    pub fn with_links(links: Vec<(String, L, usize)>, deadline: Duration) -> anyhow::Result<Self> {
+        if links.is_empty() {
+            bail!("no workers given");
+        }
+        let workers = links
+            .into_iter()
+            .map(|(address, client, threads)| Worker {
+                address,
+                client,
+                threads: threads.max(1),
+            })
+            .collect();
+        Ok(RemotePool {
+            runtime: scheduler_runtime()?,
+            workers,
+            deadline,
+        })
+    }
 
     /// Total threads over the pool.
     pub fn threads(&self) -> usize {
@@ -116,12 +164,16 @@ impl RemotePool {
             quarantined: vec![false; self.workers.len()],
         }));
         let deadline = self.deadline;
+        let primaries = self.threads();
         self.runtime.block_on(async {
             let mut tasks = Vec::new();
             for (w, worker) in self.workers.iter().enumerate() {
-                for _ in 0..worker.threads {
-                    let (worker, shared, jobs) = (worker.clone(), shared.clone(), jobs.clone());
-                    tasks.push(tokio::spawn(slot(w, worker, shared, jobs, deadline)));
+                // Each worker thread gets a slot, plus one queued job behind it (see `Slot`).
+                for kind in [Slot::Primary, Slot::Queued { primaries }] {
+                    for _ in 0..worker.threads {
+                        let (worker, shared, jobs) = (worker.clone(), shared.clone(), jobs.clone());
+                        tasks.push(tokio::spawn(slot(w, kind, worker, shared, jobs, deadline)));
+                    }
                 }
             }
             for t in tasks {
@@ -143,10 +195,27 @@ impl RemotePool {
     }
 }
 
+/// What a slot is for.
+#[derive(Debug, Clone, Copy)]
+enum Slot {
+    /// Keeps one of a worker's threads busy.
+    Primary,
+    /// Keeps one more job waiting in the worker behind a primary's, so the worker starts it the
+    /// moment a thread frees up. Without it, each job waits for the master and the worker's
+    /// network threads to be scheduled on cores busy with episodes: about 2 ms per job, 12 %
+    /// of a short-episode run. It stops taking jobs once no more than `primaries` are pending,
+    /// so the last jobs of a generation go to idle threads rather than queue behind busy ones.
+    Queued {
+        /// Primary slots over the pool.
+        primaries: usize,
+    },
+}
+
 /// One in-flight slot of one worker: takes pending jobs one at a time until none is left.
-async fn slot(
+async fn slot<L: Link>(
     w: usize,
-    mut worker: Worker,
+    kind: Slot,
+    mut worker: Worker<L>,
     shared: Arc<Mutex<Shared>>,
     jobs: Arc<Vec<(pb::EvalJob, usize)>>,
     deadline: Duration,
@@ -158,6 +227,11 @@ async fn slot(
             if s.remaining == 0 || s.quarantined[w] {
                 return;
             }
+            if let Slot::Queued { primaries } = kind
+                && s.pending.len() <= primaries
+            {
+                return;
+            }
             s.pending.pop_front()
         };
         let Some(i) = job else {
@@ -166,17 +240,7 @@ async fn slot(
             continue;
         };
         let (message, modules) = &jobs[i];
-        let call = async {
-            let mut stream = worker
-                .client
-                .evaluate(pb::EvaluateRequest {
-                    jobs: vec![message.clone()],
-                })
-                .await?
-                .into_inner();
-            stream.message().await
-        };
-        let outcome = tokio::time::timeout(deadline, call).await;
+        let outcome = tokio::time::timeout(deadline, worker.client.call(message.clone())).await;
         // Book the outcome under the lock; the guard must not live across an await.
         let quarantined = {
             let mut s = shared.lock().expect("scheduler lock");

@@ -137,7 +137,7 @@ fn network_json(n: &pb::Network, path: &str) -> Result<Value, WireError> {
 /// A genome as its wire message.
 pub fn genome_to_proto(g: &Genome) -> pb::Genome {
     // The JSON form is the reference layout; walk it once rather than each variant.
-    let v: Value = serde_json::from_str(&g.to_json()).expect("genome JSON");
+    let v: Value = g.to_json_value();
     let net = |v: &Value| -> pb::Network {
         let n: Network = serde_json::from_value(v.clone()).expect("network JSON");
         network_to_proto(&n)

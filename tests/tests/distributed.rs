@@ -179,6 +179,8 @@ fn the_scheduler_benchmark_dispatches_every_job() {
         "modbots",
         &[
             "bench-scheduler",
+            "--in-process-jobs",
+            "1000",
             "--jobs",
             "300",
             "--workers",
@@ -190,6 +192,38 @@ fn the_scheduler_benchmark_dispatches_every_job() {
     );
     assert!(out.status.success(), "{}", stderr(&out));
     let report: serde_json::Value = serde_json::from_str(&modbots_tests::stdout(&out)).unwrap();
-    assert_eq!(report["jobs"], 300);
-    assert!(report["dispatches_per_second"].as_f64().unwrap() > 0.0);
+    assert_eq!(report["in_process"]["jobs"], 1000);
+    assert_eq!(report["loopback_grpc"]["jobs"], 300);
+    for part in ["in_process", "loopback_grpc"] {
+        assert!(report[part]["dispatches_per_second"].as_f64().unwrap() > 0.0);
+    }
+}
+
+/// The distribution benchmark runs the same experiment on worker processes and on threads,
+/// and the stored generations agree bit for bit.
+#[test]
+fn the_distribution_benchmark_compares_identical_runs() {
+    let out = run(
+        "modbots",
+        &[
+            "bench-distribution",
+            "--controller",
+            "sine",
+            "--generations",
+            "1",
+            "--population",
+            "6",
+            "--repeats",
+            "1",
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report: serde_json::Value = serde_json::from_str(&modbots_tests::stdout(&out)).unwrap();
+    assert_eq!(report["identical"], true);
+    assert_eq!(report["trials"].as_array().unwrap().len(), 2);
+    assert_eq!(report["trials"][0]["evaluators"], "workers");
+    assert_eq!(report["trials"][1]["evaluators"], "threads");
+    assert!(report["evaluations"].as_u64().unwrap() > 0);
+    assert!(report["efficiency"].as_f64().unwrap() > 0.0);
 }

@@ -18,7 +18,12 @@
 //! halves, and its children's proximal halves against its own proximal half. Those pairs can
 //! never touch within the ±90° limits (plus a 10° margin): `tests/contacts.rs` checks every
 //! angle-gene combination at every hinge angle. So the switch is physically the same model,
-//! and it saves about 30 % of an episode's cost against filtering pairs one by one.
+//! and it saves about 30 % of an episode's cost against filtering pairs one by one. Collision
+//! groups (`HingeGroups`) also keep those pairs out of the broad phase.
+//!
+//! **Colliders.** A face plate carrying a child is one box with that child's parent plate
+//! ([`Part::Seam`]): four colliders per module instead of five. Colliders carry no mass; each
+//! body's mass properties are the sum of the original five boxes per module.
 //!
 //! **Damping.** Proximal halves have angular damping 0.05 and distal halves 0 in the original. A
 //! compound body gets 0.05 × the proximal share of its mass (so the root's proximal body 0.05,
@@ -46,15 +51,25 @@ pub const FLOOR_FRICTION: f32 = 1.0;
 pub const PROXIMAL_ANGULAR_DAMPING: f32 = 0.05;
 /// Gravity along world y.
 pub const GRAVITY: f32 = -9.81;
-/// Solver iterations, each with [`PGS_ITERATIONS`] internal PGS iterations. Measured with
-/// `modbots-worker bench --count 100 --seed 1` (see `docs/simulation.md`): 3 × 2 keeps the p90
-/// joint-limit overshoot under 3° (2 × 2 gave 3.1°) and anchor gaps near 0.013.
+/// Solver iterations (rapier's substeps), each with [`PGS_ITERATIONS`] internal PGS
+/// iterations. Chosen with `modbots-worker bench --count 100` on seeds 1–3 (see
+/// `docs/simulation.md`): 3 × 2 keeps the p90 joint-limit overshoot at 2.2–2.5° and anchor gaps
+/// under 0.02. Cheaper settings fail: 2 × 2 reached 3.5–3.6° on seeds 2 and 3, and 3 × 1 lets
+/// a passive robot creep (1.2 units in 6 s, `tests/physics.rs`).
 pub const SOLVER_ITERATIONS: usize = 3;
 /// Internal PGS iterations per solver iteration.
 pub const PGS_ITERATIONS: usize = 2;
-/// Internal stabilization iterations (rapier's default). 0 would save ~25 %, but then a resting
+/// Internal stabilization iterations (rapier's default). 0 would save ~15 %, but then a resting
 /// robot never comes to rest: it jitters by tenths of a unit (see `docs/simulation.md`).
 pub const STABILIZATION_ITERATIONS: usize = 1;
+/// The fastest a penetration (or a joint's position error) is corrected, units/s. Unity's
+/// default maximum depenetration velocity is 10; rapier's default of 3 corrects a joint pushed
+/// past its limit at only 3.4° per step, which left overshoots ~0.3° larger.
+pub const MAX_CORRECTIVE_VELOCITY: f32 = 10.0;
+
+/// Gyroscopic torques in the integrator. Rapier turns them on by default; PhysX (the original's
+/// engine, through Unity) leaves them off unless asked, so they are off here too.
+pub const GYROSCOPIC: bool = false;
 
 /// What a collider is, stored in its `user_data` (0 for the floor; otherwise
 /// `(module + 1) << 4 | part`): sensor rays use it to skip their own module's face plates.
@@ -66,6 +81,11 @@ pub enum Part {
     Proximal(usize),
     /// A module's face plate of the given slot (distal half).
     FacePlate(usize, usize),
+    /// The face plate of module `.0`'s slot `.1` and the parent plate of the child `.2` that
+    /// it carries, as one box. The two plates are rigidly attached, face to face across a
+    /// 0.015 gap that nothing can enter, so one box bounding both has the same outer surface
+    /// (within the child plate's 0.002 offset) and saves a collider per module.
+    Seam(usize, usize, usize),
 }
 
 impl Part {
@@ -74,6 +94,9 @@ impl Part {
             Part::Floor => 0,
             Part::Proximal(m) => ((m as u128 + 1) << 4) | 1,
             Part::FacePlate(m, slot) => ((m as u128 + 1) << 4) | (2 + slot as u128),
+            Part::Seam(m, slot, child) => {
+                ((child as u128 + 1) << 64) | ((m as u128 + 1) << 4) | (2 + slot as u128)
+            }
         }
     }
 
@@ -82,9 +105,11 @@ impl Part {
         if data == 0 {
             return Part::Floor;
         }
-        let module = (data >> 4) as usize - 1;
+        let module = ((data >> 4) & 0xFFFF_FFFF) as usize - 1;
+        let child = (data >> 64) as usize;
         match data & 0xF {
             1 => Part::Proximal(module),
+            p if child > 0 => Part::Seam(module, p as usize - 2, child - 1),
             p => Part::FacePlate(module, p as usize - 2),
         }
     }
@@ -131,14 +156,53 @@ fn distal_frame(layout: &Layout, m: usize) -> (V3, Rot) {
     (f.point(HINGE), f.rot)
 }
 
-fn cuboid(b: &BoxShape, at: Pose, mass: f64, part: Part) -> ColliderBuilder {
+/// A collider for a box given in its body's frame. Colliders carry no mass: each body's mass
+/// properties are set from the original boxes (see [`mass_properties`]), so merging boxes for
+/// contact changes no inertia.
+fn cuboid(b: &BoxShape, part: Part, groups: InteractionGroups) -> ColliderBuilder {
     ColliderBuilder::cuboid(b.half[0] as f32, b.half[1] as f32, b.half[2] as f32)
-        .position(at)
-        .mass(mass as f32)
+        .translation(v(b.centre))
+        .collision_groups(groups)
+        .density(0.0)
         .friction(MODULE_FRICTION)
         .friction_combine_rule(CoefficientCombineRule::Average)
         .restitution(0.0)
         .user_data(part.encode())
+}
+
+/// Box `b` of a module frame placed in a body frame by (t, r): still axis-aligned, as `r` is a
+/// multiple of 90°.
+fn placed(b: &BoxShape, t: V3, r: &Rot) -> BoxShape {
+    BoxShape {
+        centre: add(t, r.apply(b.centre)),
+        half: r.apply_extents(b.half),
+    }
+}
+
+/// The smallest box holding two axis-aligned boxes.
+fn union(a: &BoxShape, b: &BoxShape) -> BoxShape {
+    let lo = |x: &BoxShape, i: usize| x.centre[i] - x.half[i];
+    let hi = |x: &BoxShape, i: usize| x.centre[i] + x.half[i];
+    let mut out = *a;
+    for i in 0..3 {
+        let (l, h) = (lo(a, i).min(lo(b, i)), hi(a, i).max(hi(b, i)));
+        out.centre[i] = (l + h) / 2.0;
+        out.half[i] = (h - l) / 2.0;
+    }
+    out
+}
+
+/// The mass properties of a body made of uniform boxes (each with its own mass), in the body's
+/// frame: the original's halves, whatever boxes the colliders use.
+fn mass_properties(pieces: &[(BoxShape, f64)]) -> MassProperties {
+    pieces
+        .iter()
+        .map(|(b, mass)| {
+            let density = mass / crate::geometry::volume(b);
+            MassProperties::from_cuboid(density as f32, v(b.half))
+                .transform_by(&Pose::from_translation(v(b.centre)))
+        })
+        .fold(MassProperties::default(), |a, b| a + b)
 }
 
 impl Robot {
@@ -153,6 +217,18 @@ impl Robot {
         world
             .integration_parameters
             .num_internal_stabilization_iterations = STABILIZATION_ITERATIONS;
+        world
+            .integration_parameters
+            .normalized_max_corrective_velocity = MAX_CORRECTIVE_VELOCITY;
+        // No continuous collision detection, as PhysX's default (discrete) in the original: a
+        // body moves at most ~0.14 per step here, and the floor is a half-space that cannot
+        // be tunnelled through. Costs ~9 % otherwise.
+        world.integration_parameters.max_ccd_substeps = 0;
+        // A robot has at most a few hundred colliders and a floor, so rapier's incremental BVH
+        // re-optimization costs more than it saves: without it an episode is ~5 % cheaper
+        // and bit-identical (the same pairs are found either way).
+        world.broad_phase =
+            BroadPhaseBvh::with_optimization_strategy(BvhOptimizationStrategy::None);
 
         let floor = ColliderBuilder::new(SharedShape::halfspace(Vector::Y))
             .translation(Vector::new(0.0, FLOOR_Y as f32, 0.0))
@@ -171,16 +247,21 @@ impl Robot {
                 .collect()
         };
 
+        let groups = HingeGroups::new(layout, expressed);
+
         // The root's proximal half.
         let root = &layout.frames[0];
+        let pieces = [(PARENT_PLATE, plate_mass), (CUBE, cube_mass)];
         let root_proximal = world.bodies.insert(
             RigidBodyBuilder::dynamic()
                 .pose(pose(root.origin, &root.rot))
+                .additional_mass_properties(mass_properties(&pieces))
                 .angular_damping(PROXIMAL_ANGULAR_DAMPING)
-                .can_sleep(false),
+                .can_sleep(false)
+                .gyroscopic_forces_enabled(GYROSCOPIC),
         );
-        for (b, mass) in [(&PARENT_PLATE, plate_mass), (&CUBE, cube_mass)] {
-            let c = cuboid(b, pose(b.centre, &Rot::IDENTITY), mass, Part::Proximal(0));
+        for b in [&PARENT_PLATE, &CUBE] {
+            let c = cuboid(b, Part::Proximal(0), groups.root_proximal());
             world
                 .colliders
                 .insert_with_parent(c, root_proximal, &mut world.bodies);
@@ -191,31 +272,48 @@ impl Robot {
         for m in (0..n).filter(|&m| expressed[m]) {
             let kids = children(m);
             let proximal_share = 5.0 * kids.len() as f32 / (5.0 + 5.0 * kids.len() as f32);
+            // Every box of this body, in its frame: the face plates, then each child's parent
+            // plate and cube (axis-aligned here, as every rotation in a body is a multiple of
+            // 90°).
+            let plates =
+                FACE_PLATES.map(|plate| placed(&plate, sub([0.0; 3], HINGE), &Rot::IDENTITY));
+            let mut pieces: Vec<(BoxShape, f64)> = (0..3)
+                .map(|slot| (plates[slot], face_masses[slot]))
+                .collect();
+            let mut seams: [Option<(usize, BoxShape)>; 3] = [None; 3];
+            let mut cubes = Vec::with_capacity(kids.len());
+            for &(c, slot) in &kids {
+                occupied[m][slot] = true;
+                let (t, r) = child_frame_in_distal(layout, m, c, slot);
+                let child_plate = placed(&PARENT_PLATE, t, &r);
+                let cube = placed(&CUBE, t, &r);
+                pieces.push((child_plate, plate_mass));
+                pieces.push((cube, cube_mass));
+                seams[slot] = Some((c, union(&plates[slot], &child_plate)));
+                cubes.push((c, cube));
+            }
             let (origin, rot) = distal_frame(layout, m);
             let body = world.bodies.insert(
                 RigidBodyBuilder::dynamic()
                     .pose(pose(origin, &rot))
+                    .additional_mass_properties(mass_properties(&pieces))
                     .angular_damping(PROXIMAL_ANGULAR_DAMPING * proximal_share)
-                    .can_sleep(false),
+                    .can_sleep(false)
+                    .gyroscopic_forces_enabled(GYROSCOPIC),
             );
-            for (slot, plate) in FACE_PLATES.iter().enumerate() {
-                let at = pose(sub(plate.centre, HINGE), &Rot::IDENTITY);
-                let c = cuboid(plate, at, face_masses[slot], Part::FacePlate(m, slot));
+            // Colliders: a face plate carrying a child is one box with the child's parent plate
+            // (see `Part::Seam`), so a module adds four boxes, not five.
+            let colliders = (0..3)
+                .map(|slot| match seams[slot] {
+                    Some((c, seam)) => (seam, Part::Seam(m, slot, c)),
+                    None => (plates[slot], Part::FacePlate(m, slot)),
+                })
+                .chain(cubes.into_iter().map(|(c, cube)| (cube, Part::Proximal(c))));
+            for (b, part) in colliders {
+                let col = cuboid(&b, part, groups.distal(m));
                 world
                     .colliders
-                    .insert_with_parent(c, body, &mut world.bodies);
-            }
-            // Children's proximal halves, in this body's frame.
-            for (c, slot) in kids {
-                occupied[m][slot] = true;
-                let rel = child_frame_in_distal(layout, m, c, slot);
-                for (b, mass) in [(&PARENT_PLATE, plate_mass), (&CUBE, cube_mass)] {
-                    let at = pose(add(rel.0, rel.1.apply(b.centre)), &rel.1);
-                    let col = cuboid(b, at, mass, Part::Proximal(c));
-                    world
-                        .colliders
-                        .insert_with_parent(col, body, &mut world.bodies);
-                }
+                    .insert_with_parent(col, body, &mut world.bodies);
             }
             distal[m] = Some(body);
         }
@@ -290,6 +388,80 @@ impl Robot {
     }
 }
 
+/// Collision groups that keep the body pairs joined by a hinge out of the broad phase.
+///
+/// The hinges already switch their pairs' contacts off, but rapier still finds those pairs in
+/// its broad phase and revisits them in the narrow phase at every step; they are most of a
+/// robot's overlapping pairs (a child's proximal half always touches its own distal half).
+/// Groups drop them before that, so they change no contact and save the work.
+///
+/// Scheme: a parent body P gets its own group bit k(P); the bodies hinged to P as its children
+/// are members of k(P) only, and P's filter is every bit but k(P). So P never meets its
+/// children, while any other pair meets: a body X is in k(parent(X)) and only parent(X)
+/// filters that bit out. With 32 bits, at most 31 parents get a bit of their own (in DFS
+/// order); later parents' children share bit 31, which no filter drops, and rely on the
+/// hinge's contact switch alone. The floor is in every group and meets everything.
+struct HingeGroups {
+    /// The group bit of each module's distal body as a parent (`None`: shares bit 31).
+    own: Vec<Option<u32>>,
+    /// Each module's parent body: `None` for the root (whose parent is the root's proximal
+    /// body, which always gets bit 0).
+    parent: Vec<Option<usize>>,
+}
+
+impl HingeGroups {
+    const SHARED: u32 = 31;
+
+    fn new(layout: &Layout, expressed: &[bool]) -> HingeGroups {
+        let n = layout.len();
+        let parent: Vec<Option<usize>> = (0..n).map(|m| layout.parent[m].map(|p| p.0)).collect();
+        let mut is_parent = vec![false; n];
+        for c in (0..n).filter(|&c| expressed[c]) {
+            if let Some(p) = parent[c] {
+                is_parent[p] = true;
+            }
+        }
+        // Bit 0 belongs to the root's proximal body (the root's hinge parent).
+        let mut next = 1;
+        let own = (0..n)
+            .map(|m| {
+                (is_parent[m] && next < Self::SHARED).then(|| {
+                    next += 1;
+                    next - 1
+                })
+            })
+            .collect();
+        HingeGroups { own, parent }
+    }
+
+    fn bits(bit: u32) -> Group {
+        Group::from_bits_retain(1 << bit)
+    }
+
+    /// The root's proximal body: it has no parent (shared bit) and filters out bit 0 (the
+    /// root's distal body).
+    fn root_proximal(&self) -> InteractionGroups {
+        InteractionGroups::new(
+            Self::bits(Self::SHARED),
+            Group::ALL & !Self::bits(0),
+            InteractionTestMode::And,
+        )
+    }
+
+    /// Module `m`'s distal body (which also carries its children's proximal halves).
+    fn distal(&self, m: usize) -> InteractionGroups {
+        let member = match self.parent[m] {
+            None => 0,
+            Some(p) => self.own[p].unwrap_or(Self::SHARED),
+        };
+        let filter = match self.own[m] {
+            Some(bit) => Group::ALL & !Self::bits(bit),
+            None => Group::ALL,
+        };
+        InteractionGroups::new(Self::bits(member), filter, InteractionTestMode::And)
+    }
+}
+
 /// Child `c` (in `slot` of `p`) as (origin, rotation) in the frame of `p`'s distal body.
 fn child_frame_in_distal(layout: &Layout, p: usize, c: usize, slot: usize) -> (V3, Rot) {
     let pf = &layout.frames[p];
@@ -307,7 +479,7 @@ pub const RAPIER_VERSION: &str = "0.36.1";
 /// comparable (and cacheable) between identical fingerprints.
 pub fn engine_fingerprint() -> String {
     format!(
-        "modbots-worker {} model {} rapier3d {RAPIER_VERSION} f32 enhanced-determinism solver {SOLVER_ITERATIONS}x{PGS_ITERATIONS}+{STABILIZATION_ITERATIONS} drive {STIFFNESS}/{DAMPING} limit {LIMIT} friction {MODULE_FRICTION}/{FLOOR_FRICTION} damping {PROXIMAL_ANGULAR_DAMPING} gravity {GRAVITY}",
+        "modbots-worker {} model {} rapier3d {RAPIER_VERSION} f32 enhanced-determinism solver {SOLVER_ITERATIONS}x{PGS_ITERATIONS}+{STABILIZATION_ITERATIONS} corrective {MAX_CORRECTIVE_VELOCITY} gyroscopic {GYROSCOPIC} ccd off bvh-static groups seams drive {STIFFNESS}/{DAMPING} limit {LIMIT} friction {MODULE_FRICTION}/{FLOOR_FRICTION} damping {PROXIMAL_ANGULAR_DAMPING} gravity {GRAVITY}",
         env!("CARGO_PKG_VERSION"),
         env!("MODBOTS_MODEL_HASH")
     )

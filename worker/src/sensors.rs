@@ -50,7 +50,7 @@ impl FaceRays {
                         pose.transform_point(self.origins[slot]),
                         pose.rotation * self.dirs[slot],
                     );
-                    let own_plate = |_: ColliderHandle, c: &Collider| !matches!(Part::decode(c.user_data), Part::FacePlate(k, _) if k == m);
+                    let own_plate = |_: ColliderHandle, c: &Collider| !matches!(Part::decode(c.user_data), Part::FacePlate(k, _) | Part::Seam(k, _, _) if k == m);
                     let filter = QueryFilter {
                         predicate: Some(&own_plate),
                         ..QueryFilter::default()

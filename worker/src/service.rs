@@ -1,36 +1,53 @@
 //! The `Evaluator` gRPC service: stateless, up to `threads` episodes at once.
 //!
 //! A request's jobs are all validated before any runs (a bad job rejects the request with
-//! `INVALID_ARGUMENT` naming the field; the worker keeps serving). Each job then waits for one
-//! of the `threads` permits shared by all requests and runs on a blocking thread; results
-//! stream back as they finish. If the client goes away, jobs not yet started are skipped.
+//! `INVALID_ARGUMENT` naming the field; the worker keeps serving). Valid jobs join one queue,
+//! shared by all requests, that `threads` evaluation threads take from in order; results stream
+//! back as they finish. If the client goes away, its jobs not yet started are skipped.
+//!
+//! The evaluation threads are plain threads that take their next job themselves: a thread that
+//! finishes an episode starts the next queued one at once, without waiting for the async
+//! runtime to be scheduled on a machine whose cores are busy with episodes.
 
 use crate::episode::evaluate;
 use crate::model::engine_fingerprint;
 use crate::wire::{job_from_proto, result_to_proto};
 use modbots_proto::pb;
 use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
-use tokio::sync::{Semaphore, mpsc};
+use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status};
+
+/// One queued job and where its result goes.
+struct Task {
+    job: crate::wire::Job,
+    results: mpsc::Sender<Result<pb::EvalResult, Status>>,
+}
 
 /// The service state.
 #[derive(Clone)]
 pub struct EvaluatorService {
     threads: usize,
-    permits: Arc<Semaphore>,
+    queue: std::sync::mpsc::Sender<Task>,
 }
 
 impl EvaluatorService {
-    /// A service running at most `threads` episodes at once.
+    /// A service running at most `threads` episodes at once, on that many threads. The threads
+    /// end when the service (every clone of it) is dropped and the queue is empty.
     pub fn new(threads: usize) -> Self {
         let threads = threads.max(1);
-        EvaluatorService {
-            threads,
-            permits: Arc::new(Semaphore::new(threads)),
+        let (queue, tasks) = std::sync::mpsc::channel::<Task>();
+        let tasks = Arc::new(Mutex::new(tasks));
+        for i in 0..threads {
+            let tasks = tasks.clone();
+            std::thread::Builder::new()
+                .name(format!("evaluate-{i}"))
+                .spawn(move || evaluation_thread(&tasks))
+                .expect("cannot start an evaluation thread");
         }
+        EvaluatorService { threads, queue }
     }
 
     /// The tonic server for this service, with message size limits for large batches.
@@ -57,32 +74,16 @@ impl Evaluator for EvaluatorService {
             .map(|(i, j)| job_from_proto(i, j))
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| Status::invalid_argument(e.to_string()))?;
+        // Room for every result, so an evaluation thread never waits on a slow client.
         let (tx, rx) = mpsc::channel(jobs.len().max(1));
         for job in jobs {
-            let (tx, permits) = (tx.clone(), self.permits.clone());
-            tokio::spawn(async move {
-                let Ok(_permit) = permits.acquire_owned().await else {
-                    return;
-                };
-                if tx.is_closed() {
-                    return; // the client is gone: do not start the episode
-                }
-                let started = Instant::now();
-                let outcome = tokio::task::spawn_blocking(move || {
-                    let r = evaluate(&job.genome, &job.settings);
-                    (job.id, r)
-                })
-                .await;
-                let message = match outcome {
-                    Ok((id, r)) => Ok(result_to_proto(
-                        &id,
-                        &r,
-                        started.elapsed().as_secs_f64() * 1000.0,
-                    )),
-                    Err(e) => Err(Status::internal(format!("evaluation task failed: {e}"))),
-                };
-                let _ = tx.send(message).await;
-            });
+            let task = Task {
+                job,
+                results: tx.clone(),
+            };
+            if self.queue.send(task).is_err() {
+                return Err(Status::unavailable("the evaluation threads have stopped"));
+            }
         }
         Ok(Response::new(ReceiverStream::new(rx)))
     }
@@ -96,6 +97,27 @@ impl Evaluator for EvaluatorService {
             threads: self.threads as u32,
             engine_fingerprint: engine_fingerprint(),
         }))
+    }
+}
+
+/// Takes queued jobs until the queue closes. `evaluate` turns a panic into a `failed` result,
+/// so one bad genome never takes a thread down.
+fn evaluation_thread(tasks: &Mutex<std::sync::mpsc::Receiver<Task>>) {
+    loop {
+        // Hold the lock only to take a task, never while evaluating.
+        let next = tasks.lock().map(|t| t.recv());
+        let Ok(Ok(Task { job, results })) = next else {
+            return;
+        };
+        if results.is_closed() {
+            continue; // the client is gone: do not start the episode
+        }
+        let started = Instant::now();
+        let r = evaluate(&job.genome, &job.settings);
+        let message = result_to_proto(&job.id, &r, started.elapsed().as_secs_f64() * 1000.0);
+        // The channel has room for every result of the request; a closed one means the client
+        // left, and its result is not needed.
+        let _ = results.try_send(Ok(message));
     }
 }
 

@@ -29,9 +29,13 @@ enum Command {
     Resume(run::ResumeArgs),
     /// Export a run's generations and individuals as CSV.
     Export(export::ExportArgs),
-    /// Measure the scheduler's dispatch rate against null workers over loopback gRPC.
+    /// Measure the scheduler's dispatch rate against null workers, in process and over
+    /// loopback gRPC.
     BenchScheduler {
-        /// Jobs to dispatch.
+        /// Jobs to dispatch to in-process null workers.
+        #[arg(long, default_value_t = 200_000)]
+        in_process_jobs: usize,
+        /// Jobs to dispatch over loopback gRPC.
         #[arg(long, default_value_t = 20_000)]
         jobs: usize,
         /// Null workers.
@@ -40,6 +44,25 @@ enum Command {
         /// In-flight jobs per worker.
         #[arg(long, default_value_t = 16)]
         threads: u32,
+    },
+    /// Measure distribution's cost: the same short run on 2 local worker processes (1 thread
+    /// each) and on 2 in-process threads, alternating.
+    BenchDistribution {
+        /// Controller (paper preset).
+        #[arg(long, default_value = "copy")]
+        controller: modbots_common::ControllerKind,
+        /// Offspring generations.
+        #[arg(long, default_value_t = 10)]
+        generations: u64,
+        /// Seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Population (the paper's 50 by default).
+        #[arg(long, default_value_t = 50)]
+        population: usize,
+        /// Runs of each kind.
+        #[arg(long, default_value_t = 2)]
+        repeats: usize,
     },
     /// Serve the worker library's Evaluator (the local workers `run` starts).
     #[command(name = "worker-serve", hide = true)]
@@ -55,6 +78,14 @@ enum Command {
 /// errors, so scripts can tell bad input from a crash (1).
 pub(crate) const EXIT_INVALID: u8 = 2;
 
+fn print_report(report: impl serde::Serialize) -> ExitCode {
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&report).expect("report serializes")
+    );
+    ExitCode::SUCCESS
+}
+
 /// Parses the command line and runs the command.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -64,16 +95,29 @@ pub fn main() -> ExitCode {
         Command::Resume(args) => run::resume_main(args),
         Command::Export(args) => export::main(args),
         Command::BenchScheduler {
+            in_process_jobs,
             jobs,
             workers,
             threads,
-        } => crate::bench::run(jobs.max(1), workers.max(1), threads.max(1)).map(|r| {
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&r).expect("report serializes")
-            );
-            ExitCode::SUCCESS
-        }),
+        } => crate::bench::run(
+            in_process_jobs.max(1),
+            jobs.max(1),
+            workers.max(1),
+            threads.max(1),
+        )
+        .map(print_report),
+        Command::BenchDistribution {
+            controller,
+            generations,
+            seed,
+            population,
+            repeats,
+        } => {
+            let mut config = modbots_common::experiment::ExperimentConfig::paper(controller, seed);
+            config.generations = generations;
+            config.population = population;
+            crate::bench::distribution(config, repeats.max(1)).map(print_report)
+        }
         Command::WorkerServe { listen, threads } => {
             crate::local_workers::serve_child(&listen, threads).map(|()| ExitCode::SUCCESS)
         }
