@@ -6,6 +6,13 @@ fn main() {
         println!("cargo:rerun-if-changed={f}");
     }
     let fds = protox::compile(files, ["."]).expect("the .proto files compile");
+    // The encoded descriptors, for the gRPC reflection service.
+    let out = std::path::PathBuf::from(std::env::var("OUT_DIR").expect("OUT_DIR"));
+    std::fs::write(
+        out.join("modbots_descriptor.bin"),
+        prost::Message::encode_to_vec(&fds),
+    )
+    .expect("write the descriptor set");
     tonic_prost_build::configure()
         .build_server(true)
         .build_client(true)

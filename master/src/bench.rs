@@ -179,7 +179,7 @@ pub fn run(
     let in_process = dispatch(&pool, &random_genomes(in_process_jobs))?;
 
     let addresses = serve_on_loopback(workers, move || NullWorker { threads });
-    let pool = RemotePool::connect(&addresses, Duration::from_secs(30))?;
+    let pool = RemotePool::connect(&addresses, Duration::from_secs(30), None)?;
     let loopback_grpc = dispatch(&pool, &random_genomes(grpc_jobs))?;
     Ok(SchedulerReport {
         workers,
@@ -237,8 +237,8 @@ pub fn distribution(
         let _ = std::fs::remove_dir_all(&dir);
         // Worker processes live as long as this trial.
         let (evaluators, name, _children) = if trial % 2 == 0 {
-            let children = LocalWorkers::start(2, 1)?;
-            let pool = RemotePool::connect(&children.addresses, Duration::from_secs(600))?;
+            let children = LocalWorkers::start(2, 1, None)?;
+            let pool = RemotePool::connect(&children.addresses, Duration::from_secs(600), None)?;
             (Evaluators::Remote(pool), "workers", Some(children))
         } else {
             (Evaluators::Local(LocalEvaluator::new(2)), "threads", None)

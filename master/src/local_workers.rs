@@ -8,6 +8,7 @@
 //! to send them SIGTERM if the master dies first.
 
 use anyhow::{Context, bail};
+use modbots_proto::auth::{TOKEN_ENV, Token};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -26,9 +27,15 @@ pub struct LocalWorkers {
     pub addresses: Vec<String>,
 }
 
-fn spawn(listen: &str, threads: usize) -> anyhow::Result<(Child, String)> {
+fn spawn(listen: &str, threads: usize, token: Option<&Token>) -> anyhow::Result<(Child, String)> {
     let exe = std::env::current_exe().context("cannot find the modbots executable")?;
-    let mut child = Command::new(exe)
+    let mut command = Command::new(exe);
+    // The token goes through the environment, never the command line (which other users see).
+    match token {
+        Some(t) => command.env(TOKEN_ENV, t.expose()),
+        None => command.env_remove(TOKEN_ENV),
+    };
+    let mut child = command
         .args([
             SUBCOMMAND,
             "--listen",
@@ -53,12 +60,17 @@ fn spawn(listen: &str, threads: usize) -> anyhow::Result<(Child, String)> {
 }
 
 impl LocalWorkers {
-    /// Starts `count` workers with `threads` threads each.
-    pub fn start(count: usize, threads: usize) -> anyhow::Result<LocalWorkers> {
+    /// Starts `count` workers with `threads` threads each, requiring `token` if given.
+    pub fn start(
+        count: usize,
+        threads: usize,
+        token: Option<&Token>,
+    ) -> anyhow::Result<LocalWorkers> {
         let mut children = Vec::new();
         for _ in 0..count {
-            children.push(spawn("127.0.0.1:0", threads)?);
+            children.push(spawn("127.0.0.1:0", threads, token)?);
         }
+        let token = token.cloned();
         let addresses = children.iter().map(|c| c.1.clone()).collect();
         let children = Arc::new(Mutex::new(children));
         let stop = Arc::new(AtomicBool::new(false));
@@ -76,7 +88,7 @@ impl LocalWorkers {
                             eprintln!(
                                 "modbots: local worker {address} exited ({status}); restarting it"
                             );
-                            match spawn(address, threads) {
+                            match spawn(address, threads, token.as_ref()) {
                                 Ok((c, _)) => *child = c,
                                 Err(e) => eprintln!(
                                     "modbots: cannot restart local worker {address}: {e:#}"
@@ -116,7 +128,7 @@ pub fn serve_child(listen: &str, threads: usize) -> anyhow::Result<()> {
     unsafe {
         libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
     }
-    // One thread for the gRPC side; episodes run on blocking threads.
+    // One thread for the gRPC side; episodes run on the service's evaluation threads.
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -126,7 +138,12 @@ pub fn serve_child(listen: &str, threads: usize) -> anyhow::Result<()> {
             .await
             .with_context(|| format!("cannot listen on {listen}"))?;
         println!("listening on {}", listener.local_addr()?);
-        modbots_worker::service::serve(listener, threads)
+        // The parent hands its token (if any) through the environment.
+        let access = modbots_worker::service::Access {
+            token: Token::load(None).map_err(anyhow::Error::msg)?,
+            protect_health: false,
+        };
+        modbots_worker::service::serve(listener, threads, access)
             .await
             .context("worker server")
     })

@@ -12,6 +12,7 @@
 use crate::wire::{job_to_proto, result_from_proto};
 use anyhow::{Context, bail};
 use modbots_common::{EvalSettings, Genome};
+use modbots_proto::auth::{PresentToken, Token};
 use modbots_proto::pb;
 use modbots_proto::pb::evaluator_client::EvaluatorClient;
 use modbots_worker::episode::Evaluation;
@@ -19,6 +20,7 @@ use modbots_worker::model::engine_fingerprint;
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
 
 /// How the scheduler reaches one worker: one job out, at most one result back. The gRPC
@@ -31,7 +33,10 @@ pub trait Link: Clone + Send + 'static {
     ) -> impl std::future::Future<Output = Result<Option<pb::EvalResult>, tonic::Status>> + Send;
 }
 
-impl Link for EvaluatorClient<Channel> {
+/// The gRPC client to a worker, presenting the master's token.
+pub type Client = EvaluatorClient<InterceptedService<Channel, PresentToken>>;
+
+impl Link for Client {
     async fn call(&mut self, job: pb::EvalJob) -> Result<Option<pb::EvalResult>, tonic::Status> {
         let mut stream = self
             .evaluate(pb::EvaluateRequest { jobs: vec![job] })
@@ -51,7 +56,7 @@ struct Worker<L> {
 
 /// A pool of workers behind links of type `L`: remote gRPC workers unless a benchmark says
 /// otherwise.
-pub struct RemotePool<L: Link = EvaluatorClient<Channel>> {
+pub struct RemotePool<L: Link = Client> {
     runtime: tokio::runtime::Runtime,
     workers: Vec<Worker<L>>,
     deadline: Duration,
@@ -76,9 +81,13 @@ struct Shared {
 }
 
 impl RemotePool {
-    /// Connects to every address, checks each worker's engine fingerprint against this
-    /// build's, and refuses the pool if any differs.
-    pub fn connect(addresses: &[String], deadline: Duration) -> anyhow::Result<RemotePool> {
+    /// Connects to every address presenting `token` (if any), checks each worker's engine
+    /// fingerprint against this build's, and refuses the pool if any differs.
+    pub fn connect(
+        addresses: &[String],
+        deadline: Duration,
+        token: Option<&Token>,
+    ) -> anyhow::Result<RemotePool> {
         let runtime = scheduler_runtime()?;
         let expected = engine_fingerprint();
         let workers = runtime.block_on(async {
@@ -92,8 +101,18 @@ impl RemotePool {
                     .connect()
                     .await
                     .with_context(|| format!("cannot connect to worker {address}"))?;
-                let mut client = EvaluatorClient::new(channel).max_decoding_message_size(64 << 20).max_encoding_message_size(256 << 20);
-                let info = client.info(pb::InfoRequest {}).await.with_context(|| format!("worker {address}: Info failed"))?.into_inner();
+                let mut client = EvaluatorClient::with_interceptor(channel, PresentToken::new(token))
+                    .max_decoding_message_size(64 << 20)
+                    .max_encoding_message_size(256 << 20);
+                let info = match client.info(pb::InfoRequest {}).await {
+                    Ok(info) => info.into_inner(),
+                    Err(status) if status.code() == tonic::Code::Unauthenticated => bail!(
+                        "worker {address} refused this master: {} (give `modbots` the worker's token with --token-file FILE or {})",
+                        status.message(),
+                        modbots_proto::auth::TOKEN_ENV
+                    ),
+                    Err(status) => bail!("worker {address}: Info failed: {status}"),
+                };
                 if info.engine_fingerprint != expected {
                     bail!(
                         "worker {address} runs engine `{}`, this master expects `{expected}`: its results would differ, so it is refused",

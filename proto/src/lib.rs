@@ -8,6 +8,12 @@ pub mod pb {
     tonic::include_proto!("modbots.v1");
 }
 
+/// The encoded `FileDescriptorSet` of `modbots.v1`, served by gRPC reflection so that tools
+/// such as grpcurl can call the services without the `.proto` files.
+pub const FILE_DESCRIPTOR_SET: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/modbots_descriptor.bin"));
+
+pub mod auth;
 mod convert;
 
 pub use convert::{

@@ -75,15 +75,21 @@ pub struct WorkerProcess {
 impl WorkerProcess {
     /// Starts a worker with `threads` threads and waits until it listens.
     pub fn start(threads: usize) -> WorkerProcess {
+        WorkerProcess::start_with(&["--threads", &threads.to_string()], None)
+    }
+
+    /// Starts `modbots-worker serve --listen 127.0.0.1:0` with more arguments, and with
+    /// `token` as its `MODBOTS_TOKEN` (none: the variable is removed).
+    pub fn start_with(args: &[&str], token: Option<&str>) -> WorkerProcess {
         use std::io::BufRead;
-        let mut child = Command::new(binary("modbots-worker"))
-            .args([
-                "serve",
-                "--listen",
-                "127.0.0.1:0",
-                "--threads",
-                &threads.to_string(),
-            ])
+        let mut command = Command::new(binary("modbots-worker"));
+        match token {
+            Some(t) => command.env("MODBOTS_TOKEN", t),
+            None => command.env_remove("MODBOTS_TOKEN"),
+        };
+        let mut child = command
+            .args(["serve", "--listen", "127.0.0.1:0"])
+            .args(args)
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()

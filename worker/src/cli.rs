@@ -56,6 +56,13 @@ enum Command {
         /// Episodes in parallel (default: the machine's cores).
         #[arg(long)]
         threads: Option<usize>,
+        /// File holding the token every call must present (else `MODBOTS_TOKEN`). Required
+        /// unless listening on loopback.
+        #[arg(long)]
+        token_file: Option<std::path::PathBuf>,
+        /// Require the token for the health service too (by default probes need none).
+        #[arg(long)]
+        protect_health: bool,
     },
     /// Print the evaluation settings that the given file, preset and flags resolve to, as the
     /// TOML [eval] table (the form a settings file takes).
@@ -98,7 +105,12 @@ pub fn main() -> ExitCode {
                 Ok(ExitCode::SUCCESS)
             }
         }
-        Command::Serve { listen, threads } => serve(&listen, threads),
+        Command::Serve {
+            listen,
+            threads,
+            token_file,
+            protect_health,
+        } => serve(&listen, threads, token_file.as_deref(), protect_health),
         Command::Settings { settings } => settings.resolve().map(|s| {
             print!("{}", s.to_toml_document());
             ExitCode::SUCCESS
@@ -209,9 +221,18 @@ fn write_trace(path: &Path, rows: &[TraceRow]) -> Result<(), String> {
     std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
-fn serve(listen: &str, threads: Option<usize>) -> Result<ExitCode, String> {
+fn serve(
+    listen: &str,
+    threads: Option<usize>,
+    token_file: Option<&Path>,
+    protect_health: bool,
+) -> Result<ExitCode, String> {
     let threads =
         threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let access = crate::service::Access {
+        token: modbots_proto::auth::Token::load(token_file)?,
+        protect_health,
+    };
     let runtime =
         tokio::runtime::Runtime::new().map_err(|e| format!("cannot start the runtime: {e}"))?;
     runtime.block_on(async {
@@ -219,12 +240,13 @@ fn serve(listen: &str, threads: Option<usize>) -> Result<ExitCode, String> {
             .await
             .map_err(|e| format!("cannot listen on {listen}: {e}"))?;
         let addr = listener.local_addr().map_err(|e| e.to_string())?;
+        modbots_proto::auth::check_exposure(addr, access.token.as_ref())?;
         // The bound address on stdout, so a parent that asked for port 0 learns the port.
         println!("listening on {addr}");
         eprintln!("modbots-worker: serving on {addr} with {threads} threads");
-        crate::service::serve(listener, threads)
+        crate::service::serve(listener, threads, access)
             .await
-            .map_err(|e| format!("server error: {e}"))
+            .map_err(|e| e.to_string())
     })?;
     Ok(ExitCode::SUCCESS)
 }

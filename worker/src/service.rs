@@ -12,12 +12,14 @@
 use crate::episode::evaluate;
 use crate::model::engine_fingerprint;
 use crate::wire::{job_from_proto, result_to_proto};
+use modbots_proto::auth::{RequireToken, Token};
 use modbots_proto::pb;
 use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
+use tonic::service::interceptor::InterceptedService;
 use tonic::{Request, Response, Status};
 
 /// One queued job and where its result goes.
@@ -121,12 +123,27 @@ fn evaluation_thread(tasks: &Mutex<std::sync::mpsc::Receiver<Task>>) {
     }
 }
 
+/// Who may call a worker.
+#[derive(Debug, Clone, Default)]
+pub struct Access {
+    /// The shared secret every call must present (none: every call passes, which
+    /// [`modbots_proto::auth::check_exposure`] allows only on loopback).
+    pub token: Option<Token>,
+    /// Whether the health service requires the token too. By default it does not, so that
+    /// probes (load balancers, Slurm scripts, grpc_health_probe) need no secret.
+    pub protect_health: bool,
+}
+
 /// Serves on `listener` until SIGTERM or SIGINT, then stops accepting, lets in-flight
-/// requests finish, and returns.
+/// requests finish, and returns. Beside the `Evaluator` it serves the standard
+/// `grpc.health.v1` health service and server reflection (`v1` and `v1alpha`).
 pub async fn serve(
     listener: tokio::net::TcpListener,
     threads: usize,
-) -> Result<(), tonic::transport::Error> {
+    access: Access,
+) -> Result<(), ServeError> {
+    modbots_proto::auth::check_exposure(listener.local_addr()?, access.token.as_ref())
+        .map_err(ServeError::Exposed)?;
     use tokio_stream::StreamExt;
     // Small request/response messages: without TCP_NODELAY, Nagle's algorithm and delayed ACKs
     // add tens of milliseconds to every call.
@@ -135,10 +152,51 @@ pub async fn serve(
             let _ = stream.set_nodelay(true);
         })
     });
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health
+        .set_serving::<EvaluatorServer<EvaluatorService>>()
+        .await;
+    let reflection = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(modbots_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let guard = RequireToken(access.token.clone());
+    let health_guard = RequireToken(access.token.clone().filter(|_| access.protect_health));
     tonic::transport::Server::builder()
-        .add_service(EvaluatorService::new(threads).server())
+        .add_service(InterceptedService::new(health_service, health_guard))
+        .add_service(InterceptedService::new(
+            EvaluatorService::new(threads).server(),
+            guard.clone(),
+        ))
+        .add_service(InterceptedService::new(
+            reflection().build_v1()?,
+            guard.clone(),
+        ))
+        .add_service(InterceptedService::new(
+            reflection().build_v1alpha()?,
+            guard,
+        ))
         .serve_with_incoming_shutdown(incoming, shutdown_signal())
-        .await
+        .await?;
+    Ok(())
+}
+
+/// Why a worker could not serve.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// The address is reachable from other machines and no token was given.
+    #[error("{0}")]
+    Exposed(String),
+    /// The listener's address could not be read.
+    #[error("cannot read the listening address: {0}")]
+    Address(#[from] std::io::Error),
+    /// The reflection service could not be built from the descriptors.
+    #[error("cannot build the reflection service: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
+    /// The server failed.
+    #[error("server error: {0}")]
+    Transport(#[from] tonic::transport::Error),
 }
 
 async fn shutdown_signal() {

@@ -32,6 +32,10 @@ pub(crate) struct EvaluatorArgs {
     /// Seconds a worker may take for one evaluation before its job is re-dispatched.
     #[arg(long, default_value_t = 300)]
     job_timeout: u64,
+    /// File holding the workers' token (else `MODBOTS_TOKEN`), presented on every call. Local
+    /// worker processes are given it too.
+    #[arg(long)]
+    token_file: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -157,6 +161,10 @@ pub(crate) fn resume_main(args: ResumeArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::Result<ExitCode> {
+    let token = match modbots_proto::auth::Token::load(e.token_file.as_deref()) {
+        Ok(t) => t,
+        Err(why) => return invalid(why),
+    };
     // Local worker processes live as long as this function.
     let mut _children = None;
     let (evaluators, where_) = if let Some(threads) = e.threads {
@@ -167,15 +175,15 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
     } else {
         let addresses = if e.workers.is_empty() {
             let count = e.local_workers.unwrap_or(2).max(1);
-            let children = LocalWorkers::start(count, e.worker_threads.max(1))?;
+            let children = LocalWorkers::start(count, e.worker_threads.max(1), token.as_ref())?;
             let a = children.addresses.clone();
             _children = Some(children);
             a
         } else {
             e.workers.clone()
         };
-        let pool = match RemotePool::connect(&addresses, Duration::from_secs(e.job_timeout.max(1)))
-        {
+        let timeout = Duration::from_secs(e.job_timeout.max(1));
+        let pool = match RemotePool::connect(&addresses, timeout, token.as_ref()) {
             Ok(p) => p,
             Err(err) => return invalid(format!("{err:#}")),
         };

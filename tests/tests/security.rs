@@ -1,0 +1,246 @@
+//! Who may call a worker: tokens, loopback by default, and the standard health and reflection
+//! services, against real `modbots-worker serve` and `modbots run` processes.
+
+use modbots_tests::{WorkerProcess, run, scratch_dir, stderr};
+use std::process::Command;
+use tonic::metadata::MetadataValue;
+use tonic_health::pb::HealthCheckRequest;
+use tonic_health::pb::health_check_response::ServingStatus;
+use tonic_health::pb::health_client::HealthClient;
+
+const TOKEN: &str = "test-token-0123456789abcdef";
+
+fn runtime() -> tokio::runtime::Runtime {
+    tokio::runtime::Runtime::new().expect("runtime")
+}
+
+async fn channel(address: &str) -> tonic::transport::Channel {
+    tonic::transport::Endpoint::from_shared(format!("http://{address}"))
+        .unwrap()
+        .connect()
+        .await
+        .expect("connect to the worker")
+}
+
+fn with_token<T>(message: T, token: &str) -> tonic::Request<T> {
+    let mut r = tonic::Request::new(message);
+    let value: MetadataValue<_> = format!("Bearer {token}").parse().unwrap();
+    r.metadata_mut().insert("authorization", value);
+    r
+}
+
+/// The services a reflection endpoint lists (v1 or v1alpha), or the status it refused with.
+async fn reflected_services(
+    address: &str,
+    v1: bool,
+    token: Option<&str>,
+) -> Result<Vec<String>, tonic::Status> {
+    use tokio_stream::StreamExt;
+    let ch = channel(address).await;
+    if v1 {
+        use tonic_reflection::pb::v1::ServerReflectionRequest;
+        use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
+        use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+        use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+        let req = ServerReflectionRequest {
+            host: String::new(),
+            message_request: Some(MessageRequest::ListServices(String::new())),
+        };
+        let stream = tokio_stream::iter([req]);
+        let mut request = tonic::Request::new(stream);
+        if let Some(t) = token {
+            request
+                .metadata_mut()
+                .insert("authorization", format!("Bearer {t}").parse().unwrap());
+        }
+        let mut answers = ServerReflectionClient::new(ch)
+            .server_reflection_info(request)
+            .await?
+            .into_inner();
+        let first = answers.next().await.expect("one answer")?;
+        match first.message_response {
+            Some(MessageResponse::ListServicesResponse(l)) => {
+                Ok(l.service.into_iter().map(|s| s.name).collect())
+            }
+            other => panic!("unexpected reflection answer {other:?}"),
+        }
+    } else {
+        use tonic_reflection::pb::v1alpha::ServerReflectionRequest;
+        use tonic_reflection::pb::v1alpha::server_reflection_client::ServerReflectionClient;
+        use tonic_reflection::pb::v1alpha::server_reflection_request::MessageRequest;
+        use tonic_reflection::pb::v1alpha::server_reflection_response::MessageResponse;
+        let req = ServerReflectionRequest {
+            host: String::new(),
+            message_request: Some(MessageRequest::ListServices(String::new())),
+        };
+        let mut request = tonic::Request::new(tokio_stream::iter([req]));
+        if let Some(t) = token {
+            request
+                .metadata_mut()
+                .insert("authorization", format!("Bearer {t}").parse().unwrap());
+        }
+        let mut answers = ServerReflectionClient::new(ch)
+            .server_reflection_info(request)
+            .await?
+            .into_inner();
+        let first = answers.next().await.expect("one answer")?;
+        match first.message_response {
+            Some(MessageResponse::ListServicesResponse(l)) => {
+                Ok(l.service.into_iter().map(|s| s.name).collect())
+            }
+            other => panic!("unexpected reflection answer {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn a_worker_with_a_token_refuses_callers_without_it() {
+    let worker = WorkerProcess::start_with(&["--threads", "1"], Some(TOKEN));
+    let rt = runtime();
+    rt.block_on(async {
+        use modbots_proto::pb::InfoRequest;
+        use modbots_proto::pb::evaluator_client::EvaluatorClient;
+        let mut client = EvaluatorClient::new(channel(&worker.address).await);
+        let status = client.info(InfoRequest {}).await.unwrap_err();
+        assert_eq!(status.code(), tonic::Code::Unauthenticated);
+        assert!(
+            status.message().contains("MODBOTS_TOKEN"),
+            "{}",
+            status.message()
+        );
+        let status = client
+            .info(with_token(InfoRequest {}, "wrong-token-0123456789"))
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), tonic::Code::Unauthenticated);
+        let info = client
+            .info(with_token(InfoRequest {}, TOKEN))
+            .await
+            .expect("right token");
+        assert_eq!(info.into_inner().threads, 1);
+
+        // Health needs no token (probes), and reports the Evaluator serving.
+        let mut health = HealthClient::new(channel(&worker.address).await);
+        for service in ["", "modbots.v1.Evaluator"] {
+            let r = health
+                .check(HealthCheckRequest {
+                    service: service.into(),
+                })
+                .await
+                .expect("health without a token")
+                .into_inner();
+            assert_eq!(r.status(), ServingStatus::Serving, "{service:?}");
+        }
+
+        // Reflection (both versions) needs the token and lists the services.
+        for v1 in [true, false] {
+            let refused = reflected_services(&worker.address, v1, None)
+                .await
+                .unwrap_err();
+            assert_eq!(refused.code(), tonic::Code::Unauthenticated);
+            let names = reflected_services(&worker.address, v1, Some(TOKEN))
+                .await
+                .unwrap();
+            for want in ["modbots.v1.Evaluator", "grpc.health.v1.Health"] {
+                assert!(
+                    names.iter().any(|n| n == want),
+                    "{want} missing from {names:?}"
+                );
+            }
+        }
+    });
+
+    // The master: refused without the token, with a message saying what to do; nothing stored.
+    let dir = scratch_dir("token-refused");
+    let args = [
+        "run",
+        "--controller",
+        "sine",
+        "--generations",
+        "1",
+        "--population",
+        "4",
+        "--workers",
+        &worker.address,
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    let out = Command::new(modbots_tests::binary("modbots"))
+        .args(args)
+        .env_remove("MODBOTS_TOKEN")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(
+        err.contains("refused this master") && err.contains("--token-file"),
+        "{err}"
+    );
+    assert!(
+        !dir.join("run.sqlite").exists(),
+        "a refused run stored something"
+    );
+
+    // With the token file it runs.
+    let token_file = scratch_dir("token-file");
+    std::fs::write(&token_file, format!("{TOKEN}\n")).unwrap();
+    let mut args = args.to_vec();
+    args.extend(["--token-file", token_file.to_str().unwrap()]);
+    let out = Command::new(modbots_tests::binary("modbots"))
+        .args(&args)
+        .env_remove("MODBOTS_TOKEN")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(modbots_tests::stored_results(&dir).len(), 8);
+}
+
+#[test]
+fn health_can_be_protected_too() {
+    let worker = WorkerProcess::start_with(&["--threads", "1", "--protect-health"], Some(TOKEN));
+    runtime().block_on(async {
+        let mut health = HealthClient::new(channel(&worker.address).await);
+        let status = health
+            .check(HealthCheckRequest {
+                service: String::new(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), tonic::Code::Unauthenticated);
+        let ok = health
+            .check(with_token(
+                HealthCheckRequest {
+                    service: String::new(),
+                },
+                TOKEN,
+            ))
+            .await;
+        assert!(ok.is_ok());
+    });
+}
+
+#[test]
+fn a_worker_reachable_from_other_machines_requires_a_token() {
+    let out = Command::new(modbots_tests::binary("modbots-worker"))
+        .args(["serve", "--listen", "0.0.0.0:0"])
+        .env_remove("MODBOTS_TOKEN")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = stderr(&out);
+    assert!(
+        err.contains("token is required") && err.contains("MODBOTS_TOKEN"),
+        "{err}"
+    );
+
+    // A bad token file is named.
+    let bad = scratch_dir("short-token");
+    std::fs::write(&bad, "short").unwrap();
+    let out = run(
+        "modbots-worker",
+        &["serve", "--token-file", bad.to_str().unwrap()],
+        None,
+    );
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("at least 16"), "{}", stderr(&out));
+}
