@@ -9,5 +9,6 @@ pub mod local_workers;
 pub mod register;
 pub mod remote;
 pub mod run;
+pub mod stop;
 pub mod store;
 pub mod wire;

@@ -3,6 +3,7 @@
 //! Each genome is simulated by the worker library on one of `threads` threads; results come back
 //! by position, so the order in which threads finish never matters.
 
+use crate::stop::{Stop, Stopped};
 use modbots_common::{EvalSettings, Genome};
 use modbots_worker::episode::{Evaluation, evaluate};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -11,6 +12,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 #[derive(Debug, Clone)]
 pub struct LocalEvaluator {
     threads: usize,
+    stop: Stop,
 }
 
 impl LocalEvaluator {
@@ -18,11 +20,23 @@ impl LocalEvaluator {
     pub fn new(threads: usize) -> Self {
         LocalEvaluator {
             threads: threads.max(1),
+            stop: Stop::new(),
         }
     }
 
-    /// Evaluates every genome; `results[i]` belongs to `genomes[i]`.
-    pub fn evaluate(&self, genomes: &[&Genome], settings: &EvalSettings) -> Vec<Evaluation> {
+    /// The same evaluator, taking no new genome once `stop` is requested.
+    pub fn with_stop(mut self, stop: Stop) -> Self {
+        self.stop = stop;
+        self
+    }
+
+    /// Evaluates every genome; `results[i]` belongs to `genomes[i]`. A requested stop ends it
+    /// early (the episodes in flight finish) with `Stopped`.
+    pub fn evaluate(
+        &self,
+        genomes: &[&Genome],
+        settings: &EvalSettings,
+    ) -> Result<Vec<Evaluation>, Stopped> {
         let next = AtomicUsize::new(0);
         let mut results: Vec<Option<Evaluation>> = vec![None; genomes.len()];
         std::thread::scope(|s| {
@@ -31,6 +45,9 @@ impl LocalEvaluator {
                     s.spawn(|| {
                         let mut done = Vec::new();
                         loop {
+                            if self.stop.requested() {
+                                break done;
+                            }
                             let i = next.fetch_add(1, Ordering::Relaxed);
                             let Some(g) = genomes.get(i) else { break done };
                             done.push((i, evaluate(g, settings)));
@@ -44,9 +61,6 @@ impl LocalEvaluator {
                 }
             }
         });
-        results
-            .into_iter()
-            .map(|r| r.expect("every genome evaluated"))
-            .collect()
+        results.into_iter().map(|r| r.ok_or(Stopped)).collect()
     }
 }

@@ -35,6 +35,10 @@ fn spawn(listen: &str, threads: usize, token: Option<&Token>) -> anyhow::Result<
         Some(t) => command.env(TOKEN_ENV, t.expose()),
         None => command.env_remove(TOKEN_ENV),
     };
+    // Its own process group: a terminal's Ctrl-C reaches only the master, which stops the run
+    // and then stops its workers (they would otherwise exit first and be restarted).
+    use std::os::unix::process::CommandExt;
+    command.process_group(0);
     let mut child = command
         .args([
             SUBCOMMAND,

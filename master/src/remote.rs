@@ -9,6 +9,7 @@
 //! workers three times is reported, and still only re-dispatched. While no worker is usable the
 //! run waits and says so.
 
+use crate::stop::{Stop, Stopped};
 use crate::wire::{job_to_proto, result_from_proto};
 use anyhow::{Context, bail};
 use modbots_common::{EvalSettings, Genome};
@@ -60,6 +61,7 @@ pub struct RemotePool<L: Link = Client> {
     runtime: tokio::runtime::Runtime,
     workers: Vec<Worker<L>>,
     deadline: Duration,
+    stop: Stop,
 }
 
 /// The scheduler's runtime: it only waits on links, so one thread leaves the cores to the
@@ -130,6 +132,7 @@ impl RemotePool {
             runtime,
             workers,
             deadline,
+            stop: Stop::new(),
         })
     }
 }
@@ -153,7 +156,14 @@ impl<L: Link> RemotePool<L> {
             runtime: scheduler_runtime()?,
             workers,
             deadline,
+            stop: Stop::new(),
         })
+    }
+
+    /// The same pool, dispatching no new job once `stop` is requested.
+    pub fn with_stop(mut self, stop: Stop) -> Self {
+        self.stop = stop;
+        self
     }
 
     /// Total threads over the pool.
@@ -191,7 +201,10 @@ impl<L: Link> RemotePool<L> {
                 for kind in [Slot::Primary, Slot::Queued { primaries }] {
                     for _ in 0..worker.threads {
                         let (worker, shared, jobs) = (worker.clone(), shared.clone(), jobs.clone());
-                        tasks.push(tokio::spawn(slot(w, kind, worker, shared, jobs, deadline)));
+                        let stop = self.stop.clone();
+                        tasks.push(tokio::spawn(slot(
+                            w, kind, worker, shared, jobs, deadline, stop,
+                        )));
                     }
                 }
             }
@@ -200,6 +213,9 @@ impl<L: Link> RemotePool<L> {
             }
         });
         let mut s = shared.lock().expect("scheduler lock");
+        if s.remaining > 0 && self.stop.requested() {
+            return Err(Stopped.into());
+        }
         if s.remaining > 0 {
             bail!(
                 "every worker was quarantined with {} of {} jobs not done",
@@ -238,12 +254,13 @@ async fn slot<L: Link>(
     shared: Arc<Mutex<Shared>>,
     jobs: Arc<Vec<(pb::EvalJob, usize)>>,
     deadline: Duration,
+    stop: Stop,
 ) {
     let mut backoff = Duration::from_millis(100);
     loop {
         let job = {
             let mut s = shared.lock().expect("scheduler lock");
-            if s.remaining == 0 || s.quarantined[w] {
+            if s.remaining == 0 || s.quarantined[w] || stop.requested() {
                 return;
             }
             if let Slot::Queued { primaries } = kind

@@ -8,6 +8,7 @@
 use crate::ga;
 use crate::local::LocalEvaluator;
 use crate::remote::RemotePool;
+use crate::stop::Stopped;
 use crate::store::{GenerationRow, IndividualRow, SCHEMA_VERSION, Store};
 use anyhow::{Context, bail};
 use modbots_common::Genome;
@@ -114,7 +115,7 @@ impl Evaluators {
         settings: &modbots_common::EvalSettings,
     ) -> anyhow::Result<Vec<Evaluation>> {
         match self {
-            Evaluators::Local(l) => Ok(l.evaluate(genomes, settings)),
+            Evaluators::Local(l) => Ok(l.evaluate(genomes, settings)?),
             Evaluators::Remote(r) => r.evaluate(genomes, settings),
         }
     }
@@ -421,6 +422,14 @@ pub fn run(
         let json: Vec<String> = children.iter().map(Genome::to_json).collect();
         let results = match runner.evaluate(&children, &json) {
             Ok(r) => r,
+            Err(e) if e.is::<Stopped>() => {
+                // Asked to stop: the generation in progress is recomputed identically on resume.
+                let _ = store.set_meta(&[("outcome", "interrupted".into())]);
+                let _ = store.close();
+                return Err(e.context(format!(
+                    "generation {generation} was not committed; `modbots resume` continues the run"
+                )));
+            }
             Err(e) => {
                 // Committed generations stay; the run can be resumed once workers are back.
                 let _ = store.set_meta(&[("outcome", format!("failed: {e:#}"))]);

@@ -258,3 +258,85 @@ fn a_killed_run_resumes_exactly() {
         std::fs::remove_dir_all(d).unwrap();
     }
 }
+
+/// SIGUSR1 (Slurm's pre-walltime signal) or SIGTERM stops a run cleanly: exit status 3, the
+/// store closed and marked `interrupted`, the register saying so; `resume` then finishes it,
+/// identical to an uninterrupted run.
+#[test]
+fn a_signalled_run_stops_cleanly_and_resumes_exactly() {
+    let whole = tmp("signal-whole");
+    let args = [
+        "--controller",
+        "sine",
+        "--generations",
+        "8",
+        "--population",
+        "10",
+    ];
+    run_to_end(&whole, &args);
+    for (signal, evaluators) in [("-USR1", &[][..]), ("-TERM", &["--threads", "2"][..])] {
+        let stopped = tmp(&format!("signal{signal}"));
+        let mut child = Command::new(binary("modbots"))
+            .args(["run", "--out", stopped.to_str().unwrap()])
+            .args(args)
+            .args(evaluators)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut reader = BufReader::new(child.stderr.take().unwrap());
+        let mut text = String::new();
+        loop {
+            let mut line = String::new();
+            assert!(
+                reader.read_line(&mut line).unwrap() > 0,
+                "the run ended early: {text}"
+            );
+            text.push_str(&line);
+            if line.starts_with("gen    2/") {
+                let pid = child.id().to_string();
+                assert!(
+                    Command::new("kill")
+                        .args([signal, &pid])
+                        .status()
+                        .unwrap()
+                        .success()
+                );
+                break;
+            }
+        }
+        let mut rest = String::new();
+        std::io::Read::read_to_string(&mut reader, &mut rest).unwrap();
+        let status = child.wait().unwrap();
+        assert_eq!(status.code(), Some(3), "{signal}: {text}{rest}");
+        assert!(rest.contains("modbots resume"), "{rest}");
+        // Closed cleanly: no write-ahead log left, and the outcome recorded.
+        assert!(!stopped.join("run.sqlite-wal").exists());
+        let c = rusqlite::Connection::open(stopped.join("run.sqlite")).unwrap();
+        let outcome: String = c
+            .query_row("SELECT value FROM meta WHERE key = 'outcome'", [], |r| {
+                r.get(0)
+            })
+            .unwrap();
+        assert_eq!(outcome, "interrupted");
+        drop(c);
+        let partial = individuals(&stopped);
+        assert!(
+            partial.len() >= 30 && partial.len() < 90,
+            "{}",
+            partial.len()
+        );
+        assert_eq!(partial[..], individuals(&whole)[..partial.len()]);
+
+        let out = run("modbots", &["resume", stopped.to_str().unwrap()], None);
+        assert!(out.status.success(), "{}", stderr(&out));
+        assert_eq!(
+            individuals(&stopped),
+            individuals(&whole),
+            "{signal}: the resumed run differs"
+        );
+        assert_eq!(generations(&stopped), generations(&whole));
+        std::fs::remove_dir_all(stopped).unwrap();
+    }
+    std::fs::remove_dir_all(whole).unwrap();
+}

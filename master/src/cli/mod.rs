@@ -86,6 +86,10 @@ fn print_report(report: impl serde::Serialize) -> ExitCode {
     ExitCode::SUCCESS
 }
 
+/// Exit status of a run stopped on request (a signal) before it finished: nothing failed, and
+/// `modbots resume` continues it. Scripts (e.g. `deploy/slurm/modbots.sbatch`) resubmit on it.
+pub(crate) const EXIT_STOPPED: u8 = 3;
+
 /// Parses the command line and runs the command.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();

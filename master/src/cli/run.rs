@@ -1,11 +1,12 @@
 //! `modbots run` and `modbots resume`: the GA on local worker processes, remote gRPC workers
 //! or in-process threads, stored in SQLite.
 
-use super::EXIT_INVALID;
+use super::{EXIT_INVALID, EXIT_STOPPED};
 use crate::local::LocalEvaluator;
 use crate::local_workers::LocalWorkers;
 use crate::remote::RemotePool;
 use crate::run::{Evaluators, STORE_FILE, config_diff, run, stored_run};
+use crate::stop::{Stop, Stopped};
 use anyhow::Context;
 use clap::Args;
 use modbots_common::ControllerKind;
@@ -165,11 +166,13 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
         Ok(t) => t,
         Err(why) => return invalid(why),
     };
+    // SIGUSR1 (Slurm's pre-walltime signal), SIGTERM and Ctrl-C stop the run cleanly.
+    let stop = Stop::on_signals().context("cannot install the signal handlers")?;
     // Local worker processes live as long as this function.
     let mut _children = None;
     let (evaluators, where_) = if let Some(threads) = e.threads {
         (
-            Evaluators::Local(LocalEvaluator::new(threads)),
+            Evaluators::Local(LocalEvaluator::new(threads).with_stop(stop.clone())),
             format!("{threads} in-process threads"),
         )
     } else {
@@ -195,7 +198,10 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
             ),
             None => format!("{} workers ({} threads)", addresses.len(), pool.threads()),
         };
-        (Evaluators::Remote(pool), description)
+        (
+            Evaluators::Remote(pool.with_stop(stop.clone())),
+            description,
+        )
     };
     eprintln!(
         "modbots: {} seed {}, population {}, {} generations, {where_}, store {}",
@@ -259,6 +265,20 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
     }
     let summary = match result {
         Ok(s) => s,
+        Err(e) if e.is::<Stopped>() => {
+            tracing::warn!("run stopped: {e:#}");
+            let committed = crate::run::stored_run(dir)
+                .ok()
+                .flatten()
+                .map(|r| r.last_generation);
+            let _ = crate::register::record(dir, &register_config, "interrupted", committed, None);
+            eprintln!(
+                "modbots: stopped; generations up to {} are committed; `modbots resume {}` continues the run",
+                committed.map_or("none".into(), |g| g.to_string()),
+                dir.display()
+            );
+            return Ok(ExitCode::from(EXIT_STOPPED));
+        }
         Err(e) => {
             tracing::error!("run failed: {e:#}");
             let _ = crate::register::record(

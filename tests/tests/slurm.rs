@@ -1,0 +1,213 @@
+//! `deploy/slurm/modbots.sbatch` on a real Slurm cluster (`deploy/slurm/local-cluster.sh start`
+//! makes one on this machine; CI does): a job runs an experiment to the end with results
+//! identical to a local run, and a job stopped by the pre-walltime signal (USR1, delivered with
+//! `scancel --signal=USR1 --batch`) checkpoints, exits 3, and a resubmission finishes it,
+//! identical to an uninterrupted run.
+//!
+//! Without Slurm the tests say so and pass, unless `MODBOTS_CI=1` (set by `.ci/run`), under
+//! which a missing Slurm is a failure.
+
+use modbots_tests::{binary, run, scratch_dir, stderr, stored_results};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// Whether a Slurm cluster answers; panics under `MODBOTS_CI=1` if not.
+fn slurm() -> bool {
+    let up = Command::new("sinfo")
+        .args(["-h", "-o", "%T"])
+        .output()
+        .is_ok_and(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).contains("idle"));
+    if !up {
+        assert!(
+            std::env::var("MODBOTS_CI").as_deref() != Ok("1"),
+            "MODBOTS_CI=1 but no idle Slurm node answers (deploy/slurm/local-cluster.sh start)"
+        );
+        eprintln!(
+            "SKIPPED: no Slurm cluster (run deploy/slurm/local-cluster.sh install && deploy/slurm/local-cluster.sh start)"
+        );
+    }
+    up
+}
+
+fn script() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/slurm/modbots.sbatch")
+}
+
+/// Submits the script for the sine experiment in `dir` and returns the job id.
+fn submit(dir: &Path, generations: u32, wait: bool) -> (String, std::process::Output) {
+    let bin = binary("modbots");
+    let bin_dir = bin.parent().unwrap();
+    let export = format!(
+        "ALL,MODBOTS_BIN={},RUN_DIR={},CONTROLLER=sine,SEED=5,GENERATIONS={generations},POPULATION=6,MODBOTS_PORT={}",
+        bin_dir.display(),
+        dir.display(),
+        // One port per test process, so tests of two checkouts on one machine do not collide.
+        50_000 + std::process::id() % 10_000
+    );
+    let mut args = vec![
+        "--parsable".to_string(),
+        "--nodes=1".into(),
+        "--cpus-per-task=2".into(),
+        "--time=20".into(),
+        format!("--output={}", dir.with_extension("out").display()),
+        format!("--export={export}"),
+    ];
+    if wait {
+        args.push("--wait".into());
+    }
+    args.push(script().display().to_string());
+    let out = Command::new("sbatch").args(&args).output().expect("sbatch");
+    let id = String::from_utf8_lossy(&out.stdout)
+        .trim()
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .to_string();
+    (id, out)
+}
+
+fn job_output(dir: &Path) -> String {
+    std::fs::read_to_string(dir.with_extension("out")).unwrap_or_default()
+}
+
+/// The same experiment run locally, as the reference.
+fn reference(name: &str, generations: u32) -> PathBuf {
+    let dir = scratch_dir(name);
+    let g = generations.to_string();
+    let out = run(
+        "modbots",
+        &[
+            "run",
+            "--controller",
+            "sine",
+            "--seed",
+            "5",
+            "--generations",
+            &g,
+            "--population",
+            "6",
+            "--threads",
+            "2",
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    dir
+}
+
+fn committed_generations(dir: &Path) -> i64 {
+    let Ok(c) = rusqlite::Connection::open_with_flags(
+        dir.join("run.sqlite"),
+        rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY,
+    ) else {
+        return 0;
+    };
+    c.query_row("SELECT count(*) FROM generations", [], |r| r.get(0))
+        .unwrap_or(0)
+}
+
+fn job_state(id: &str) -> (String, String) {
+    let out = Command::new("scontrol")
+        .args(["show", "job", id])
+        .output()
+        .expect("scontrol");
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    let field = |key: &str| {
+        text.split_whitespace()
+            .find_map(|w| w.strip_prefix(key))
+            .unwrap_or("")
+            .to_string()
+    };
+    (field("JobState="), field("ExitCode="))
+}
+
+#[test]
+fn a_slurm_job_runs_an_experiment_identical_to_a_local_run() {
+    if !slurm() {
+        return;
+    }
+    let dir = scratch_dir("slurm-whole");
+    let (id, out) = submit(&dir, 3, true);
+    assert!(
+        out.status.success(),
+        "job {id}: {}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        job_output(&dir)
+    );
+    assert!(
+        job_output(&dir).contains("finished"),
+        "{}",
+        job_output(&dir)
+    );
+    let local = reference("slurm-whole-local", 3);
+    assert_eq!(stored_results(&dir).len(), 24);
+    assert_eq!(stored_results(&dir), stored_results(&local));
+}
+
+#[test]
+fn a_slurm_job_stopped_before_the_walltime_resumes_identically() {
+    if !slurm() {
+        return;
+    }
+    let dir = scratch_dir("slurm-stopped");
+    let generations = 40;
+    let (id, out) = submit(&dir, generations, false);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    // Once generation 2 is committed (the job's output says so: the store itself is locked
+    // while the run writes), deliver the pre-walltime signal to the batch shell.
+    let started = Instant::now();
+    while !job_output(&dir).contains("gen    2/") {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "the job stored nothing: {}",
+            job_output(&dir)
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let signal = Command::new("scancel")
+        .args(["--signal=USR1", "--batch", &id])
+        .status()
+        .unwrap();
+    assert!(signal.success());
+    loop {
+        let (state, code) = job_state(&id);
+        if !["PENDING", "RUNNING", "COMPLETING"].contains(&state.as_str()) {
+            assert_eq!(code, "3:0", "job {id} ended {state}: {}", job_output(&dir));
+            break;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(300),
+            "job {id} did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert!(
+        job_output(&dir).contains("submit the same command again"),
+        "{}",
+        job_output(&dir)
+    );
+    let stored = committed_generations(&dir);
+    assert!(
+        stored >= 2 && stored < i64::from(generations) + 1,
+        "{stored} generations"
+    );
+
+    // The same submission again resumes and finishes; identical to an uninterrupted run.
+    let (id, out) = submit(&dir, generations, true);
+    assert!(out.status.success(), "job {id}: {}", job_output(&dir));
+    assert!(
+        job_output(&dir).contains("resuming"),
+        "{}",
+        job_output(&dir)
+    );
+    let local = reference("slurm-stopped-local", generations);
+    assert_eq!(stored_results(&dir), stored_results(&local));
+}
