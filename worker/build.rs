@@ -1,8 +1,23 @@
 //! Hashes the sources an evaluation depends on (this crate's and `modbots-common`'s) into
 //! `MODBOTS_MODEL_HASH`, part of the engine fingerprint: a changed model is never mistaken for
 //! the one that produced stored results, even without a version bump.
+//!
+//! The worker files that cannot change a result (the command line, the gRPC service, the
+//! benchmark, the trace writer) are left out, so editing them does not stop stored runs from
+//! being resumed or replayed. Everything else is in, new files included: when in doubt, a
+//! file counts as model.
 
 use std::path::{Path, PathBuf};
+
+/// Worker sources outside the model (relative to `src/`).
+const NOT_MODEL: [&str; 6] = [
+    "bench.rs",
+    "cli.rs",
+    "lib.rs",
+    "main.rs",
+    "service.rs",
+    "trace.rs",
+];
 
 fn files(dir: &Path, out: &mut Vec<PathBuf>) {
     let Ok(entries) = std::fs::read_dir(dir) else {
@@ -26,6 +41,11 @@ fn main() {
         println!("cargo:rerun-if-changed={}", r.display());
         files(r, &mut all);
     }
+    let worker_src = manifest.join("src");
+    all.retain(|f| {
+        f.strip_prefix(&worker_src)
+            .map_or(true, |rel| !NOT_MODEL.iter().any(|n| rel == Path::new(n)))
+    });
     all.sort();
     // FNV-1a, 64 bit, over each file's path (relative) and contents.
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;

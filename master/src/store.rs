@@ -150,6 +150,35 @@ impl Store {
         Ok(Store { conn })
     }
 
+    /// Opens an existing store for reading only (export, replay, analysis): nothing is written
+    /// and no lock is kept, so the file is exactly as the run left it. Fails clearly while a
+    /// master owns the run.
+    pub fn open_read_only(path: &Path) -> anyhow::Result<Store> {
+        let conn = Connection::open_with_flags(path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+            .with_context(|| format!("cannot open the store {}", path.display()))?;
+        let store = Store { conn };
+        match store.last_generation() {
+            Ok(_) => Ok(store),
+            Err(e) => {
+                let busy = e.downcast_ref::<rusqlite::Error>().is_some_and(|e| {
+                    matches!(
+                        e.sqlite_error_code(),
+                        Some(
+                            rusqlite::ErrorCode::DatabaseBusy | rusqlite::ErrorCode::DatabaseLocked
+                        )
+                    )
+                });
+                if busy {
+                    bail!(
+                        "the store {} is in use by a running master; read it when the run has stopped",
+                        path.display()
+                    );
+                }
+                Err(e.context(format!("{} is not a modbots run store", path.display())))
+            }
+        }
+    }
+
     /// Ends the owner's session cleanly: checkpoints the WAL into the database and switches the
     /// file back to a rollback journal, so that readers (analysis tools, possibly on a network
     /// filesystem) can open `run.sqlite` alone, without WAL shared memory. The next owner

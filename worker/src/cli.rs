@@ -1,6 +1,6 @@
 //! The `modbots-worker` command line.
 
-use crate::episode::{Probes, Status, TraceRow, evaluate_with};
+use crate::episode::{Probes, Status, evaluate_with};
 use clap::{Parser, Subcommand};
 use modbots_common::format::decode_documents;
 use modbots_common::settings::EvalSettingsArgs;
@@ -71,9 +71,6 @@ enum Command {
         settings: EvalSettingsArgs,
     },
 }
-
-/// The trace's CSV header.
-pub const TRACE_HEADER: &str = "step,t,module,sensor_0,sensor_1,sensor_2,output,action,target_angle,joint_angle,root_x,root_y,root_z";
 
 /// Parses the command line and runs the command.
 pub fn main() -> ExitCode {
@@ -185,40 +182,13 @@ fn eval(
         writeln!(out, "{record}").map_err(|e| format!("cannot write output: {e}"))?;
     }
     if let Some(path) = trace_path {
-        write_trace(path, &rows)?;
+        crate::trace::write_csv(path, &rows)?;
     }
     Ok(if invalid {
         ExitCode::from(2)
     } else {
         ExitCode::SUCCESS
     })
-}
-
-fn write_trace(path: &Path, rows: &[TraceRow]) -> Result<(), String> {
-    let mut text = String::with_capacity(rows.len() * 160);
-    text.push_str(TRACE_HEADER);
-    text.push('\n');
-    use std::fmt::Write as _;
-    for r in rows {
-        let _ = writeln!(
-            text,
-            "{},{:?},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?}",
-            r.step,
-            r.t,
-            r.module,
-            r.sensors[0],
-            r.sensors[1],
-            r.sensors[2],
-            r.output,
-            r.action,
-            r.target_angle,
-            r.joint_angle,
-            r.root[0],
-            r.root[1],
-            r.root[2]
-        );
-    }
-    std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
 fn serve(

@@ -11,4 +11,5 @@ pub mod model;
 pub mod prune;
 pub mod sensors;
 pub mod service;
+pub mod trace;
 pub mod wire;

@@ -40,7 +40,7 @@ pub(crate) fn main(args: ExportArgs) -> anyhow::Result<ExitCode> {
         );
         return Ok(ExitCode::from(super::EXIT_INVALID));
     }
-    let store = Store::open(&path)?;
+    let store = Store::open_read_only(&path)?;
     let last = store.last_generation()?;
     std::fs::create_dir_all(&args.csv)
         .with_context(|| format!("cannot create {}", args.csv.display()))?;

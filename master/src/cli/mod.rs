@@ -4,6 +4,7 @@
 mod export;
 mod genome;
 mod input;
+mod replay;
 mod run;
 
 use clap::{Parser, Subcommand};
@@ -29,6 +30,8 @@ enum Command {
     Resume(run::ResumeArgs),
     /// Export a run's generations and individuals as CSV.
     Export(export::ExportArgs),
+    /// Re-simulate a stored individual and check its result is the stored one, bit for bit.
+    Replay(replay::ReplayArgs),
     /// Measure the scheduler's dispatch rate against null workers, in process and over
     /// loopback gRPC.
     BenchScheduler {
@@ -98,6 +101,7 @@ pub fn main() -> ExitCode {
         Command::Run(args) => run::run_main(args),
         Command::Resume(args) => run::resume_main(args),
         Command::Export(args) => export::main(args),
+        Command::Replay(args) => replay::main(args),
         Command::BenchScheduler {
             in_process_jobs,
             jobs,
