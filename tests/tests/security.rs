@@ -29,67 +29,53 @@ fn with_token<T>(message: T, token: &str) -> tonic::Request<T> {
     r
 }
 
+/// Lists the services through reflection of one protocol version (`v1` or `v1alpha`: the
+/// two have the same messages in different packages).
+macro_rules! list_services {
+    ($version:ident, $channel:expr, $token:expr) => {{
+        use tokio_stream::StreamExt;
+        use tonic_reflection::pb::$version::ServerReflectionRequest;
+        use tonic_reflection::pb::$version::server_reflection_client::ServerReflectionClient;
+        use tonic_reflection::pb::$version::server_reflection_request::MessageRequest;
+        use tonic_reflection::pb::$version::server_reflection_response::MessageResponse;
+        let ask = ServerReflectionRequest {
+            host: String::new(),
+            message_request: Some(MessageRequest::ListServices(String::new())),
+        };
+        let mut request = tonic::Request::new(tokio_stream::iter([ask]));
+        if let Some(t) = $token {
+            let value: MetadataValue<_> = format!("Bearer {t}").parse().unwrap();
+            request.metadata_mut().insert("authorization", value);
+        }
+        match ServerReflectionClient::new($channel)
+            .server_reflection_info(request)
+            .await
+        {
+            Err(status) => Err(status),
+            Ok(answers) => {
+                let first = answers.into_inner().next().await.expect("one answer")?;
+                match first.message_response {
+                    Some(MessageResponse::ListServicesResponse(l)) => {
+                        Ok(l.service.into_iter().map(|s| s.name).collect::<Vec<_>>())
+                    }
+                    other => panic!("unexpected reflection answer {other:?}"),
+                }
+            }
+        }
+    }};
+}
+
 /// The services a reflection endpoint lists (v1 or v1alpha), or the status it refused with.
 async fn reflected_services(
     address: &str,
     v1: bool,
     token: Option<&str>,
 ) -> Result<Vec<String>, tonic::Status> {
-    use tokio_stream::StreamExt;
     let ch = channel(address).await;
     if v1 {
-        use tonic_reflection::pb::v1::ServerReflectionRequest;
-        use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
-        use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
-        use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
-        let req = ServerReflectionRequest {
-            host: String::new(),
-            message_request: Some(MessageRequest::ListServices(String::new())),
-        };
-        let stream = tokio_stream::iter([req]);
-        let mut request = tonic::Request::new(stream);
-        if let Some(t) = token {
-            request
-                .metadata_mut()
-                .insert("authorization", format!("Bearer {t}").parse().unwrap());
-        }
-        let mut answers = ServerReflectionClient::new(ch)
-            .server_reflection_info(request)
-            .await?
-            .into_inner();
-        let first = answers.next().await.expect("one answer")?;
-        match first.message_response {
-            Some(MessageResponse::ListServicesResponse(l)) => {
-                Ok(l.service.into_iter().map(|s| s.name).collect())
-            }
-            other => panic!("unexpected reflection answer {other:?}"),
-        }
+        list_services!(v1, ch, token)
     } else {
-        use tonic_reflection::pb::v1alpha::ServerReflectionRequest;
-        use tonic_reflection::pb::v1alpha::server_reflection_client::ServerReflectionClient;
-        use tonic_reflection::pb::v1alpha::server_reflection_request::MessageRequest;
-        use tonic_reflection::pb::v1alpha::server_reflection_response::MessageResponse;
-        let req = ServerReflectionRequest {
-            host: String::new(),
-            message_request: Some(MessageRequest::ListServices(String::new())),
-        };
-        let mut request = tonic::Request::new(tokio_stream::iter([req]));
-        if let Some(t) = token {
-            request
-                .metadata_mut()
-                .insert("authorization", format!("Bearer {t}").parse().unwrap());
-        }
-        let mut answers = ServerReflectionClient::new(ch)
-            .server_reflection_info(request)
-            .await?
-            .into_inner();
-        let first = answers.next().await.expect("one answer")?;
-        match first.message_response {
-            Some(MessageResponse::ListServicesResponse(l)) => {
-                Ok(l.service.into_iter().map(|s| s.name).collect())
-            }
-            other => panic!("unexpected reflection answer {other:?}"),
-        }
+        list_services!(v1alpha, ch, token)
     }
 }
 
