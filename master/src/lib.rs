@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod cli;
 pub mod ga;
+pub mod gltf;
 pub mod local;
 pub mod local_workers;
 pub mod register;

@@ -87,3 +87,94 @@ fn stored_individuals_replay_exactly_and_tampering_is_caught() {
         stderr(&out)
     );
 }
+
+/// The glTF of a replayed episode loads with the `gltf` crate, animates every body over the
+/// whole episode, and passes the Khronos glTF validator (`tests/gltf/`, run with Node.js; the
+/// test says so and passes without it, unless `MODBOTS_CI=1`).
+#[test]
+fn a_replayed_episode_exports_a_valid_animated_gltf() {
+    let dir = scratch_dir("replay-gltf");
+    let d = dir.to_str().unwrap();
+    let out = run(
+        "modbots",
+        &[
+            "run",
+            "--controller",
+            "sine",
+            "--generations",
+            "1",
+            "--population",
+            "4",
+            "--threads",
+            "2",
+            "--out",
+            d,
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let glb = dir.with_extension("glb");
+    let out = run(
+        "modbots",
+        &["replay", d, "--gltf", glb.to_str().unwrap()],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let r = report(&out);
+    let stop_time = r["stop_time"].as_f64().unwrap() as f32;
+    let modules = r["expressed_modules"].as_u64().unwrap() as usize;
+
+    let bytes = std::fs::read(&glb).unwrap();
+    let gltf = gltf::Gltf::from_slice(&bytes).expect("a glTF binary");
+    let blob = gltf.blob.as_deref().expect("a BIN chunk");
+    let animation = gltf.animations().next().expect("an animation");
+    // A translation and a rotation channel for every body: the root's proximal half and one
+    // distal body per expressed module.
+    assert_eq!(animation.channels().count(), 2 * (modules + 1));
+    for channel in animation.channels() {
+        let reader = channel.reader(|_| Some(blob));
+        let times: Vec<f32> = reader.read_inputs().unwrap().collect();
+        assert_eq!(times[0], 0.0);
+        assert!(
+            (times[times.len() - 1] - stop_time).abs() < 1e-4,
+            "{:?} vs {stop_time}",
+            times.last()
+        );
+        // Every physics step (0.02 s): at least the 25 Hz asked for.
+        assert!(times.windows(2).all(|w| w[1] - w[0] <= 0.0201));
+        let count = match reader.read_outputs().unwrap() {
+            gltf::animation::util::ReadOutputs::Translations(t) => t.count(),
+            gltf::animation::util::ReadOutputs::Rotations(r) => r.into_f32().count(),
+            _ => panic!("unexpected channel"),
+        };
+        assert_eq!(count, times.len());
+    }
+    // Every collider box is a mesh node: three face boxes per module, a cube per non-root
+    // module (carried by its parent's body), and the root's proximal plate and cube.
+    let boxes = gltf
+        .nodes()
+        .filter(|n| n.mesh().is_some_and(|m| m.index() == 0))
+        .count();
+    assert_eq!(boxes, 4 * modules + 1);
+
+    let validator = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("gltf");
+    if !validator.join("node_modules/gltf-validator").exists() {
+        assert!(
+            std::env::var("MODBOTS_CI").as_deref() != Ok("1"),
+            "MODBOTS_CI=1 but the glTF validator is not installed (npm ci in tests/gltf)"
+        );
+        eprintln!(
+            "SKIPPED: the Khronos glTF validator (npm ci --prefix tests/gltf) is not installed"
+        );
+        return;
+    }
+    let out = std::process::Command::new("node")
+        .arg(validator.join("validate.js"))
+        .arg(&glb)
+        .output()
+        .expect("node");
+    assert!(out.status.success(), "{}{}", stdout(&out), stderr(&out));
+    let issues: serde_json::Value = serde_json::from_str(stdout(&out).trim()).unwrap();
+    assert_eq!(issues["errors"], 0, "{issues}");
+    assert_eq!(issues["warnings"], 0, "{issues}");
+}

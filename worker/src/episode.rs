@@ -103,6 +103,8 @@ pub struct Probes<'a> {
     pub trace: Option<&'a mut Vec<TraceRow>>,
     /// Receives the joint accuracy of the control phase.
     pub accuracy: Option<&'a mut Accuracy>,
+    /// Receives the bodies' boxes and their poses after every physics step.
+    pub motion: Option<&'a mut crate::motion::Motion>,
     #[doc(hidden)]
     pub fault: Option<Fault>,
 }
@@ -211,6 +213,9 @@ pub fn run_prepared(
     let handles: Vec<RigidBodyHandle> = std::iter::once(robot.root_proximal)
         .chain(robot.distal.iter().flatten().copied())
         .collect();
+    if let Some(motion) = probes.motion.as_deref_mut() {
+        motion.start(&robot, &handles);
+    }
     let hinges: Vec<(usize, ImpulseJointHandle)> = (0..n)
         .filter_map(|m| robot.hinge[m].map(|h| (m, h)))
         .collect();
@@ -343,6 +348,9 @@ pub fn run_prepared(
         for _ in 0..physics_per_control {
             robot.world.step();
             sim_steps += 1;
+            if let Some(motion) = probes.motion.as_deref_mut() {
+                motion.record(&robot, &handles, sim_steps as f64 * settings.physics_step);
+            }
             if let Some(fault) = probes.fault {
                 inject(&mut robot, fault, sim_steps);
             }

@@ -8,6 +8,7 @@ pub mod episode;
 pub mod geometry;
 pub mod layout;
 pub mod model;
+pub mod motion;
 pub mod prune;
 pub mod sensors;
 pub mod service;

@@ -1,4 +1,5 @@
-//! `modbots replay RUN [--generation G] [--best | --individual I] [--trace FILE.csv]`:
+//! `modbots replay RUN [--generation G] [--best | --individual I] [--trace FILE.csv]
+//! [--gltf FILE.glb]`:
 //! re-simulates a stored genome with the run's stored settings and checks that the result is
 //! the stored one bit for bit. A result that does not reproduce is an error that says what
 //! differs: it means the store, the build or the machine cannot be trusted for this run.
@@ -30,6 +31,10 @@ pub(crate) struct ReplayArgs {
     /// Write the episode's trace (the `modbots-worker eval --trace` format) here.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Write the episode as an animated glTF 2.0 binary (every collider box, the floor, every
+    /// physics step) here.
+    #[arg(long)]
+    gltf: Option<PathBuf>,
 }
 
 /// Which stored individual to replay, as (generation, index).
@@ -95,16 +100,22 @@ pub(crate) fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         .map_err(|e| anyhow::anyhow!("stored genome {generation}/{index}: {e}"))?;
 
     let mut trace = Vec::new();
+    let mut motion = modbots_worker::motion::Motion::default();
     let replayed = evaluate_with(
         &genome,
         &config.eval,
         Probes {
             trace: args.trace.is_some().then_some(&mut trace),
+            motion: args.gltf.is_some().then_some(&mut motion),
             ..Probes::default()
         },
     );
     if let Some(path) = &args.trace {
         modbots_worker::trace::write_csv(path, &trace).map_err(anyhow::Error::msg)?;
+    }
+    if let Some(path) = &args.gltf {
+        std::fs::write(path, crate::gltf::glb(&motion))
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
 
     let (status, reason) = match &replayed.status {
