@@ -12,4 +12,5 @@ pub mod remote;
 pub mod run;
 pub mod stop;
 pub mod store;
+pub mod svg;
 pub mod wire;

@@ -54,6 +54,19 @@ fn stored_individuals_replay_exactly_and_tampering_is_caught() {
     assert!(text.starts_with("step,t,module,sensor_0"));
     assert!(text.lines().count() > 100);
 
+    // The body diagram: one box per genome module, so at least one per expressed module.
+    let svg = dir.with_extension("svg");
+    let out = run(
+        "modbots",
+        &["replay", d, "--svg", svg.to_str().unwrap()],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let drawing = std::fs::read_to_string(&svg).unwrap();
+    assert!(drawing.starts_with("<svg") && drawing.trim_end().ends_with("</svg>"));
+    let expressed = report(&out)["expressed_modules"].as_u64().unwrap() as usize;
+    assert!(drawing.matches("<rect x=").count() >= expressed);
+
     // Bad choices are named, with exit status 2.
     for (args, want) in [
         (vec!["--generation", "9"], "no generation 9"),

@@ -1,5 +1,5 @@
 //! `modbots replay RUN [--generation G] [--best | --individual I] [--trace FILE.csv]
-//! [--gltf FILE.glb]`:
+//! [--gltf FILE.glb] [--svg FILE.svg]`:
 //! re-simulates a stored genome with the run's stored settings and checks that the result is
 //! the stored one bit for bit. A result that does not reproduce is an error that says what
 //! differs: it means the store, the build or the machine cannot be trusted for this run.
@@ -35,6 +35,9 @@ pub(crate) struct ReplayArgs {
     /// physics step) here.
     #[arg(long)]
     gltf: Option<PathBuf>,
+    /// Write a diagram of the body tree (drawn without simulation; pruned modules marked) here.
+    #[arg(long)]
+    svg: Option<PathBuf>,
 }
 
 /// Which stored individual to replay, as (generation, index).
@@ -112,6 +115,20 @@ pub(crate) fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     );
     if let Some(path) = &args.trace {
         modbots_worker::trace::write_csv(path, &trace).map_err(anyhow::Error::msg)?;
+    }
+    if let Some(path) = &args.svg {
+        let shape = genome.shape();
+        let expressed =
+            modbots_worker::prune::expressed(&modbots_worker::layout::Layout::new(&shape));
+        let title = format!(
+            "{} generation {generation}, individual {index}: {} of {} modules expressed, fitness {}",
+            args.run.display(),
+            expressed.iter().filter(|&&e| e).count(),
+            shape.len(),
+            stored.fitness.map_or("none".into(), |f| format!("{f:.4}"))
+        );
+        std::fs::write(path, crate::svg::body_diagram(&shape, &expressed, &title))
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     if let Some(path) = &args.gltf {
         std::fs::write(path, crate::gltf::glb(&motion))
