@@ -84,3 +84,41 @@ fn worker_settings_files_drive_master_activate() {
     assert_ne!(a.stdout, c.stdout);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A reader that stops early (`modbots genome random ... | head`) ends the writer quietly, by
+/// SIGPIPE as for other Unix tools, not with a panic message.
+#[test]
+fn a_closed_pipe_ends_the_writer_quietly() {
+    use std::io::Read;
+    use std::os::unix::process::ExitStatusExt;
+    let mut child = std::process::Command::new(modbots_tests::binary("modbots"))
+        .args([
+            "genome",
+            "random",
+            "--controller",
+            "centralized",
+            "--seed",
+            "1",
+            "--count",
+            "20000",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = [0u8; 64];
+    child.stdout.take().unwrap().read_exact(&mut first).unwrap(); // then dropped: closed
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc_sigpipe()),
+        "{:?}",
+        out.status
+    );
+}
+
+fn libc_sigpipe() -> i32 {
+    13 // SIGPIPE on Linux
+}

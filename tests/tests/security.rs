@@ -230,3 +230,95 @@ fn a_worker_reachable_from_other_machines_requires_a_token() {
     assert!(!out.status.success());
     assert!(stderr(&out).contains("at least 16"), "{}", stderr(&out));
 }
+
+/// 1,000 unauthenticated, wrongly authenticated or malformed requests: each gets the right
+/// status, and the worker stays healthy and still evaluates a good job correctly.
+#[test]
+fn a_thousand_bad_requests_leave_the_worker_healthy() {
+    use modbots_proto::pb;
+    use modbots_proto::pb::evaluator_client::EvaluatorClient;
+    let worker = WorkerProcess::start_with(&["--threads", "1"], Some(TOKEN));
+    let genome = modbots_common::Genome::random(
+        modbots_common::ControllerKind::Sine,
+        &modbots_common::body::InitialBody::default(),
+        &mut modbots_common::rng::Rng::new(
+            3,
+            modbots_common::rng::Stream::Initial { individual: 0 },
+        ),
+    );
+    let good = modbots_proto::genome_to_proto(&genome);
+    let settings = modbots_proto::settings_to_proto(&modbots_common::EvalSettings::default());
+    let job = |g: Option<pb::Genome>, s: Option<pb::EvalSettings>| pb::EvaluateRequest {
+        jobs: vec![pb::EvalJob {
+            job_id: "j".into(),
+            genome: g,
+            settings: s,
+        }],
+    };
+    let expected =
+        modbots_worker::episode::evaluate(&genome, &modbots_common::EvalSettings::default());
+    runtime().block_on(async {
+        let mut client = EvaluatorClient::new(channel(&worker.address).await);
+        for i in 0..1000 {
+            let (request, want) = match i % 5 {
+                0 => (
+                    tonic::Request::new(job(Some(good.clone()), Some(settings.clone()))),
+                    tonic::Code::Unauthenticated,
+                ),
+                1 => (
+                    with_token(
+                        job(Some(good.clone()), Some(settings.clone())),
+                        "not-the-token-0123456789",
+                    ),
+                    tonic::Code::Unauthenticated,
+                ),
+                2 => (
+                    with_token(job(None, Some(settings.clone())), TOKEN),
+                    tonic::Code::InvalidArgument,
+                ),
+                3 => {
+                    let mut bad = good.clone();
+                    bad.modules[0].children[0].child = Some(9999);
+                    (
+                        with_token(job(Some(bad), Some(settings.clone())), TOKEN),
+                        tonic::Code::InvalidArgument,
+                    )
+                }
+                _ => {
+                    let mut bad = settings.clone();
+                    bad.physics_step = f64::NAN;
+                    (
+                        with_token(job(Some(good.clone()), Some(bad)), TOKEN),
+                        tonic::Code::InvalidArgument,
+                    )
+                }
+            };
+            let status = client
+                .evaluate(request)
+                .await
+                .expect_err("a bad request was accepted");
+            assert_eq!(status.code(), want, "request {i}: {}", status.message());
+        }
+        let mut health = HealthClient::new(channel(&worker.address).await);
+        let r = health
+            .check(HealthCheckRequest {
+                service: String::new(),
+            })
+            .await
+            .unwrap();
+        assert_eq!(r.into_inner().status(), ServingStatus::Serving);
+        let mut stream = client
+            .evaluate(with_token(
+                job(Some(good.clone()), Some(settings.clone())),
+                TOKEN,
+            ))
+            .await
+            .expect("a good request")
+            .into_inner();
+        let r = stream.message().await.unwrap().expect("a result");
+        assert_eq!(
+            r.fitness.map(f64::to_bits),
+            expected.fitness.map(f64::to_bits)
+        );
+    });
+}
