@@ -10,6 +10,7 @@ pub mod local_workers;
 pub mod register;
 pub mod remote;
 pub mod run;
+pub mod stats;
 pub mod stop;
 pub mod store;
 pub mod svg;

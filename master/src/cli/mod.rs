@@ -5,6 +5,7 @@ mod export;
 mod genome;
 mod input;
 mod replay;
+mod report;
 mod run;
 
 use clap::{Parser, Subcommand};
@@ -32,6 +33,8 @@ enum Command {
     Export(export::ExportArgs),
     /// Re-simulate a stored individual and check its result is the stored one, bit for bit.
     Replay(replay::ReplayArgs),
+    /// The paper's statistics over stored runs (stats.md, stats.csv, runs.csv).
+    Report(report::ReportArgs),
     /// Measure the scheduler's dispatch rate against null workers, in process and over
     /// loopback gRPC.
     BenchScheduler {
@@ -102,6 +105,7 @@ pub fn main() -> ExitCode {
         Command::Resume(args) => run::resume_main(args),
         Command::Export(args) => export::main(args),
         Command::Replay(args) => replay::main(args),
+        Command::Report(args) => report::main(args),
         Command::BenchScheduler {
             in_process_jobs,
             jobs,
