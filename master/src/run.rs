@@ -234,23 +234,9 @@ pub fn stored_run(dir: &Path) -> anyhow::Result<Option<StoredRun>> {
     }
     let store = Store::open(&path)?;
     store.check_schema()?;
-    let Some(last) = store.last_generation()? else {
-        store.close()?;
-        return Ok(None);
-    };
-    let text = store
-        .meta("config")?
-        .context("the store has generations but no configuration")?;
-    let config = ExperimentConfig::from_toml(&text)
-        .map_err(|e| anyhow::anyhow!("stored configuration: {e}"))?;
-    let finished =
-        store.meta("outcome")?.as_deref() == Some("finished") && last >= config.generations;
+    let stored = store.stored_run()?;
     store.close()?;
-    Ok(Some(StoredRun {
-        config,
-        last_generation: last,
-        finished,
-    }))
+    Ok(stored)
 }
 
 /// The lines in which two configurations differ, as "stored:/given:" pairs.
@@ -336,11 +322,7 @@ pub fn run(
             (Vec::new(), Vec::new(), None, 0)
         }
         Some(last) => {
-            let stored_text = store
-                .meta("config")?
-                .context("the store has generations but no configuration")?;
-            let stored = ExperimentConfig::from_toml(&stored_text)
-                .map_err(|e| anyhow::anyhow!("stored configuration: {e}"))?;
+            let stored = store.config()?;
             check_resumable(&stored, &config, last)?;
             let stored_engine = store.meta("engine")?.unwrap_or_default();
             if stored_engine != engine {

@@ -11,6 +11,7 @@
 //! continues from the last committed one. The schema is documented in `docs/store.md`.
 
 use anyhow::{Context, bail};
+use modbots_common::experiment::ExperimentConfig;
 use rusqlite::{Connection, OptionalExtension, params};
 use std::path::Path;
 
@@ -217,6 +218,30 @@ impl Store {
         }
         tx.commit()?;
         Ok(())
+    }
+
+    /// The run's configuration (written with its first generation).
+    pub fn config(&self) -> anyhow::Result<ExperimentConfig> {
+        let text = self
+            .meta("config")?
+            .context("the store holds no configuration")?;
+        ExperimentConfig::from_toml(&text).map_err(|e| anyhow::anyhow!("stored configuration: {e}"))
+    }
+
+    /// What the store holds: its configuration, last committed generation and whether the run
+    /// finished (None while nothing is committed).
+    pub fn stored_run(&self) -> anyhow::Result<Option<crate::run::StoredRun>> {
+        let Some(last) = self.last_generation()? else {
+            return Ok(None);
+        };
+        let config = self.config()?;
+        let finished =
+            self.meta("outcome")?.as_deref() == Some("finished") && last >= config.generations;
+        Ok(Some(crate::run::StoredRun {
+            config,
+            last_generation: last,
+            finished,
+        }))
     }
 
     /// The last committed generation, if any.

@@ -20,9 +20,13 @@ pub const TOKEN_ENV: &str = "MODBOTS_TOKEN";
 /// The metadata key the token travels under.
 const HEADER: &str = "authorization";
 
-/// A shared secret: printable ASCII without spaces, at least 16 characters.
+/// A shared secret: printable ASCII without spaces, at least 16 characters. It keeps the
+/// metadata value it travels as, so checking a call allocates nothing.
 #[derive(Clone)]
-pub struct Token(Arc<str>);
+pub struct Token {
+    text: Arc<str>,
+    header: MetadataValue<Ascii>,
+}
 
 impl std::fmt::Debug for Token {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -49,7 +53,13 @@ impl Token {
                 "the token contains {c:?}; only printable ASCII without spaces is allowed"
             ));
         }
-        Ok(Token(t.into()))
+        let header = format!("Bearer {t}")
+            .parse()
+            .expect("printable ASCII is valid metadata");
+        Ok(Token {
+            text: t.into(),
+            header,
+        })
     }
 
     /// The token from `file` if given, else from `MODBOTS_TOKEN`, else none.
@@ -71,19 +81,16 @@ impl Token {
 
     /// The token's text (to hand to a child process through its environment).
     pub fn expose(&self) -> &str {
-        &self.0
+        &self.text
     }
 
     fn header(&self) -> MetadataValue<Ascii> {
-        format!("Bearer {}", self.0)
-            .parse()
-            .expect("a checked token is valid metadata")
+        self.header.clone()
     }
 
     /// Compares in time independent of where the texts differ.
     fn matches(&self, presented: &[u8]) -> bool {
-        let expected = format!("Bearer {}", self.0);
-        let expected = expected.as_bytes();
+        let expected = self.header.as_bytes();
         expected.len() == presented.len()
             && expected
                 .iter()

@@ -402,11 +402,9 @@ impl Robot {
 /// order); later parents' children share bit 31, which no filter drops, and rely on the
 /// hinge's contact switch alone. The floor is in every group and meets everything.
 struct HingeGroups {
-    /// The group bit of each module's distal body as a parent (`None`: shares bit 31).
-    own: Vec<Option<u32>>,
-    /// Each module's parent body: `None` for the root (whose parent is the root's proximal
-    /// body, which always gets bit 0).
-    parent: Vec<Option<usize>>,
+    /// The groups of each module's distal body (which also carries its children's proximal
+    /// halves), by DFS index.
+    distal: Vec<InteractionGroups>,
 }
 
 impl HingeGroups {
@@ -414,16 +412,17 @@ impl HingeGroups {
 
     fn new(layout: &Layout, expressed: &[bool]) -> HingeGroups {
         let n = layout.len();
-        let parent: Vec<Option<usize>> = (0..n).map(|m| layout.parent[m].map(|p| p.0)).collect();
+        let parent = |m: usize| layout.parent[m].map(|p| p.0);
         let mut is_parent = vec![false; n];
         for c in (0..n).filter(|&c| expressed[c]) {
-            if let Some(p) = parent[c] {
+            if let Some(p) = parent(c) {
                 is_parent[p] = true;
             }
         }
-        // Bit 0 belongs to the root's proximal body (the root's hinge parent).
+        // Each parent's own bit (`None`: shares bit 31). Bit 0 belongs to the root's proximal
+        // body, the root's hinge parent.
         let mut next = 1;
-        let own = (0..n)
+        let own: Vec<Option<u32>> = (0..n)
             .map(|m| {
                 (is_parent[m] && next < Self::SHARED).then(|| {
                     next += 1;
@@ -431,7 +430,14 @@ impl HingeGroups {
                 })
             })
             .collect();
-        HingeGroups { own, parent }
+        let distal = (0..n)
+            .map(|m| {
+                let member = parent(m).map_or(0, |p| own[p].unwrap_or(Self::SHARED));
+                let filter = own[m].map_or(Group::ALL, |bit| Group::ALL & !Self::bits(bit));
+                InteractionGroups::new(Self::bits(member), filter, InteractionTestMode::And)
+            })
+            .collect();
+        HingeGroups { distal }
     }
 
     fn bits(bit: u32) -> Group {
@@ -448,17 +454,9 @@ impl HingeGroups {
         )
     }
 
-    /// Module `m`'s distal body (which also carries its children's proximal halves).
+    /// Module `m`'s distal body.
     fn distal(&self, m: usize) -> InteractionGroups {
-        let member = match self.parent[m] {
-            None => 0,
-            Some(p) => self.own[p].unwrap_or(Self::SHARED),
-        };
-        let filter = match self.own[m] {
-            Some(bit) => Group::ALL & !Self::bits(bit),
-            None => Group::ALL,
-        };
-        InteractionGroups::new(Self::bits(member), filter, InteractionTestMode::And)
+        self.distal[m]
     }
 }
 

@@ -21,14 +21,7 @@ fn opt(v: Option<f64>) -> String {
     v.map_or(String::new(), |v| format!("{v:?}"))
 }
 
-/// Quotes a CSV field when it needs it.
-fn field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
+use super::csv_field as field;
 
 pub(crate) fn main(args: ExportArgs) -> anyhow::Result<ExitCode> {
     let path = args.run.join(STORE_FILE);

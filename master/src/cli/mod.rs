@@ -84,6 +84,15 @@ enum Command {
 /// errors, so scripts can tell bad input from a crash (1).
 pub(crate) const EXIT_INVALID: u8 = 2;
 
+/// Quotes a CSV field when it needs it (`export` and `report` write CSV).
+pub(crate) fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
 fn print_report(report: impl serde::Serialize) -> ExitCode {
     println!(
         "{}",

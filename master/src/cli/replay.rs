@@ -9,7 +9,6 @@ use crate::store::{IndividualRow, Store};
 use anyhow::{Context, bail};
 use clap::Args;
 use modbots_common::Genome;
-use modbots_common::experiment::ExperimentConfig;
 use modbots_worker::episode::{Probes, Status, evaluate_with};
 use modbots_worker::model::engine_fingerprint;
 use std::path::PathBuf;
@@ -78,12 +77,7 @@ pub(crate) fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             engine_fingerprint()
         );
     }
-    let config = ExperimentConfig::from_toml(
-        &store
-            .meta("config")?
-            .context("the store has no configuration")?,
-    )
-    .map_err(|e| anyhow::anyhow!("stored configuration: {e}"))?;
+    let config = store.config()?;
     let (generation, index) = match choose(&store, &args) {
         Ok(c) => c,
         Err(e) => {

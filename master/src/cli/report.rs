@@ -48,14 +48,13 @@ struct RunData {
 fn read_run(dir: &Path) -> anyhow::Result<RunData> {
     let store = Store::open_read_only(&dir.join(STORE_FILE))?;
     store.check_schema()?;
-    let config = ExperimentConfig::from_toml(
-        &store
-            .meta("config")?
-            .context("the store has no configuration")?,
-    )
-    .map_err(|e| anyhow::anyhow!("{}: stored configuration: {e}", dir.display()))?;
-    let last = store
-        .last_generation()?
+    let crate::run::StoredRun {
+        config,
+        last_generation: last,
+        finished,
+    } = store
+        .stored_run()
+        .with_context(|| dir.display().to_string())?
         .with_context(|| format!("{} has no committed generation", dir.display()))?;
     let mut best_so_far = Vec::new();
     for g in 0..=last {
@@ -71,8 +70,6 @@ fn read_run(dir: &Path) -> anyhow::Result<RunData> {
         Some((g, i)) => store.individuals(g)?.get(i).map(|r| r.expressed_count),
         None => None,
     };
-    let finished =
-        last == config.generations && store.meta("outcome")?.as_deref() == Some("finished");
     Ok(RunData {
         dir: dir.to_path_buf(),
         config,
@@ -213,13 +210,7 @@ fn tests(groups: &[Group]) -> Vec<TestRow> {
     rows
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
+use super::csv_field;
 
 pub(crate) fn main(args: ReportArgs) -> anyhow::Result<ExitCode> {
     let mut runs = Vec::new();
