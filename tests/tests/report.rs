@@ -61,7 +61,7 @@ fn a_report_over_small_runs_has_every_file_and_the_right_numbers() {
         .stdout(Stdio::null())
         .spawn()
         .unwrap();
-    // Read stderr to the end (a closed pipe would end the run by SIGPIPE instead).
+    // Read stderr to the end: a closed pipe would end the run before the stop.
     let mut signalled = false;
     for line in BufReader::new(child.stderr.take().unwrap()).lines() {
         if !signalled && line.unwrap().starts_with("gen    1/") {
