@@ -9,6 +9,7 @@ pub mod local;
 pub mod local_workers;
 pub mod register;
 pub mod remote;
+mod report;
 pub mod run;
 pub mod stats;
 pub mod stop;

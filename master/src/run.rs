@@ -121,15 +121,15 @@ impl Evaluators {
     }
 }
 
-struct Runner {
+struct Runner<'e> {
     config: ExperimentConfig,
-    evaluator: Evaluators,
+    evaluator: &'e Evaluators,
     engine: String,
     settings_json: String,
     cache: HashMap<[u8; 32], Evaluation>,
 }
 
-impl Runner {
+impl Runner<'_> {
     /// Evaluates a generation's genomes, reusing cached results when enabled. Returns each
     /// result and whether it came from the cache.
     fn evaluate(
@@ -284,11 +284,12 @@ fn check_resumable(
 }
 
 /// Runs (or resumes) the experiment in `dir` with `evaluators`. `progress` is called after each
-/// committed generation.
+/// committed generation. The evaluators are borrowed so that a sweep keeps one worker pool for
+/// all its runs.
 pub fn run(
     config: ExperimentConfig,
     dir: &Path,
-    evaluators: Evaluators,
+    evaluators: &Evaluators,
     mut progress: impl FnMut(&GenerationRow),
 ) -> anyhow::Result<RunSummary> {
     config.check().map_err(anyhow::Error::msg)?;

@@ -51,6 +51,29 @@ pub struct IndividualRow {
     pub cached: bool,
 }
 
+/// The `individuals` columns in the order [`individual_row`] reads them.
+const INDIVIDUAL_COLUMNS: &str = "generation, idx, genome, status, fitness, error, expressed, \
+    expressed_count, genome_modules, parent, mutations, early_stopped, stop_time, cached";
+
+fn individual_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<IndividualRow> {
+    Ok(IndividualRow {
+        generation: r.get::<_, i64>(0)? as u64,
+        index: r.get::<_, i64>(1)? as usize,
+        genome: r.get(2)?,
+        status: r.get(3)?,
+        fitness: r.get(4)?,
+        error: r.get(5)?,
+        expressed: r.get(6)?,
+        expressed_count: r.get::<_, i64>(7)? as usize,
+        genome_modules: r.get::<_, i64>(8)? as usize,
+        parent: r.get::<_, Option<i64>>(9)?.map(|p| p as usize),
+        mutations: r.get(10)?,
+        early_stopped: r.get(11)?,
+        stop_time: r.get(12)?,
+        cached: r.get(13)?,
+    })
+}
+
 /// Per-generation statistics.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GenerationRow {
@@ -321,30 +344,29 @@ impl Store {
 
     /// The individuals of one generation, by index.
     pub fn individuals(&self, generation: u64) -> anyhow::Result<Vec<IndividualRow>> {
-        let mut q = self.conn.prepare(
-            "SELECT generation, idx, genome, status, fitness, error, expressed, expressed_count, genome_modules,
-                    parent, mutations, early_stopped, stop_time, cached
-             FROM individuals WHERE generation = ?1 ORDER BY idx",
-        )?;
-        let rows = q.query_map([generation as i64], |r| {
-            Ok(IndividualRow {
-                generation: r.get::<_, i64>(0)? as u64,
-                index: r.get::<_, i64>(1)? as usize,
-                genome: r.get(2)?,
-                status: r.get(3)?,
-                fitness: r.get(4)?,
-                error: r.get(5)?,
-                expressed: r.get(6)?,
-                expressed_count: r.get::<_, i64>(7)? as usize,
-                genome_modules: r.get::<_, i64>(8)? as usize,
-                parent: r.get::<_, Option<i64>>(9)?.map(|p| p as usize),
-                mutations: r.get(10)?,
-                early_stopped: r.get(11)?,
-                stop_time: r.get(12)?,
-                cached: r.get(13)?,
-            })
-        })?;
+        let mut q = self.conn.prepare(&format!(
+            "SELECT {INDIVIDUAL_COLUMNS} FROM individuals WHERE generation = ?1 ORDER BY idx"
+        ))?;
+        let rows = q.query_map([generation as i64], individual_row)?;
         Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    /// A generation's best individual: the highest fitness, the lowest index among equals (the
+    /// one the best-so-far scan meets first). None if every evaluation failed. Reading one row
+    /// keeps an analysis over hundreds of runs from decoding every genome.
+    pub fn generation_best(&self, generation: u64) -> anyhow::Result<Option<IndividualRow>> {
+        Ok(self
+            .conn
+            .query_row(
+                &format!(
+                    "SELECT {INDIVIDUAL_COLUMNS} FROM individuals
+                     WHERE generation = ?1 AND fitness IS NOT NULL
+                     ORDER BY fitness DESC, idx ASC LIMIT 1"
+                ),
+                [generation as i64],
+                individual_row,
+            )
+            .optional()?)
     }
 
     /// Every stored (genome, outcome) pair, for rebuilding the fitness cache on resume.

@@ -7,6 +7,7 @@ mod input;
 mod replay;
 mod report;
 mod run;
+mod sweep;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -33,8 +34,12 @@ enum Command {
     Export(export::ExportArgs),
     /// Re-simulate a stored individual and check its result is the stored one, bit for bit.
     Replay(replay::ReplayArgs),
-    /// The paper's statistics over stored runs (stats.md, stats.csv, runs.csv).
+    /// The paper's figures and statistics over stored runs (PNG and SVG figures, stats.md,
+    /// stats.csv, runs.csv, changes.csv and an index.html that shows them all).
     Report(report::ReportArgs),
+    /// The paper's tuning grid: runs for every (body rate, control rate) pair, then a report
+    /// whose heat map names the best pair.
+    Sweep(sweep::SweepArgs),
     /// Measure the scheduler's dispatch rate against null workers, in process and over
     /// loopback gRPC.
     BenchScheduler {
@@ -115,6 +120,7 @@ pub fn main() -> ExitCode {
         Command::Export(args) => export::main(args),
         Command::Replay(args) => replay::main(args),
         Command::Report(args) => report::main(args),
+        Command::Sweep(args) => sweep::main(args),
         Command::BenchScheduler {
             in_process_jobs,
             jobs,

@@ -39,11 +39,12 @@ pub(crate) struct EvaluatorArgs {
     token_file: Option<PathBuf>,
 }
 
+/// What experiment to run: a config file and the overrides `run` and `sweep` share.
 #[derive(Debug, Args)]
-pub(crate) struct RunArgs {
+pub(crate) struct ExperimentArgs {
     /// Experiment TOML (omitted fields take the paper's values).
     #[arg(long)]
-    config: Option<PathBuf>,
+    pub(crate) config: Option<PathBuf>,
     /// Controller (default: the config file's, else sine).
     #[arg(long)]
     controller: Option<ControllerKind>,
@@ -52,10 +53,52 @@ pub(crate) struct RunArgs {
     seed: Option<u64>,
     /// Offspring generations (overrides the file).
     #[arg(long)]
-    generations: Option<u64>,
+    pub(crate) generations: Option<u64>,
     /// Population (overrides the file).
     #[arg(long)]
     population: Option<usize>,
+}
+
+impl ExperimentArgs {
+    /// The resolved, checked configuration; the inner error names what is wrong.
+    pub(crate) fn resolve(&self) -> anyhow::Result<Result<ExperimentConfig, String>> {
+        let mut config = match &self.config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("cannot read {}", path.display()))?;
+                // --controller replaces the file's controller before defaults are resolved, so
+                // rates the file leaves out take the new controller's presets.
+                let text = match (self.controller, text.parse::<toml::Table>()) {
+                    (Some(c), Ok(mut table)) => {
+                        table.insert("controller".into(), toml::Value::String(c.name().into()));
+                        table.to_string()
+                    }
+                    _ => text,
+                };
+                match ExperimentConfig::from_toml(&text) {
+                    Ok(c) => c,
+                    Err(e) => return Ok(Err(format!("{}: {e}", path.display()))),
+                }
+            }
+            None => ExperimentConfig::paper(self.controller.unwrap_or(ControllerKind::Sine), 1),
+        };
+        if let Some(s) = self.seed {
+            config.seed = s;
+        }
+        if let Some(g) = self.generations {
+            config.generations = g;
+        }
+        if let Some(p) = self.population {
+            config.population = p;
+        }
+        Ok(config.check().map(|()| config))
+    }
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct RunArgs {
+    #[command(flatten)]
+    experiment: ExperimentArgs,
     /// Run directory (default: runs/<controller>-seed<seed>). It must not hold another run.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -74,44 +117,16 @@ pub(crate) struct ResumeArgs {
     evaluators: EvaluatorArgs,
 }
 
-fn invalid(message: impl std::fmt::Display) -> anyhow::Result<ExitCode> {
+pub(crate) fn invalid(message: impl std::fmt::Display) -> anyhow::Result<ExitCode> {
     eprintln!("modbots: {message}");
     Ok(ExitCode::from(EXIT_INVALID))
 }
 
 pub(crate) fn run_main(args: RunArgs) -> anyhow::Result<ExitCode> {
-    let mut config = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
-            // --controller replaces the file's controller before defaults are resolved, so rates
-            // the file leaves out take the new controller's presets.
-            let text = match (args.controller, text.parse::<toml::Table>()) {
-                (Some(c), Ok(mut table)) => {
-                    table.insert("controller".into(), toml::Value::String(c.name().into()));
-                    table.to_string()
-                }
-                _ => text,
-            };
-            match ExperimentConfig::from_toml(&text) {
-                Ok(c) => c,
-                Err(e) => return invalid(format!("{}: {e}", path.display())),
-            }
-        }
-        None => ExperimentConfig::paper(args.controller.unwrap_or(ControllerKind::Sine), 1),
+    let config = match args.experiment.resolve()? {
+        Ok(c) => c,
+        Err(why) => return invalid(why),
     };
-    if let Some(s) = args.seed {
-        config.seed = s;
-    }
-    if let Some(g) = args.generations {
-        config.generations = g;
-    }
-    if let Some(p) = args.population {
-        config.population = p;
-    }
-    if let Err(e) = config.check() {
-        return invalid(e);
-    }
     let dir = args.out.unwrap_or_else(|| {
         PathBuf::from(format!("runs/{}-seed{}", config.controller, config.seed))
     });
@@ -162,25 +177,46 @@ pub(crate) fn resume_main(args: ResumeArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::Result<ExitCode> {
-    let token = match modbots_proto::auth::Token::load(e.token_file.as_deref()) {
-        Ok(t) => t,
+    let pool = match Pool::start(e)? {
+        Ok(p) => p,
         Err(why) => return invalid(why),
     };
-    // SIGUSR1 (Slurm's pre-walltime signal), SIGTERM and Ctrl-C stop the run cleanly.
-    let stop = Stop::on_signals().context("cannot install the signal handlers")?;
-    // Local worker processes live as long as this function.
-    let mut _children = None;
-    let (evaluators, where_) = if let Some(threads) = e.threads {
-        (
-            Evaluators::Local(LocalEvaluator::new(threads).with_stop(stop.clone())),
-            format!("{threads} in-process threads"),
-        )
-    } else {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    start_log(dir)?;
+    run_one(config, dir, &pool)
+}
+
+/// The evaluators of one command, started once: a sweep runs all its cells on the same pool.
+pub(crate) struct Pool {
+    evaluators: Evaluators,
+    description: String,
+    /// Local worker processes live as long as the pool.
+    _children: Option<LocalWorkers>,
+}
+
+impl Pool {
+    /// Starts (or connects to) the evaluators `e` names. The inner error is a mistake of the
+    /// user's (a bad token file, unreachable workers), reported without a backtrace.
+    pub(crate) fn start(e: &EvaluatorArgs) -> anyhow::Result<Result<Pool, String>> {
+        let token = match modbots_proto::auth::Token::load(e.token_file.as_deref()) {
+            Ok(t) => t,
+            Err(why) => return Ok(Err(why)),
+        };
+        // SIGUSR1 (Slurm's pre-walltime signal), SIGTERM and Ctrl-C stop the run cleanly.
+        let stop = Stop::on_signals().context("cannot install the signal handlers")?;
+        if let Some(threads) = e.threads {
+            return Ok(Ok(Pool {
+                evaluators: Evaluators::Local(LocalEvaluator::new(threads).with_stop(stop)),
+                description: format!("{threads} in-process threads"),
+                _children: None,
+            }));
+        }
+        let mut children = None;
         let addresses = if e.workers.is_empty() {
             let count = e.local_workers.unwrap_or(2).max(1);
-            let children = LocalWorkers::start(count, e.worker_threads.max(1), token.as_ref())?;
-            let a = children.addresses.clone();
-            _children = Some(children);
+            let started = LocalWorkers::start(count, e.worker_threads.max(1), token.as_ref())?;
+            let a = started.addresses.clone();
+            children = Some(started);
             a
         } else {
             e.workers.clone()
@@ -188,9 +224,9 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
         let timeout = Duration::from_secs(e.job_timeout.max(1));
         let pool = match RemotePool::connect(&addresses, timeout, token.as_ref()) {
             Ok(p) => p,
-            Err(err) => return invalid(format!("{err:#}")),
+            Err(err) => return Ok(Err(format!("{err:#}"))),
         };
-        let description = match &_children {
+        let description = match &children {
             Some(_) => format!(
                 "{} local worker processes ({} threads)",
                 addresses.len(),
@@ -198,11 +234,22 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
             ),
             None => format!("{} workers ({} threads)", addresses.len(), pool.threads()),
         };
-        (
-            Evaluators::Remote(pool.with_stop(stop.clone())),
+        Ok(Ok(Pool {
+            evaluators: Evaluators::Remote(pool.with_stop(stop)),
             description,
-        )
-    };
+            _children: children,
+        }))
+    }
+}
+
+/// Runs or resumes one experiment on `pool`, reporting progress on stderr and the outcome in the
+/// run register. Exits with [`EXIT_STOPPED`] when a signal stopped it.
+pub(crate) fn run_one(
+    config: ExperimentConfig,
+    dir: &Path,
+    pool: &Pool,
+) -> anyhow::Result<ExitCode> {
+    let where_ = &pool.description;
     eprintln!(
         "modbots: {} seed {}, population {}, {} generations, {where_}, store {}",
         config.controller,
@@ -212,7 +259,6 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
         dir.join(STORE_FILE).display()
     );
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    start_log(dir)?;
     tracing::info!(controller = %config.controller, seed = config.seed, population = config.population,
         generations = config.generations, evaluators = %where_, "run started");
     crate::register::record(dir, &config, "running", None, None)?;
@@ -228,7 +274,7 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
         );
         bar
     });
-    let result = run(config, dir, evaluators, |g| {
+    let result = run(config, dir, &pool.evaluators, |g| {
         tracing::info!(generation = g.generation, max = ?g.max, mean = ?g.mean, best_so_far = ?g.best_so_far,
             cache_hits = g.cache_hits, failures = g.failures, wall_seconds = g.wall_seconds, "generation committed");
         let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
@@ -318,7 +364,7 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
 
 /// Sends `tracing` events (the run's progress, worker faults, from every thread) to `run.log`
 /// in the run directory.
-fn start_log(dir: &Path) -> anyhow::Result<()> {
+pub(crate) fn start_log(dir: &Path) -> anyhow::Result<()> {
     let path = dir.join("run.log");
     let file = std::fs::OpenOptions::new()
         .create(true)
