@@ -1,7 +1,11 @@
 //! Compiles `modbots/v1/*.proto` with protox (pure Rust: no system protoc needed).
 
 fn main() {
-    let files = ["modbots/v1/genome.proto", "modbots/v1/evaluator.proto"];
+    let files = [
+        "modbots/v1/genome.proto",
+        "modbots/v1/evaluator.proto",
+        "modbots/v1/experiments.proto",
+    ];
     for f in &files {
         println!("cargo:rerun-if-changed={f}");
     }

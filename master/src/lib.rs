@@ -11,6 +11,7 @@ pub mod register;
 pub mod remote;
 mod report;
 pub mod run;
+pub mod service;
 pub mod stats;
 pub mod stop;
 pub mod store;

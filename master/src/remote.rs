@@ -178,6 +178,22 @@ impl<L: Link> RemotePool<L> {
         genomes: &[&Genome],
         settings: &EvalSettings,
     ) -> anyhow::Result<Vec<Evaluation>> {
+        self.evaluate_until(genomes, settings, &self.stop)
+    }
+
+    /// [`RemotePool::evaluate`], dispatching no new job once `stop` is requested.
+    ///
+    /// Several threads may call this at once on one pool; this is how `modbots serve` shares
+    /// workers between experiments. Every call gets the same slots on every worker thread (one
+    /// running, one queued), and a worker takes queued jobs in arrival order, so experiments
+    /// take turns job by job whatever their population sizes: a large experiment cannot starve
+    /// a small one.
+    pub fn evaluate_until(
+        &self,
+        genomes: &[&Genome],
+        settings: &EvalSettings,
+        stop: &Stop,
+    ) -> anyhow::Result<Vec<Evaluation>> {
         let jobs: Arc<Vec<(pb::EvalJob, usize)>> = Arc::new(
             genomes
                 .iter()
@@ -201,7 +217,7 @@ impl<L: Link> RemotePool<L> {
                 for kind in [Slot::Primary, Slot::Queued { primaries }] {
                     for _ in 0..worker.threads {
                         let (worker, shared, jobs) = (worker.clone(), shared.clone(), jobs.clone());
-                        let stop = self.stop.clone();
+                        let stop = stop.clone();
                         tasks.push(tokio::spawn(slot(
                             w, kind, worker, shared, jobs, deadline, stop,
                         )));
@@ -213,7 +229,7 @@ impl<L: Link> RemotePool<L> {
             }
         });
         let mut s = shared.lock().expect("scheduler lock");
-        if s.remaining > 0 && self.stop.requested() {
+        if s.remaining > 0 && stop.requested() {
             return Err(Stopped.into());
         }
         if s.remaining > 0 {

@@ -106,6 +106,9 @@ pub enum Evaluators {
     Local(LocalEvaluator),
     /// Remote workers.
     Remote(RemotePool),
+    /// Remote workers shared with other experiments (`modbots serve`), and this experiment's
+    /// own stop.
+    Shared(std::sync::Arc<RemotePool>, crate::stop::Stop),
 }
 
 impl Evaluators {
@@ -117,6 +120,7 @@ impl Evaluators {
         match self {
             Evaluators::Local(l) => Ok(l.evaluate(genomes, settings)?),
             Evaluators::Remote(r) => r.evaluate(genomes, settings),
+            Evaluators::Shared(r, stop) => r.evaluate_until(genomes, settings, stop),
         }
     }
 }

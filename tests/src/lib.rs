@@ -151,3 +151,86 @@ pub fn stored_results(dir: &std::path::Path) -> Vec<(i64, i64, String, Option<u6
     .collect::<Result<_, _>>()
     .expect("rows")
 }
+
+/// A `modbots serve` process on a loopback port chosen by the OS, its stderr collected, killed
+/// on drop.
+pub struct ServiceProcess {
+    child: std::process::Child,
+    /// host:port it listens on.
+    pub address: String,
+    log: std::sync::Arc<std::sync::Mutex<String>>,
+    reader: Option<std::thread::JoinHandle<()>>,
+}
+
+impl ServiceProcess {
+    /// Starts `modbots serve --listen 127.0.0.1:0 --data DATA` with more arguments and with
+    /// `token` as its `MODBOTS_TOKEN`, and waits until it serves.
+    pub fn start(data: &std::path::Path, args: &[&str], token: Option<&str>) -> ServiceProcess {
+        use std::io::BufRead;
+        let mut command = Command::new(binary("modbots"));
+        match token {
+            Some(t) => command.env("MODBOTS_TOKEN", t),
+            None => command.env_remove("MODBOTS_TOKEN"),
+        };
+        let mut child = command
+            .args(["serve", "--listen", "127.0.0.1:0", "--data"])
+            .arg(data)
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn modbots serve");
+        let mut lines = std::io::BufReader::new(child.stderr.take().expect("stderr")).lines();
+        let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let mut address = None;
+        for line in lines.by_ref() {
+            let line = line.expect("stderr line");
+            log.lock().unwrap().push_str(&format!("{line}\n"));
+            if let Some(rest) = line.strip_prefix("modbots: serving experiments on ") {
+                address = rest.split(',').next().map(str::to_string);
+                break;
+            }
+        }
+        let address = address
+            .unwrap_or_else(|| panic!("modbots serve did not start:\n{}", log.lock().unwrap()));
+        // Keep draining stderr: a closed pipe would end the service at its next message.
+        let sink = log.clone();
+        let reader = std::thread::spawn(move || {
+            for line in lines.map_while(Result::ok) {
+                sink.lock().unwrap().push_str(&format!("{line}\n"));
+            }
+        });
+        ServiceProcess {
+            child,
+            address,
+            log,
+            reader: Some(reader),
+        }
+    }
+
+    /// What the service wrote to stderr so far.
+    pub fn log(&self) -> String {
+        self.log.lock().unwrap().clone()
+    }
+
+    /// Sends SIGTERM and waits for the service to exit; returns its status.
+    pub fn terminate(mut self) -> std::process::ExitStatus {
+        let pid = self.child.id().to_string();
+        Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .expect("kill -TERM");
+        let status = self.child.wait().expect("wait for modbots serve");
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
+        status
+    }
+}
+
+impl Drop for ServiceProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

@@ -1,6 +1,7 @@
 //! The `modbots` command line: argument parsing and dispatch. Each command group lives in its
 //! own file and returns an exit status; errors that end a command are printed here.
 
+mod client;
 mod export;
 mod genome;
 mod input;
@@ -40,6 +41,19 @@ enum Command {
     /// The paper's tuning grid: runs for every (body rate, control rate) pair, then a report
     /// whose heat map names the best pair.
     Sweep(sweep::SweepArgs),
+    /// Serve the Experiments gRPC service: clients submit experiments, which run side by side
+    /// on one worker pool and resume after a restart.
+    Serve(client::ServeArgs),
+    /// Submit an experiment TOML to a service; prints its id.
+    Submit(client::SubmitArgs),
+    /// List a service's experiments.
+    List(client::ListArgs),
+    /// Follow an experiment until it ends (exit 0 finished, 3 cancelled, 1 failed).
+    Watch(client::IdArgs),
+    /// Cancel an experiment; its committed generations are kept.
+    Cancel(client::IdArgs),
+    /// An experiment's per-generation statistics, a stored individual or its best genome.
+    Results(client::ResultsArgs),
     /// Measure the scheduler's dispatch rate against null workers, in process and over
     /// loopback gRPC.
     BenchScheduler {
@@ -121,6 +135,12 @@ pub fn main() -> ExitCode {
         Command::Replay(args) => replay::main(args),
         Command::Report(args) => report::main(args),
         Command::Sweep(args) => sweep::main(args),
+        Command::Serve(args) => client::serve_main(args),
+        Command::Submit(args) => client::submit_main(args),
+        Command::List(args) => client::list_main(args),
+        Command::Watch(args) => client::watch_main(args),
+        Command::Cancel(args) => client::cancel_main(args),
+        Command::Results(args) => client::results_main(args),
         Command::BenchScheduler {
             in_process_jobs,
             jobs,

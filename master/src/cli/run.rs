@@ -182,7 +182,7 @@ fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::R
         Err(why) => return invalid(why),
     };
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    start_log(dir)?;
+    start_log(&dir.join("run.log"))?;
     run_one(config, dir, &pool)
 }
 
@@ -362,21 +362,20 @@ pub(crate) fn run_one(
     Ok(ExitCode::SUCCESS)
 }
 
-/// Sends `tracing` events (the run's progress, worker faults, from every thread) to `run.log`
-/// in the run directory.
-pub(crate) fn start_log(dir: &Path) -> anyhow::Result<()> {
-    let path = dir.join("run.log");
+/// Sends `tracing` events (progress, worker faults, from every thread) to the log file `path`
+/// (a run's `run.log`, a sweep's `sweep.log`, the service's `serve.log`).
+pub(crate) fn start_log(path: &Path) -> anyhow::Result<()> {
     let file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
-        .open(&path)
+        .open(path)
         .with_context(|| format!("cannot open {}", path.display()))?;
     let subscriber = tracing_subscriber::fmt()
         .with_writer(std::sync::Mutex::new(file))
         .with_ansi(false)
         .with_target(false)
         .finish();
-    // One run per process: the first subscriber stays.
+    // One log per process: the first subscriber stays.
     let _ = tracing::subscriber::set_global_default(subscriber);
     Ok(())
 }

@@ -130,7 +130,7 @@ pub(crate) fn main(args: SweepArgs) -> anyhow::Result<ExitCode> {
         Err(why) => return invalid(why),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    start_log(&dir)?;
+    start_log(&dir.join("sweep.log"))?;
     for (i, (cell, config)) in plan.iter().enumerate() {
         if stored_run(cell)?.is_some_and(|s| s.finished) {
             continue;

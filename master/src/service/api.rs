@@ -1,0 +1,335 @@
+//! The `Experiments` gRPC service over [`Service`], and the server around it: token check on
+//! every call (the health service exempt unless asked), a request size limit, health and
+//! reflection, graceful shutdown on SIGTERM, SIGINT or SIGUSR1.
+
+use super::experiment::State;
+use super::{MAX_SPEC_BYTES, Refusal, Service};
+use crate::remote::RemotePool;
+use crate::run::STORE_FILE;
+use crate::store::Store;
+use crate::wire::{generation_to_proto, individual_to_proto, status_to_proto};
+use modbots_proto::auth::{RequireToken, Token};
+use modbots_proto::pb;
+use modbots_proto::pb::experiments_server::{Experiments, ExperimentsServer};
+use std::net::SocketAddr;
+use std::path::Path;
+use std::pin::Pin;
+use std::sync::Arc;
+use tonic::service::interceptor::InterceptedService;
+use tonic::{Request, Response, Status};
+
+impl From<Refusal> for Status {
+    fn from(r: Refusal) -> Status {
+        match r {
+            Refusal::Invalid(m) => Status::invalid_argument(m),
+            Refusal::NotFound(m) => Status::not_found(m),
+            Refusal::Conflict(m) => Status::already_exists(m),
+            Refusal::NotNow(m) => Status::failed_precondition(m),
+            Refusal::Internal(e) => {
+                tracing::error!("internal error: {e:#}");
+                Status::internal(format!("{e:#}"))
+            }
+        }
+    }
+}
+
+struct Api(Arc<Service>);
+
+type WatchStream = Pin<Box<dyn tokio_stream::Stream<Item = Result<pb::WatchEvent, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl Experiments for Api {
+    async fn submit(
+        &self,
+        request: Request<pb::SubmitRequest>,
+    ) -> Result<Response<pb::SubmitResponse>, Status> {
+        let r = request.into_inner();
+        let service = self.0.clone();
+        // Creating the store and the thread touches the disk: off the async threads.
+        let (id, created) = tokio::task::spawn_blocking(move || {
+            service.submit(&r.request_id, &r.name, &r.config_toml)
+        })
+        .await
+        .map_err(|e| Status::internal(e.to_string()))??;
+        Ok(Response::new(pb::SubmitResponse { id, created }))
+    }
+
+    async fn list(
+        &self,
+        _: Request<pb::ListRequest>,
+    ) -> Result<Response<pb::ListResponse>, Status> {
+        Ok(Response::new(pb::ListResponse {
+            experiments: self.0.list().iter().map(status_to_proto).collect(),
+        }))
+    }
+
+    async fn get(
+        &self,
+        request: Request<pb::GetRequest>,
+    ) -> Result<Response<pb::ExperimentStatus>, Status> {
+        Ok(Response::new(status_to_proto(
+            &self.0.get(&request.into_inner().id)?,
+        )))
+    }
+
+    type WatchStream = WatchStream;
+
+    async fn watch(
+        &self,
+        request: Request<pb::WatchRequest>,
+    ) -> Result<Response<Self::WatchStream>, Status> {
+        let r = request.into_inner();
+        let experiment = self.0.experiment(&r.id)?;
+        let (tx, rx) = tokio::sync::mpsc::channel(64);
+        tokio::spawn(async move {
+            let mut changes = experiment.subscribe();
+            let mut next = r.from_generation;
+            let mut reported: Option<State> = None;
+            loop {
+                changes.borrow_and_update();
+                let (generations, status) = {
+                    let live = experiment.live.lock().expect("experiment lock");
+                    let generations: Vec<pb::GenerationStats> = live
+                        .history
+                        .iter()
+                        .filter(|g| g.generation >= next)
+                        .map(generation_to_proto)
+                        .collect();
+                    (generations, live.state)
+                };
+                if reported.is_none() {
+                    let s = status_to_proto(&experiment.status());
+                    if tx
+                        .send(Ok(pb::WatchEvent {
+                            event: Some(pb::watch_event::Event::Status(s)),
+                        }))
+                        .await
+                        .is_err()
+                    {
+                        return;
+                    }
+                    reported = Some(status);
+                }
+                for g in generations {
+                    next = g.generation + 1;
+                    if tx
+                        .send(Ok(pb::WatchEvent {
+                            event: Some(pb::watch_event::Event::Generation(g)),
+                        }))
+                        .await
+                        .is_err()
+                    {
+                        return;
+                    }
+                }
+                if reported != Some(status) {
+                    let s = status_to_proto(&experiment.status());
+                    if tx
+                        .send(Ok(pb::WatchEvent {
+                            event: Some(pb::watch_event::Event::Status(s)),
+                        }))
+                        .await
+                        .is_err()
+                    {
+                        return;
+                    }
+                    reported = Some(status);
+                }
+                if status.is_final() || changes.changed().await.is_err() {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
+    }
+
+    async fn cancel(
+        &self,
+        request: Request<pb::CancelRequest>,
+    ) -> Result<Response<pb::ExperimentStatus>, Status> {
+        Ok(Response::new(status_to_proto(
+            &self.0.cancel(&request.into_inner().id)?,
+        )))
+    }
+
+    async fn results(
+        &self,
+        request: Request<pb::ResultsRequest>,
+    ) -> Result<Response<pb::ResultsResponse>, Status> {
+        let r = request.into_inner();
+        let experiment = self.0.experiment(&r.id)?;
+        let (history, state) = {
+            let live = experiment.live.lock().expect("experiment lock");
+            (live.history.clone(), live.state)
+        };
+        if r.individual.is_none() && !r.best_genome {
+            if r.generation.is_some() {
+                return Err(Status::invalid_argument(
+                    "generation needs individual or best_genome",
+                ));
+            }
+            return Ok(Response::new(pb::ResultsResponse {
+                generations: history.iter().map(generation_to_proto).collect(),
+                individual: None,
+            }));
+        }
+        if matches!(state, State::Running | State::Queued) {
+            return Err(Status::failed_precondition(format!(
+                "experiment {} is {}: its individuals can be read once it has finished or been cancelled (its statistics can be read now)",
+                r.id,
+                state.as_str()
+            )));
+        }
+        let Some(last) = history.last() else {
+            return Err(Status::not_found(format!(
+                "experiment {} has no committed generation",
+                r.id
+            )));
+        };
+        let (generation, index) = match (r.generation, r.individual) {
+            (Some(g), _) if g > last.generation => {
+                return Err(Status::not_found(format!(
+                    "generation {g} is not committed (the last is {})",
+                    last.generation
+                )));
+            }
+            (g, Some(i)) => (g.unwrap_or(last.generation), Some(i as usize)),
+            (Some(g), None) => (g, None),
+            (None, None) => match last.best_so_far_at {
+                Some((g, i)) => (g, Some(i)),
+                None => return Err(Status::not_found("no individual has a fitness")),
+            },
+        };
+        let dir = experiment.dir.clone();
+        let row = tokio::task::spawn_blocking(move || read_individual(&dir, generation, index))
+            .await
+            .map_err(|e| Status::internal(e.to_string()))??;
+        Ok(Response::new(pb::ResultsResponse {
+            generations: Vec::new(),
+            individual: Some(individual_to_proto(&row)),
+        }))
+    }
+}
+
+/// Individual `index` of `generation`, or its best when `index` is None.
+fn read_individual(
+    dir: &Path,
+    generation: u64,
+    index: Option<usize>,
+) -> Result<crate::store::IndividualRow, Status> {
+    let store = Store::open_read_only(&dir.join(STORE_FILE))
+        .map_err(|e| Status::internal(format!("{e:#}")))?;
+    let row = match index {
+        Some(i) => store
+            .individuals(generation)
+            .map_err(|e| Status::internal(format!("{e:#}")))?
+            .into_iter()
+            .nth(i),
+        None => store
+            .generation_best(generation)
+            .map_err(|e| Status::internal(format!("{e:#}")))?,
+    };
+    row.ok_or_else(|| match index {
+        Some(i) => Status::not_found(format!("generation {generation} has no individual {i}")),
+        None => Status::not_found(format!(
+            "generation {generation} has no individual with a fitness"
+        )),
+    })
+}
+
+/// Who may call the service and how it is reached.
+pub struct ServeOptions {
+    /// Address to listen on; anything but loopback needs a token.
+    pub listen: SocketAddr,
+    /// The data directory: the experiment table and every experiment's run store.
+    pub data: std::path::PathBuf,
+    /// The secret every call must present, also presented to the workers.
+    pub token: Option<Token>,
+    /// Whether the health service requires the token too (by default probes need none).
+    pub protect_health: bool,
+}
+
+/// Serves until SIGTERM, SIGINT or SIGUSR1; then pauses every experiment (the next `serve`
+/// resumes them) and returns.
+pub fn serve(options: ServeOptions, pool: RemotePool) -> anyhow::Result<()> {
+    modbots_proto::auth::check_exposure(options.listen, options.token.as_ref())
+        .map_err(anyhow::Error::msg)?;
+    let service = Service::start(&options.data, pool)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let result = runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind(options.listen)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", options.listen))?;
+        let local = listener.local_addr()?;
+        // Tests and scripts read the address from here (the port may have been 0).
+        eprintln!(
+            "modbots: serving experiments on {local}, data in {}",
+            options.data.display()
+        );
+        let (health, health_service) = tonic_health::server::health_reporter();
+        health.set_serving::<ExperimentsServer<Api>>().await;
+        let reflection = || {
+            tonic_reflection::server::Builder::configure()
+                .register_encoded_file_descriptor_set(modbots_proto::FILE_DESCRIPTOR_SET)
+                .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        };
+        let guard = RequireToken(options.token.clone());
+        let health_guard = RequireToken(options.token.clone().filter(|_| options.protect_health));
+        let api = ExperimentsServer::new(Api(service.clone()))
+            .max_decoding_message_size(4 * MAX_SPEC_BYTES);
+        let (stop_serving, stopped) = tokio::sync::oneshot::channel::<()>();
+        let mut server = tokio::spawn(
+            tonic::transport::Server::builder()
+                .add_service(InterceptedService::new(health_service, health_guard))
+                .add_service(InterceptedService::new(api, guard.clone()))
+                .add_service(InterceptedService::new(
+                    reflection().build_v1()?,
+                    guard.clone(),
+                ))
+                .add_service(InterceptedService::new(
+                    reflection().build_v1alpha()?,
+                    guard,
+                ))
+                .serve_with_incoming_shutdown(
+                    tokio_stream::wrappers::TcpListenerStream::new(listener),
+                    async {
+                        let _ = stopped.await;
+                    },
+                ),
+        );
+        tokio::select! {
+            ended = &mut server => {
+                ended??;
+                return Ok(());
+            }
+            () = shutdown_signal() => {}
+        }
+        // No new generation starts from here on, whatever the connections do.
+        service.pause_all();
+        let _ = stop_serving.send(());
+        // Open Watch streams and idle clients keep connections alive; give them a moment to
+        // finish, then stop regardless.
+        let _ = tokio::time::timeout(std::time::Duration::from_secs(5), server).await;
+        Ok::<_, anyhow::Error>(())
+    });
+    eprintln!("modbots: stopping; experiments in progress resume on the next `modbots serve`");
+    service.shut_down();
+    result
+}
+
+async fn shutdown_signal() {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut term = signal(SignalKind::terminate()).expect("SIGTERM handler");
+    let mut int = signal(SignalKind::interrupt()).expect("SIGINT handler");
+    let mut usr1 = signal(SignalKind::user_defined1()).expect("SIGUSR1 handler");
+    tokio::select! {
+        _ = term.recv() => {}
+        _ = int.recv() => {}
+        _ = usr1.recv() => {}
+    }
+}

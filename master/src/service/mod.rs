@@ -1,0 +1,239 @@
+//! `modbots serve`: a long-running master that gRPC clients submit experiments to.
+//!
+//! Every experiment runs the ordinary GA loop on its own thread with its own run store
+//! (`<data>/runs/<id>/run.sqlite`), and all of them share one pool of workers, which gives each
+//! experiment the same dispatch slots (see [`RemotePool::evaluate_until`]). The table of
+//! experiments (`<data>/experiments.sqlite`) outlives the process: a restarted `serve` resumes
+//! every experiment that was queued or running, from its last committed generation, with
+//! results identical to an uninterrupted run.
+
+mod api;
+mod experiment;
+mod registry;
+
+pub use api::{ServeOptions, serve};
+
+use crate::remote::RemotePool;
+use experiment::{Experiment, State, Status};
+
+pub(crate) use experiment::{State as StateView, Status as StatusView};
+use modbots_common::experiment::ExperimentConfig;
+use registry::Registry;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+/// The most TOML a spec may have.
+pub(crate) const MAX_SPEC_BYTES: usize = 64 * 1024;
+const MAX_REQUEST_ID: usize = 128;
+const MAX_NAME: usize = 200;
+
+/// Why a request was refused; each maps to one gRPC status.
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum Refusal {
+    #[error("{0}")]
+    Invalid(String),
+    #[error("{0}")]
+    NotFound(String),
+    #[error("{0}")]
+    Conflict(String),
+    #[error("{0}")]
+    NotNow(String),
+    #[error("{0:#}")]
+    Internal(anyhow::Error),
+}
+
+impl From<anyhow::Error> for Refusal {
+    fn from(e: anyhow::Error) -> Self {
+        Refusal::Internal(e)
+    }
+}
+
+/// The service's state, shared by the gRPC handlers and the experiment threads.
+pub(crate) struct Service {
+    data: PathBuf,
+    registry: Mutex<Registry>,
+    experiments: Mutex<Vec<Arc<Experiment>>>,
+    pool: Arc<RemotePool>,
+    threads: Mutex<Vec<std::thread::JoinHandle<()>>>,
+}
+
+fn now_unix() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs() as i64)
+}
+
+impl Service {
+    /// Opens (or creates) the data directory and restarts every unfinished experiment.
+    pub(crate) fn start(data: &Path, pool: RemotePool) -> anyhow::Result<Arc<Service>> {
+        std::fs::create_dir_all(data.join("runs"))
+            .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", data.display()))?;
+        let registry = Registry::open(&data.join("experiments.sqlite"))?;
+        let rows = registry.all()?;
+        let service = Arc::new(Service {
+            data: data.to_path_buf(),
+            registry: Mutex::new(registry),
+            experiments: Mutex::new(Vec::new()),
+            pool: Arc::new(pool),
+            threads: Mutex::new(Vec::new()),
+        });
+        for row in rows {
+            let config = ExperimentConfig::from_toml(&row.config_toml).map_err(|e| {
+                anyhow::anyhow!(
+                    "experiment {} has a stored config that no longer reads: {e}",
+                    row.id
+                )
+            })?;
+            let experiment = Arc::new(Experiment::new(&row, config, service.run_dir(&row.id))?);
+            let resume = !row.state.is_final();
+            service
+                .experiments
+                .lock()
+                .expect("experiments lock")
+                .push(experiment.clone());
+            if resume {
+                tracing::info!(id = %row.id, "resuming");
+                service.launch(experiment);
+            }
+        }
+        Ok(service)
+    }
+
+    fn run_dir(&self, id: &str) -> PathBuf {
+        self.data.join("runs").join(id)
+    }
+
+    fn launch(self: &Arc<Self>, experiment: Arc<Experiment>) {
+        let service = self.clone();
+        let handle = std::thread::Builder::new()
+            .name(experiment.id.clone())
+            .spawn(move || experiment.run(service.pool.clone(), &service.registry))
+            .expect("spawn an experiment thread");
+        self.threads.lock().expect("threads lock").push(handle);
+    }
+
+    fn find(&self, id: &str) -> Result<Arc<Experiment>, Refusal> {
+        self.experiments
+            .lock()
+            .expect("experiments lock")
+            .iter()
+            .find(|e| e.id == id)
+            .cloned()
+            .ok_or_else(|| Refusal::NotFound(format!("no experiment {id:?}")))
+    }
+
+    /// Accepts a spec; returns the experiment's id and whether this call created it.
+    pub(crate) fn submit(
+        self: &Arc<Self>,
+        request_id: &str,
+        name: &str,
+        spec: &str,
+    ) -> Result<(String, bool), Refusal> {
+        if request_id.is_empty()
+            || request_id.len() > MAX_REQUEST_ID
+            || !request_id.bytes().all(|b| b.is_ascii_graphic())
+        {
+            return Err(Refusal::Invalid(format!(
+                "request_id must be 1 to {MAX_REQUEST_ID} printable ASCII characters without spaces"
+            )));
+        }
+        if name.chars().count() > MAX_NAME || name.chars().any(char::is_control) {
+            return Err(Refusal::Invalid(format!(
+                "name must be at most {MAX_NAME} characters without control characters"
+            )));
+        }
+        if spec.len() > MAX_SPEC_BYTES {
+            return Err(Refusal::Invalid(format!(
+                "config_toml is {} bytes; at most {MAX_SPEC_BYTES} are accepted",
+                spec.len()
+            )));
+        }
+        let config = ExperimentConfig::from_toml(spec)
+            .map_err(|e| Refusal::Invalid(format!("config_toml: {e}")))?;
+        config
+            .check()
+            .map_err(|e| Refusal::Invalid(format!("config_toml: {e}")))?;
+        let resolved = config.to_toml();
+        // One lock over lookup and insert, so two racing retries create one experiment.
+        let mut registry = self.registry.lock().expect("registry lock");
+        if let Some(id) = registry.by_request(request_id)? {
+            let existing = self.find(&id)?;
+            if existing.config != config || existing.name != name {
+                return Err(Refusal::Conflict(format!(
+                    "request_id {request_id:?} already created experiment {id} with a different spec"
+                )));
+            }
+            return Ok((id, false));
+        }
+        let submitted = now_unix();
+        let id = registry.insert(request_id, name, &resolved, submitted)?;
+        drop(registry);
+        let row = registry::Row {
+            id: id.clone(),
+            request_id: request_id.to_string(),
+            name: name.to_string(),
+            config_toml: resolved,
+            state: State::Queued,
+            error: String::new(),
+            submitted_unix: submitted,
+        };
+        let experiment = Arc::new(Experiment::new(&row, config, self.run_dir(&id))?);
+        self.experiments
+            .lock()
+            .expect("experiments lock")
+            .push(experiment.clone());
+        tracing::info!(%id, request_id, "experiment submitted");
+        self.launch(experiment);
+        Ok((id, true))
+    }
+
+    pub(crate) fn list(&self) -> Vec<Status> {
+        self.experiments
+            .lock()
+            .expect("experiments lock")
+            .iter()
+            .map(|e| e.status())
+            .collect()
+    }
+
+    pub(crate) fn get(&self, id: &str) -> Result<Status, Refusal> {
+        Ok(self.find(id)?.status())
+    }
+
+    pub(crate) fn experiment(&self, id: &str) -> Result<Arc<Experiment>, Refusal> {
+        self.find(id)
+    }
+
+    pub(crate) fn cancel(&self, id: &str) -> Result<Status, Refusal> {
+        let e = self.find(id)?;
+        if !e.cancel(&self.registry) {
+            return Err(Refusal::NotNow(format!(
+                "experiment {id} has already ended ({})",
+                e.status().state.as_str()
+            )));
+        }
+        Ok(e.status())
+    }
+
+    /// Asks every experiment to stop after the episodes in flight, to be resumed by the next
+    /// `serve`; returns at once.
+    pub(crate) fn pause_all(&self) {
+        for e in self.experiments.lock().expect("experiments lock").iter() {
+            e.pause();
+        }
+    }
+
+    /// Stops every experiment and waits for their threads.
+    pub(crate) fn shut_down(&self) {
+        self.pause_all();
+        let threads: Vec<_> = self
+            .threads
+            .lock()
+            .expect("threads lock")
+            .drain(..)
+            .collect();
+        for t in threads {
+            let _ = t.join();
+        }
+    }
+}
