@@ -5,6 +5,7 @@ fn main() {
         "modbots/v1/genome.proto",
         "modbots/v1/evaluator.proto",
         "modbots/v1/experiments.proto",
+        "modbots/v1/workers.proto",
     ];
     for f in &files {
         println!("cargo:rerun-if-changed={f}");

@@ -2,17 +2,18 @@
 //! `MODBOTS_MODEL_HASH`, part of the engine fingerprint: a changed model is never mistaken for
 //! the one that produced stored results, even without a version bump.
 //!
-//! The worker files that cannot change a result (the command line, the gRPC service, the
-//! benchmark, the trace writer) are left out, so editing them does not stop stored runs from
+//! The worker files that cannot change a result (the command line, the gRPC service, joining a
+//! master, the benchmark, the trace writer) are left out, so editing them does not stop stored runs from
 //! being resumed or replayed. Everything else is in, new files included: when in doubt, a
 //! file counts as model.
 
 use std::path::{Path, PathBuf};
 
 /// Worker sources outside the model (relative to `src/`).
-const NOT_MODEL: [&str; 6] = [
+const NOT_MODEL: [&str; 7] = [
     "bench.rs",
     "cli.rs",
+    "join.rs",
     "lib.rs",
     "main.rs",
     "service.rs",

@@ -8,6 +8,11 @@
 //! the right engine fingerprint is deterministic and is recorded at once. A job that loses its
 //! workers three times is reported, and still only re-dispatched. While no worker is usable the
 //! run waits and says so.
+//!
+//! Membership can change while a run goes: [`RemotePool::add_worker`] connects a worker that
+//! registered with `modbots serve` (it gets slots in the batch in progress at once), and
+//! [`RemotePool::remove_worker`] drops one that stopped heartbeating: its jobs in flight go
+//! back to the queue at once instead of waiting for the deadline.
 
 use crate::stop::{Stop, Stopped};
 use crate::wire::{job_to_proto, result_from_proto};
@@ -50,16 +55,31 @@ impl Link for Client {
 /// One connected worker.
 #[derive(Clone)]
 struct Worker<L> {
+    /// Unique within the pool, never reused.
+    id: u64,
     address: String,
     client: L,
     threads: usize,
+    /// Set when the worker is removed from the pool.
+    gone: Arc<tokio::sync::watch::Sender<bool>>,
+}
+
+/// The pool's current workers.
+struct Members<L> {
+    next_id: u64,
+    workers: Vec<Worker<L>>,
 }
 
 /// A pool of workers behind links of type `L`: remote gRPC workers unless a benchmark says
 /// otherwise.
 pub struct RemotePool<L: Link = Client> {
     runtime: tokio::runtime::Runtime,
-    workers: Vec<Worker<L>>,
+    members: Mutex<Members<L>>,
+    /// Bumped whenever a worker joins or leaves, so batches in progress notice.
+    changed: tokio::sync::watch::Sender<u64>,
+    /// Whether workers may still join (a service's pool): then a batch with no usable worker
+    /// waits for one instead of failing.
+    open: bool,
     deadline: Duration,
     stop: Stop,
 }
@@ -79,7 +99,45 @@ struct Shared {
     results: Vec<Option<Evaluation>>,
     losses: Vec<u32>,
     remaining: usize,
-    quarantined: Vec<bool>,
+    /// Ids of the workers quarantined in this batch.
+    quarantined: std::collections::HashSet<u64>,
+}
+
+/// Connects to `address` presenting `token`, and checks its engine fingerprint against this
+/// build's. Returns the client and the worker's thread count.
+async fn dial(address: &str, token: Option<&Token>) -> anyhow::Result<(Client, usize)> {
+    let expected = engine_fingerprint();
+    let uri = if address.contains("://") {
+        address.to_string()
+    } else {
+        format!("http://{address}")
+    };
+    let channel = Endpoint::from_shared(uri)
+        .with_context(|| format!("bad worker address {address:?}"))?
+        .connect_timeout(Duration::from_secs(10))
+        .tcp_nodelay(true)
+        .connect()
+        .await
+        .with_context(|| format!("cannot connect to worker {address}"))?;
+    let mut client = EvaluatorClient::with_interceptor(channel, PresentToken::new(token))
+        .max_decoding_message_size(64 << 20)
+        .max_encoding_message_size(256 << 20);
+    let info = match client.info(pb::InfoRequest {}).await {
+        Ok(info) => info.into_inner(),
+        Err(status) if status.code() == tonic::Code::Unauthenticated => bail!(
+            "worker {address} refused this master: {} (give `modbots` the worker's token with --token-file FILE or {})",
+            status.message(),
+            modbots_proto::auth::TOKEN_ENV
+        ),
+        Err(status) => bail!("worker {address}: Info failed: {status}"),
+    };
+    if info.engine_fingerprint != expected {
+        bail!(
+            "worker {address} runs engine `{}`, this master expects `{expected}`: its results would differ, so it is refused",
+            info.engine_fingerprint
+        );
+    }
+    Ok((client, info.threads.max(1) as usize))
 }
 
 impl RemotePool {
@@ -90,50 +148,37 @@ impl RemotePool {
         deadline: Duration,
         token: Option<&Token>,
     ) -> anyhow::Result<RemotePool> {
-        let runtime = scheduler_runtime()?;
-        let expected = engine_fingerprint();
-        let workers = runtime.block_on(async {
-            let mut workers = Vec::new();
-            for address in addresses {
-                let uri = if address.contains("://") { address.clone() } else { format!("http://{address}") };
-                let channel = Endpoint::from_shared(uri)
-                    .with_context(|| format!("bad worker address {address:?}"))?
-                    .connect_timeout(Duration::from_secs(10))
-                    .tcp_nodelay(true)
-                    .connect()
-                    .await
-                    .with_context(|| format!("cannot connect to worker {address}"))?;
-                let mut client = EvaluatorClient::with_interceptor(channel, PresentToken::new(token))
-                    .max_decoding_message_size(64 << 20)
-                    .max_encoding_message_size(256 << 20);
-                let info = match client.info(pb::InfoRequest {}).await {
-                    Ok(info) => info.into_inner(),
-                    Err(status) if status.code() == tonic::Code::Unauthenticated => bail!(
-                        "worker {address} refused this master: {} (give `modbots` the worker's token with --token-file FILE or {})",
-                        status.message(),
-                        modbots_proto::auth::TOKEN_ENV
-                    ),
-                    Err(status) => bail!("worker {address}: Info failed: {status}"),
-                };
-                if info.engine_fingerprint != expected {
-                    bail!(
-                        "worker {address} runs engine `{}`, this master expects `{expected}`: its results would differ, so it is refused",
-                        info.engine_fingerprint
-                    );
-                }
-                workers.push(Worker { address: address.clone(), client, threads: info.threads.max(1) as usize });
-            }
-            Ok::<_, anyhow::Error>(workers)
-        })?;
-        if workers.is_empty() {
+        if addresses.is_empty() {
             bail!("no workers given");
         }
+        let pool = RemotePool::empty(deadline, false)?;
+        for address in addresses {
+            pool.add_worker(address, token)?;
+        }
+        Ok(pool)
+    }
+
+    /// A pool without workers yet. An `open` pool (a service's) waits for workers to join
+    /// when it has none; a closed one fails a batch that no worker can take.
+    pub fn empty(deadline: Duration, open: bool) -> anyhow::Result<RemotePool> {
         Ok(RemotePool {
-            runtime,
-            workers,
+            runtime: scheduler_runtime()?,
+            members: Mutex::new(Members {
+                next_id: 0,
+                workers: Vec::new(),
+            }),
+            changed: tokio::sync::watch::channel(0).0,
+            open,
             deadline,
             stop: Stop::new(),
         })
+    }
+
+    /// Connects a worker, checks its fingerprint and adds it to the pool; batches in progress
+    /// start using it at once. Returns its id. Must not be called from async code (it blocks).
+    pub fn add_worker(&self, address: &str, token: Option<&Token>) -> anyhow::Result<u64> {
+        let (client, threads) = self.runtime.block_on(dial(address, token))?;
+        Ok(self.insert(address.to_string(), client, threads))
     }
 }
 
@@ -144,20 +189,68 @@ impl<L: Link> RemotePool<L> {
         if links.is_empty() {
             bail!("no workers given");
         }
-        let workers = links
-            .into_iter()
-            .map(|(address, client, threads)| Worker {
+        let pool = RemotePool {
+            runtime: scheduler_runtime()?,
+            members: Mutex::new(Members {
+                next_id: 0,
+                workers: Vec::new(),
+            }),
+            changed: tokio::sync::watch::channel(0).0,
+            open: false,
+            deadline,
+            stop: Stop::new(),
+        };
+        for (address, client, threads) in links {
+            pool.insert(address, client, threads);
+        }
+        Ok(pool)
+    }
+
+    fn insert(&self, address: String, client: L, threads: usize) -> u64 {
+        let id = {
+            let mut m = self.members.lock().expect("members lock");
+            let id = m.next_id;
+            m.next_id += 1;
+            m.workers.push(Worker {
+                id,
                 address,
                 client,
                 threads: threads.max(1),
-            })
-            .collect();
-        Ok(RemotePool {
-            runtime: scheduler_runtime()?,
-            workers,
-            deadline,
-            stop: Stop::new(),
-        })
+                gone: Arc::new(tokio::sync::watch::channel(false).0),
+            });
+            id
+        };
+        self.changed.send_modify(|v| *v += 1);
+        id
+    }
+
+    /// Drops a worker (it stopped heartbeating): it gets no new job, and its jobs in flight go
+    /// back to the queue now. Returns false if it was not in the pool.
+    pub fn remove_worker(&self, id: u64) -> bool {
+        let removed = {
+            let mut m = self.members.lock().expect("members lock");
+            let at = m.workers.iter().position(|w| w.id == id);
+            at.map(|i| m.workers.remove(i))
+        };
+        match removed {
+            Some(w) => {
+                w.gone.send_replace(true);
+                self.changed.send_modify(|v| *v += 1);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The current workers: (id, address, threads).
+    pub fn workers(&self) -> Vec<(u64, String, usize)> {
+        self.members
+            .lock()
+            .expect("members lock")
+            .workers
+            .iter()
+            .map(|w| (w.id, w.address.clone(), w.threads))
+            .collect()
     }
 
     /// The same pool, dispatching no new job once `stop` is requested.
@@ -166,9 +259,9 @@ impl<L: Link> RemotePool<L> {
         self
     }
 
-    /// Total threads over the pool.
+    /// Total threads over the pool's current workers.
     pub fn threads(&self) -> usize {
-        self.workers.iter().map(|w| w.threads).sum()
+        self.workers().iter().map(|w| w.2).sum()
     }
 
     /// Evaluates every genome; `results[i]` belongs to `genomes[i]`. Fails only when every
@@ -206,27 +299,56 @@ impl<L: Link> RemotePool<L> {
             results: vec![None; genomes.len()],
             losses: vec![0; genomes.len()],
             remaining: genomes.len(),
-            quarantined: vec![false; self.workers.len()],
+            quarantined: Default::default(),
         }));
         let deadline = self.deadline;
-        let primaries = self.threads();
         self.runtime.block_on(async {
-            let mut tasks = Vec::new();
-            for (w, worker) in self.workers.iter().enumerate() {
-                // Each worker thread gets a slot, plus one queued job behind it (see `Slot`).
-                for kind in [Slot::Primary, Slot::Queued { primaries }] {
-                    for _ in 0..worker.threads {
-                        let (worker, shared, jobs) = (worker.clone(), shared.clone(), jobs.clone());
-                        let stop = stop.clone();
-                        tasks.push(tokio::spawn(slot(
-                            w, kind, worker, shared, jobs, deadline, stop,
-                        )));
+            let mut tasks = tokio::task::JoinSet::new();
+            let mut started = std::collections::HashSet::new();
+            let mut changes = self.changed.subscribe();
+            let mut said_waiting = false;
+            loop {
+                changes.borrow_and_update();
+                // Slots for every worker that is new to this batch.
+                let workers: Vec<Worker<L>> = self.members.lock().expect("members lock").workers.clone();
+                let primaries: usize = workers.iter().map(|w| w.threads).sum();
+                for worker in workers {
+                    if !started.insert(worker.id) {
+                        continue;
+                    }
+                    // Each worker thread gets a slot, plus one queued job behind it (see `Slot`).
+                    for kind in [Slot::Primary, Slot::Queued { primaries }] {
+                        for _ in 0..worker.threads {
+                            let (worker, shared, jobs) = (worker.clone(), shared.clone(), jobs.clone());
+                            tasks.spawn(slot(kind, worker, shared, jobs, deadline, stop.clone()));
+                        }
                     }
                 }
+                let remaining = shared.lock().expect("scheduler lock").remaining;
+                if remaining == 0 || stop.requested() {
+                    break;
+                }
+                if tasks.is_empty() {
+                    // No slot left: every worker has gone or been quarantined.
+                    if !self.open {
+                        break;
+                    }
+                    if !said_waiting {
+                        eprintln!("modbots: no usable worker; waiting for one to join ({remaining} jobs pending)");
+                        said_waiting = true;
+                    }
+                    tokio::select! {
+                        _ = changes.changed() => {}
+                        () = tokio::time::sleep(Duration::from_millis(200)) => {}
+                    }
+                    continue;
+                }
+                tokio::select! {
+                    _ = changes.changed() => {}
+                    _ = tasks.join_next() => {}
+                }
             }
-            for t in tasks {
-                let _ = t.await;
-            }
+            while tasks.join_next().await.is_some() {}
         });
         let mut s = shared.lock().expect("scheduler lock");
         if s.remaining > 0 && stop.requested() {
@@ -264,7 +386,6 @@ enum Slot {
 
 /// One in-flight slot of one worker: takes pending jobs one at a time until none is left.
 async fn slot<L: Link>(
-    w: usize,
     kind: Slot,
     mut worker: Worker<L>,
     shared: Arc<Mutex<Shared>>,
@@ -273,10 +394,13 @@ async fn slot<L: Link>(
     stop: Stop,
 ) {
     let mut backoff = Duration::from_millis(100);
+    let w = worker.id;
+    let mut gone = worker.gone.subscribe();
     loop {
         let job = {
             let mut s = shared.lock().expect("scheduler lock");
-            if s.remaining == 0 || s.quarantined[w] || stop.requested() {
+            if s.remaining == 0 || s.quarantined.contains(&w) || stop.requested() || *gone.borrow()
+            {
                 return;
             }
             if let Slot::Queued { primaries } = kind
@@ -292,7 +416,23 @@ async fn slot<L: Link>(
             continue;
         };
         let (message, modules) = &jobs[i];
-        let outcome = tokio::time::timeout(deadline, worker.client.call(message.clone())).await;
+        let call = tokio::time::timeout(deadline, worker.client.call(message.clone()));
+        // A worker removed from the pool gives its job back now, not at the deadline.
+        let outcome = tokio::select! {
+            outcome = call => Some(outcome),
+            _ = gone.wait_for(|g| *g) => None,
+        };
+        let Some(outcome) = outcome else {
+            let mut s = shared.lock().expect("scheduler lock");
+            if s.results[i].is_none() {
+                s.pending.push_back(i);
+            }
+            eprintln!(
+                "modbots: worker {} left the pool; job {i} goes back to the queue",
+                worker.address
+            );
+            return;
+        };
         // Book the outcome under the lock; the guard must not live across an await.
         let quarantined = {
             let mut s = shared.lock().expect("scheduler lock");
@@ -308,13 +448,13 @@ async fn slot<L: Link>(
                             None
                         }
                         Err(why) => {
-                            s.quarantined[w] = true;
+                            s.quarantined.insert(w);
                             Some(format!("sent a malformed result ({why}); quarantined"))
                         }
                     }
                 }
                 Ok(Ok(Some(r))) => {
-                    s.quarantined[w] = true;
+                    s.quarantined.insert(w);
                     Some(format!(
                         "answered job {} with job {}; quarantined",
                         message.job_id, r.job_id
@@ -338,12 +478,7 @@ async fn slot<L: Link>(
                             "modbots: WARNING: job {i} has lost its worker 3 times; it is still re-dispatched"
                         );
                     }
-                    if s.quarantined.iter().all(|&q| q) {
-                        eprintln!(
-                            "modbots: every worker is quarantined; the run waits for a worker (restart the workers and the run)"
-                        );
-                    }
-                    Some(s.quarantined[w])
+                    Some(s.quarantined.contains(&w))
                 }
             }
         };

@@ -106,6 +106,14 @@ impl WorkerProcess {
         WorkerProcess { child, address }
     }
 
+    /// Sends `signal` (e.g. `-STOP`: the process hangs with its connections open).
+    pub fn signal(&self, signal: &str) {
+        Command::new("kill")
+            .args([signal, &self.child.id().to_string()])
+            .status()
+            .expect("kill");
+    }
+
     /// Sends SIGKILL now.
     pub fn kill(&mut self) {
         let _ = self.child.kill();

@@ -553,3 +553,110 @@ fn a_thousand_bad_requests_get_the_right_status_and_change_nothing() {
     });
     assert!(service.terminate().success());
 }
+
+#[test]
+fn workers_that_join_and_die_during_an_experiment_do_not_change_its_results() {
+    use modbots_tests::WorkerProcess;
+    let root = scratch_dir("service-churn");
+    let data = root.join("data");
+    let service = ServiceProcess::start(&data, &["--local-workers", "0"], None);
+    let join = |threads: &str| {
+        WorkerProcess::start_with(&["--threads", threads, "--master", &service.address], None)
+    };
+    let mut first = join("1");
+    let churn = spec("decentralized", 8, 10, 12);
+    let rt = runtime();
+    let id = rt.block_on(async {
+        let mut c = connect(&service.address).await;
+        let id = c
+            .submit(pb::SubmitRequest {
+                request_id: "churn".into(),
+                config_toml: churn.clone(),
+                name: String::new(),
+            })
+            .await
+            .unwrap()
+            .into_inner()
+            .id;
+        let at_generation = |c: &mut ExperimentsClient<tonic::transport::Channel>, g: u64| {
+            let (mut c, id) = (c.clone(), id.clone());
+            async move {
+                let deadline = Instant::now() + Duration::from_secs(300);
+                loop {
+                    let s = c
+                        .get(pb::GetRequest { id: id.clone() })
+                        .await
+                        .unwrap()
+                        .into_inner();
+                    if s.generation.is_some_and(|x| x >= g) {
+                        return s;
+                    }
+                    assert!(
+                        Instant::now() < deadline,
+                        "stuck before generation {g}: {s:?}"
+                    );
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                }
+            }
+        };
+        // The only worker dies mid-run; two others join; then one of those hangs with its
+        // jobs (SIGSTOP keeps its connections open): only its missed heartbeats can get them
+        // back before the 300 s job deadline.
+        at_generation(&mut c, 1).await;
+        first.kill();
+        let mut second = join("1");
+        let third = join("2");
+        let s = at_generation(&mut c, 3).await;
+        assert_eq!(s.state, pb::ExperimentState::Running as i32, "{s:?}");
+        second.signal("-STOP");
+        let hung = Instant::now();
+        let s = wait_final(&mut c, &id).await;
+        assert_eq!(s.state, pb::ExperimentState::Finished as i32, "{s:?}");
+        assert!(
+            hung.elapsed() < Duration::from_secs(120),
+            "waited for the job deadline"
+        );
+        second.signal("-CONT");
+        second.kill();
+        drop(third);
+
+        // A worker of another build is refused, with a message saying why.
+        let mut workers =
+            pb::workers_client::WorkersClient::connect(format!("http://{}", service.address))
+                .await
+                .unwrap();
+        let refused = workers
+            .register(pb::RegisterRequest {
+                address: "127.0.0.1:1".into(),
+                threads: 4,
+                engine_fingerprint: "modbots-worker 0.0.0 (some other model)".into(),
+                version: "0.0.0".into(),
+            })
+            .await
+            .expect_err("a different fingerprint is refused");
+        assert_eq!(refused.code(), tonic::Code::FailedPrecondition);
+        assert!(
+            refused.message().contains("results would differ"),
+            "{}",
+            refused.message()
+        );
+        // A heartbeat from a worker the master does not know asks it to register again.
+        let unknown = workers
+            .heartbeat(pb::HeartbeatRequest { worker_id: 999 })
+            .await
+            .expect_err("unknown worker");
+        assert_eq!(unknown.code(), tonic::Code::NotFound);
+        id
+    });
+    let log = service.log();
+    assert_eq!(log.matches(" joined (").count(), 3, "{log}");
+    assert!(log.contains("stopped heartbeating; dropped"), "{log}");
+    let alone = root.join("alone");
+    standalone(&churn, &alone);
+    assert_eq!(
+        stored_results(&data.join("runs").join(&id)),
+        stored_results(&alone),
+        "workers coming and going changed the results"
+    );
+    assert!(service.terminate().success());
+}

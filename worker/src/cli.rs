@@ -63,6 +63,14 @@ enum Command {
         /// Require the token for the health service too (by default probes need none).
         #[arg(long)]
         protect_health: bool,
+        /// Join this master (`modbots serve`): register, heartbeat, and take its jobs. The
+        /// token, if any, is presented to the master too.
+        #[arg(long)]
+        master: Option<String>,
+        /// The host:port the master should dial (default: the listening address, with this
+        /// host's name for 0.0.0.0).
+        #[arg(long, requires = "master")]
+        advertise: Option<String>,
     },
     /// Print the evaluation settings that the given file, preset and flags resolve to, as the
     /// TOML [eval] table (the form a settings file takes).
@@ -107,7 +115,15 @@ pub fn main() -> ExitCode {
             threads,
             token_file,
             protect_health,
-        } => serve(&listen, threads, token_file.as_deref(), protect_health),
+            master,
+            advertise,
+        } => serve(
+            &listen,
+            threads,
+            token_file.as_deref(),
+            protect_health,
+            master.map(|m| (m, advertise)),
+        ),
         Command::Settings { settings } => settings.resolve().map(|s| {
             print!("{}", s.to_toml_document());
             ExitCode::SUCCESS
@@ -191,11 +207,14 @@ fn eval(
     })
 }
 
+/// Serves the Evaluator; with `master` (its address and the address to advertise), also joins
+/// that master. Exits 2 if the master refuses the worker.
 fn serve(
     listen: &str,
     threads: Option<usize>,
     token_file: Option<&Path>,
     protect_health: bool,
+    master: Option<(String, Option<String>)>,
 ) -> Result<ExitCode, String> {
     let threads =
         threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
@@ -214,9 +233,20 @@ fn serve(
         // The bound address on stdout, so a parent that asked for port 0 learns the port.
         println!("listening on {addr}");
         eprintln!("modbots-worker: serving on {addr} with {threads} threads");
-        crate::service::serve(listener, threads, access)
-            .await
-            .map_err(|e| e.to_string())
-    })?;
-    Ok(ExitCode::SUCCESS)
+        let token = access.token.clone();
+        let serving = crate::service::serve(listener, threads, access);
+        match master {
+            None => serving.await.map_err(|e| e.to_string()).map(|()| ExitCode::SUCCESS),
+            Some((master, advertise)) => {
+                let advertise = crate::join::advertised(addr, advertise.as_deref());
+                tokio::select! {
+                    served = serving => served.map_err(|e| e.to_string()).map(|()| ExitCode::SUCCESS),
+                    refused = crate::join::join(master, advertise, threads, token) => {
+                        eprintln!("modbots-worker: {refused}");
+                        Ok(ExitCode::from(2))
+                    }
+                }
+            }
+        }
+    })
 }

@@ -6,6 +6,7 @@ pub mod bench;
 pub mod cli;
 pub mod episode;
 pub mod geometry;
+pub mod join;
 pub mod layout;
 pub mod model;
 pub mod motion;

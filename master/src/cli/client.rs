@@ -36,7 +36,8 @@ pub(crate) struct ServeArgs {
     /// Require the token for the health service too (by default probes need none).
     #[arg(long)]
     protect_health: bool,
-    /// Local worker processes to start (default 2), unless --workers is given.
+    /// Local worker processes to start (default 2, 0 for none: workers then only join with
+    /// `modbots-worker serve --master`), unless --workers is given.
     #[arg(long, conflicts_with = "workers")]
     local_workers: Option<usize>,
     /// Threads per local worker process.
@@ -64,7 +65,7 @@ pub(crate) fn serve_main(args: ServeArgs) -> anyhow::Result<ExitCode> {
     let mut _children = None;
     let addresses = if args.workers.is_empty() {
         let children = LocalWorkers::start(
-            args.local_workers.unwrap_or(2).max(1),
+            args.local_workers.unwrap_or(2),
             args.worker_threads.max(1),
             token.as_ref(),
         )?;
@@ -74,14 +75,13 @@ pub(crate) fn serve_main(args: ServeArgs) -> anyhow::Result<ExitCode> {
     } else {
         args.workers.clone()
     };
-    let pool = match RemotePool::connect(
-        &addresses,
-        Duration::from_secs(args.job_timeout.max(1)),
-        token.as_ref(),
-    ) {
-        Ok(p) => p,
-        Err(e) => return super::run::invalid(format!("{e:#}")),
-    };
+    // The service's pool stays open: workers may join (`modbots-worker serve --master`).
+    let pool = RemotePool::empty(Duration::from_secs(args.job_timeout.max(1)), true)?;
+    for address in &addresses {
+        if let Err(e) = pool.add_worker(address, token.as_ref()) {
+            return super::run::invalid(format!("{e:#}"));
+        }
+    }
     eprintln!(
         "modbots: {} workers ({} threads): {}",
         addresses.len(),

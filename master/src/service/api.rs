@@ -282,11 +282,16 @@ pub fn serve(options: ServeOptions, pool: RemotePool) -> anyhow::Result<()> {
         let health_guard = RequireToken(options.token.clone().filter(|_| options.protect_health));
         let api = ExperimentsServer::new(Api(service.clone()))
             .max_decoding_message_size(4 * MAX_SPEC_BYTES);
+        let registrar = super::workers::Registrar::new(service.pool(), options.token.clone());
+        tokio::spawn(registrar.clone().reap());
+        let workers = pb::workers_server::WorkersServer::new(super::workers::WorkersApi(registrar))
+            .max_decoding_message_size(64 * 1024);
         let (stop_serving, stopped) = tokio::sync::oneshot::channel::<()>();
         let mut server = tokio::spawn(
             tonic::transport::Server::builder()
                 .add_service(InterceptedService::new(health_service, health_guard))
                 .add_service(InterceptedService::new(api, guard.clone()))
+                .add_service(InterceptedService::new(workers, guard.clone()))
                 .add_service(InterceptedService::new(
                     reflection().build_v1()?,
                     guard.clone(),

@@ -10,6 +10,7 @@
 mod api;
 mod experiment;
 mod registry;
+mod workers;
 
 pub use api::{ServeOptions, serve};
 
@@ -198,6 +199,11 @@ impl Service {
 
     pub(crate) fn get(&self, id: &str) -> Result<Status, Refusal> {
         Ok(self.find(id)?.status())
+    }
+
+    /// The worker pool the experiments share.
+    pub(crate) fn pool(&self) -> Arc<RemotePool> {
+        self.pool.clone()
     }
 
     pub(crate) fn experiment(&self, id: &str) -> Result<Arc<Experiment>, Refusal> {
