@@ -211,3 +211,91 @@ fn a_slurm_job_stopped_before_the_walltime_resumes_identically() {
     let local = reference("slurm-stopped-local", generations);
     assert_eq!(stored_results(&dir), stored_results(&local));
 }
+
+#[test]
+fn a_slurm_worker_array_joins_a_running_service() {
+    use modbots_tests::ServiceProcess;
+    if !slurm() {
+        return;
+    }
+    let root = scratch_dir("slurm-workers");
+    let token = "slurm-workers-token-0123456789";
+    let service = ServiceProcess::start(&root.join("data"), &["--local-workers", "0"], Some(token));
+    let bin = binary("modbots");
+    let out = Command::new("sbatch")
+        .args([
+            "--parsable",
+            "--array=0-1",
+            "--cpus-per-task=1",
+            "--time=20",
+            &format!("--output={}/worker-%a.out", root.display()),
+            &format!(
+                "--export=ALL,MODBOTS_MASTER={},MODBOTS_TOKEN={token},MODBOTS_BIN={}",
+                service.address,
+                bin.parent().unwrap().display()
+            ),
+        ])
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/slurm/workers.sbatch"))
+        .output()
+        .expect("sbatch");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let job = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while service.log().matches(" joined (").count() < 2 {
+        assert!(
+            Instant::now() < deadline,
+            "the array's workers did not join:\n{}",
+            service.log()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+
+    let spec = root.join("exp.toml");
+    std::fs::write(
+        &spec,
+        "controller = \"sine\"\nseed = 5\npopulation = 6\ngenerations = 3\n",
+    )
+    .unwrap();
+    let cli = |args: &[&str]| {
+        Command::new(&bin)
+            .args(args)
+            .args(["--server", &service.address])
+            .env("MODBOTS_TOKEN", token)
+            .output()
+            .unwrap()
+    };
+    let submitted = cli(&["submit", spec.to_str().unwrap()]);
+    assert!(submitted.status.success(), "{}", stderr(&submitted));
+    let id = String::from_utf8_lossy(&submitted.stdout)
+        .trim()
+        .to_string();
+    let watched = cli(&["watch", &id]);
+    assert!(watched.status.success(), "{}", stderr(&watched));
+    assert_eq!(
+        stored_results(&root.join("data").join("runs").join(&id)),
+        stored_results(&reference("slurm-workers-reference", 3)),
+        "the experiment on the array's workers differs from a local run"
+    );
+
+    // Ending the array: the master notices the missing heartbeats and drops both workers.
+    Command::new("scancel").arg(&job).status().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while service
+        .log()
+        .matches("stopped heartbeating; dropped")
+        .count()
+        < 2
+    {
+        assert!(
+            Instant::now() < deadline,
+            "workers not dropped:\n{}",
+            service.log()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert!(service.terminate().success());
+}

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Workers for a running experiment service (the elastic case): every task of this job array
+# starts a modbots worker that joins the master at MODBOTS_MASTER, takes jobs from all its
+# experiments, and leaves when the task ends (walltime, scancel). The master drops a worker that
+# stops heartbeating and requeues its jobs, so workers may come and go at any time without
+# changing any result.
+#
+#   modbots serve --listen 0.0.0.0:50051 --local-workers 0 &      # on a login or service node
+#   sbatch --array=0-7 --export=ALL,MODBOTS_MASTER=login-1:50051 deploy/slurm/workers.sbatch
+#
+# Settings (environment, e.g. through --export):
+#   MODBOTS_MASTER  host:port of `modbots serve` (required)
+#   MODBOTS_TOKEN   the service's token (required off loopback; the master's --token-file content)
+#   MODBOTS_BIN     where the modbots-worker binary is (default: on PATH)
+#   MODBOTS_PORT    the worker's port (default 0: any free port, advertised to the master)
+#
+# Threads per worker = --cpus-per-task. The worker tells the master its node's hostname and
+# port; the master must be able to reach the compute nodes there.
+#
+#SBATCH --job-name=modbots-workers
+#SBATCH --ntasks=1
+#SBATCH --cpus-per-task=16
+#SBATCH --mem-per-cpu=1G
+#SBATCH --time=24:00:00
+#SBATCH --output=modbots-workers-%A_%a.out
+##SBATCH --account=ec00        # Fox: your project account
+set -euo pipefail
+
+if [ -z "${MODBOTS_MASTER:-}" ]; then
+  echo "workers.sbatch: set MODBOTS_MASTER to the host:port of \`modbots serve\`" >&2
+  exit 2
+fi
+BIN="${MODBOTS_BIN:+${MODBOTS_BIN%/}/}"
+if ! command -v "${BIN}modbots-worker" >/dev/null; then
+  echo "workers.sbatch: ${BIN}modbots-worker not found; build with \`cargo build --release\` and set MODBOTS_BIN" >&2
+  exit 2
+fi
+THREADS="${SLURM_CPUS_PER_TASK:-1}"
+PORT="${MODBOTS_PORT:-0}"
+
+# exec: Slurm's TERM at the end of the task goes straight to the worker, which stops cleanly.
+exec "${BIN}modbots-worker" serve --listen "0.0.0.0:${PORT}" --threads "${THREADS}" \
+  --master "${MODBOTS_MASTER}"
