@@ -1,17 +1,36 @@
 #!/usr/bin/env bash
-# Submits the paper's experiment: the four controllers × N seeds, one Slurm job each
-# (deploy/slurm/modbots.sbatch), each in its own run directory under runs/.
+# Submits the paper's experiment: the four controllers × N seeds (seeds 1..N, default 10).
 #
-#   deploy/slurm/submit-paper.sh [SEEDS] [sbatch options...]
+# To a running experiment service (`modbots serve`), when MODBOTS_SERVER is set: 4 × N
+# experiments submitted with `modbots submit`, whose workers come from
+# deploy/slurm/workers.sbatch arrays. Each spec's request id is a hash of the spec, so running
+# the script again submits nothing twice.
+#
+#   MODBOTS_SERVER=login-1:50051 MODBOTS_TOKEN=$(cat ~/.modbots-token) deploy/slurm/submit-paper.sh 10
+#
+# Otherwise as Slurm jobs, one per run (deploy/slurm/modbots.sbatch), each in its own run
+# directory under runs/; extra arguments go to sbatch. Running it again after jobs were stopped
+# at their walltime resumes the unfinished runs; finished ones exit at once.
+#
 #   deploy/slurm/submit-paper.sh 10 --account=ec00 --time=48:00:00
-#
-# SEEDS defaults to 10 (seeds 1..SEEDS). Run it again after jobs were stopped at their
-# walltime: a run that already finished resumes as "already finished" and exits at once, an
-# unfinished one continues where it stopped.
 set -euo pipefail
 seeds="${1:-10}"
 shift || true
 here="$(cd "$(dirname "$0")" && pwd)"
+bin="${MODBOTS_BIN:+${MODBOTS_BIN%/}/}"
+if [ -n "${MODBOTS_SERVER:-}" ]; then
+  specs="$(mktemp -d)"
+  trap 'rm -rf "${specs}"' EXIT
+  for controller in sine centralized decentralized copy; do
+    for seed in $(seq 1 "${seeds}"); do
+      spec="${specs}/${controller}-seed${seed}.toml"
+      printf 'controller = "%s"\nseed = %s\n' "${controller}" "${seed}" > "${spec}"
+      id="$("${bin}modbots" submit "${spec}" --name "paper ${controller} seed ${seed}")"
+      echo "${controller} seed ${seed}: ${id}"
+    done
+  done
+  exit 0
+fi
 for controller in sine centralized decentralized copy; do
   for seed in $(seq 1 "${seeds}"); do
     sbatch --job-name="modbots-${controller}-${seed}" \

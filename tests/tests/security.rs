@@ -1,5 +1,6 @@
-//! Who may call a worker: tokens, loopback by default, and the standard health and reflection
-//! services, against real `modbots-worker serve` and `modbots run` processes.
+//! Who may call a worker or the experiment service: tokens, loopback by default, and the
+//! standard health and reflection services, against real `modbots-worker serve`, `modbots run`
+//! and `modbots serve` processes.
 
 use modbots_tests::{WorkerProcess, run, scratch_dir, stderr};
 use std::process::Command;
@@ -321,4 +322,72 @@ fn a_thousand_bad_requests_leave_the_worker_healthy() {
             expected.fitness.map(f64::to_bits)
         );
     });
+}
+
+#[test]
+fn the_service_checks_tokens_and_serves_health_and_reflection() {
+    use modbots_tests::ServiceProcess;
+    let root = scratch_dir("service-security");
+    let service = ServiceProcess::start(&root.join("data"), &["--local-workers", "1"], Some(TOKEN));
+    runtime().block_on(async {
+        for v1 in [true, false] {
+            let listed = reflected_services(&service.address, v1, Some(TOKEN))
+                .await
+                .expect("reflection with the token");
+            for name in [
+                "modbots.v1.Experiments",
+                "modbots.v1.Workers",
+                "grpc.health.v1.Health",
+            ] {
+                assert!(listed.iter().any(|s| s == name), "v1={v1}: {listed:?}");
+            }
+            let refused = reflected_services(&service.address, v1, None)
+                .await
+                .unwrap_err();
+            assert_eq!(refused.code(), tonic::Code::Unauthenticated);
+        }
+        let mut health = HealthClient::new(channel(&service.address).await);
+        for name in ["", "modbots.v1.Experiments"] {
+            let answer = health
+                .check(HealthCheckRequest {
+                    service: name.into(),
+                })
+                .await
+                .expect("health needs no token");
+            assert_eq!(
+                answer.into_inner().status,
+                ServingStatus::Serving as i32,
+                "{name:?}"
+            );
+        }
+    });
+    drop(service);
+
+    // --protect-health puts health behind the token too.
+    let service = ServiceProcess::start(
+        &root.join("data"),
+        &["--local-workers", "1", "--protect-health"],
+        Some(TOKEN),
+    );
+    runtime().block_on(async {
+        let mut health = HealthClient::new(channel(&service.address).await);
+        let status = health
+            .check(HealthCheckRequest {
+                service: String::new(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(status.code(), tonic::Code::Unauthenticated);
+    });
+    drop(service);
+
+    // Off loopback the service does not start without a token.
+    let out = Command::new(modbots_tests::binary("modbots"))
+        .args(["serve", "--listen", "0.0.0.0:0", "--data"])
+        .arg(root.join("open"))
+        .env_remove("MODBOTS_TOKEN")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("MODBOTS_TOKEN"), "{}", stderr(&out));
 }

@@ -660,3 +660,49 @@ fn workers_that_join_and_die_during_an_experiment_do_not_change_its_results() {
     );
     assert!(service.terminate().success());
 }
+
+#[test]
+fn submit_paper_sends_the_four_controllers_once_however_often_it_runs() {
+    let root = scratch_dir("service-paper");
+    let service = ServiceProcess::start(&root.join("data"), &["--local-workers", "1"], None);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/slurm/submit-paper.sh");
+    let bin = modbots_tests::binary("modbots");
+    for _ in 0..2 {
+        let out = std::process::Command::new("bash")
+            .arg(&script)
+            .arg("1")
+            .env("MODBOTS_SERVER", &service.address)
+            .env("MODBOTS_BIN", bin.parent().unwrap())
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", stderr(&out));
+        assert_eq!(stdout(&out).lines().count(), 4, "{}", stdout(&out));
+    }
+    let rt = runtime();
+    rt.block_on(async {
+        let mut c = connect(&service.address).await;
+        let list = c.list(pb::ListRequest {}).await.unwrap().into_inner();
+        let mut controllers: Vec<&str> = list
+            .experiments
+            .iter()
+            .map(|e| e.controller.as_str())
+            .collect();
+        controllers.sort_unstable();
+        assert_eq!(
+            controllers,
+            ["centralized", "copy", "decentralized", "sine"]
+        );
+        for e in &list.experiments {
+            // The paper's presets: population 50, 500 generations.
+            assert_eq!((e.population, e.generations, e.seed), (50, 500, 1), "{e:?}");
+            c.cancel(pb::CancelRequest { id: e.id.clone() })
+                .await
+                .unwrap();
+        }
+        for e in &list.experiments {
+            let s = wait_final(&mut c, &e.id).await;
+            assert_eq!(s.state, pb::ExperimentState::Cancelled as i32, "{s:?}");
+        }
+    });
+    assert!(service.terminate().success());
+}
