@@ -247,7 +247,7 @@ pub fn distribution(
         let mut simulated = 0;
         let started = Instant::now();
         let summary: anyhow::Result<RunSummary> =
-            crate::run::run(config.clone(), &dir, &evaluators, |g| {
+            crate::run::run(config.clone(), &dir, &evaluators, |g, _| {
                 simulated += g.evaluations - g.cache_hits;
                 stats.push(GenerationRow {
                     wall_seconds: 0.0,

@@ -288,13 +288,14 @@ fn check_resumable(
 }
 
 /// Runs (or resumes) the experiment in `dir` with `evaluators`. `progress` is called after each
-/// committed generation. The evaluators are borrowed so that a sweep keeps one worker pool for
-/// all its runs.
+/// committed generation, with the open store: the run holds it exclusively, so this is where
+/// others may read it (the service answers reads of a running experiment there). The
+/// evaluators are borrowed so that a sweep keeps one worker pool for all its runs.
 pub fn run(
     config: ExperimentConfig,
     dir: &Path,
     evaluators: &Evaluators,
-    mut progress: impl FnMut(&GenerationRow),
+    mut progress: impl FnMut(&GenerationRow, &Store),
 ) -> anyhow::Result<RunSummary> {
     config.check().map_err(anyhow::Error::msg)?;
     std::fs::create_dir_all(dir)
@@ -444,7 +445,7 @@ pub fn run(
             let _ = store.set_meta(&[("outcome", format!("failed: {e:#}"))]);
             return Err(e);
         }
-        progress(&stats_row);
+        progress(&stats_row, &store);
         best = new_best;
         fitness = rows.iter().map(|r| r.fitness).collect();
         genomes = children;

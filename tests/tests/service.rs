@@ -217,6 +217,40 @@ fn a_restarted_service_resumes_to_the_same_result_and_cancel_keeps_what_was_comm
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     });
+    // A running experiment's individuals can be read too (at its next commit).
+    let best = run(
+        "modbots",
+        &[
+            "results",
+            &id,
+            "--best-genome",
+            "--server",
+            &service.address,
+        ],
+        None,
+    );
+    assert!(best.status.success(), "{}", stderr(&best));
+    modbots_common::Genome::from_json(&stdout(&best)).expect("a genome document");
+    let first = run(
+        "modbots",
+        &[
+            "results",
+            &id,
+            "--generation",
+            "0",
+            "--individual",
+            "3",
+            "--server",
+            &service.address,
+        ],
+        None,
+    );
+    assert!(first.status.success(), "{}", stderr(&first));
+    let first: serde_json::Value = serde_json::from_str(&stdout(&first)).unwrap();
+    assert_eq!(
+        (first["generation"].as_u64(), first["index"].as_u64()),
+        (Some(0), Some(3))
+    );
     assert!(service.terminate().success());
     let table = rusqlite::Connection::open(data.join("experiments.sqlite")).unwrap();
     let state: String = table

@@ -274,7 +274,7 @@ pub(crate) fn run_one(
         );
         bar
     });
-    let result = run(config, dir, &pool.evaluators, |g| {
+    let result = run(config, dir, &pool.evaluators, |g, _| {
         tracing::info!(generation = g.generation, max = ?g.max, mean = ?g.mean, best_so_far = ?g.best_so_far,
             cache_hits = g.cache_hits, failures = g.failures, wall_seconds = g.wall_seconds, "generation committed");
         let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));

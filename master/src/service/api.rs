@@ -2,7 +2,7 @@
 //! every call (the health service exempt unless asked), a request size limit, health and
 //! reflection, graceful shutdown on SIGTERM, SIGINT or SIGUSR1.
 
-use super::experiment::State;
+use super::experiment::{PendingRead, State, read_row};
 use super::{MAX_SPEC_BYTES, Refusal, Service};
 use crate::remote::RemotePool;
 use crate::run::STORE_FILE;
@@ -160,10 +160,12 @@ impl Experiments for Api {
     ) -> Result<Response<pb::ResultsResponse>, Status> {
         let r = request.into_inner();
         let experiment = self.0.experiment(&r.id)?;
-        let (history, state) = {
-            let live = experiment.live.lock().expect("experiment lock");
-            (live.history.clone(), live.state)
-        };
+        let history = experiment
+            .live
+            .lock()
+            .expect("experiment lock")
+            .history
+            .clone();
         if r.individual.is_none() && !r.best_genome {
             if r.generation.is_some() {
                 return Err(Status::invalid_argument(
@@ -174,13 +176,6 @@ impl Experiments for Api {
                 generations: history.iter().map(generation_to_proto).collect(),
                 individual: None,
             }));
-        }
-        if matches!(state, State::Running | State::Queued) {
-            return Err(Status::failed_precondition(format!(
-                "experiment {} is {}: its individuals can be read once it has finished or been cancelled (its statistics can be read now)",
-                r.id,
-                state.as_str()
-            )));
         }
         let Some(last) = history.last() else {
             return Err(Status::not_found(format!(
@@ -202,10 +197,32 @@ impl Experiments for Api {
                 None => return Err(Status::not_found("no individual has a fitness")),
             },
         };
-        let dir = experiment.dir.clone();
-        let row = tokio::task::spawn_blocking(move || read_individual(&dir, generation, index))
-            .await
-            .map_err(|e| Status::internal(e.to_string()))??;
+        // A running experiment's store is read at its next commit; otherwise directly.
+        let (reply, answer) = tokio::sync::oneshot::channel();
+        let waiting = {
+            let mut live = experiment.live.lock().expect("experiment lock");
+            let running = live.state == State::Running;
+            if running {
+                live.reads.push(PendingRead {
+                    generation,
+                    index,
+                    reply,
+                });
+            }
+            running
+        };
+        let answered = if waiting { answer.await.ok() } else { None };
+        let row = match answered {
+            Some(read) => read
+                .map_err(|e| Status::internal(format!("{e:#}")))?
+                .ok_or_else(|| missing(generation, index))?,
+            None => {
+                let dir = experiment.dir.clone();
+                tokio::task::spawn_blocking(move || read_individual(&dir, generation, index))
+                    .await
+                    .map_err(|e| Status::internal(e.to_string()))??
+            }
+        };
         Ok(Response::new(pb::ResultsResponse {
             generations: Vec::new(),
             individual: Some(individual_to_proto(&row)),
@@ -213,7 +230,18 @@ impl Experiments for Api {
     }
 }
 
-/// Individual `index` of `generation`, or its best when `index` is None.
+/// The answer when the asked-for individual does not exist.
+fn missing(generation: u64, index: Option<usize>) -> Status {
+    match index {
+        Some(i) => Status::not_found(format!("generation {generation} has no individual {i}")),
+        None => Status::not_found(format!(
+            "generation {generation} has no individual with a fitness"
+        )),
+    }
+}
+
+/// Individual `index` of `generation`, or its best when `index` is None, from a store no run
+/// holds.
 fn read_individual(
     dir: &Path,
     generation: u64,
@@ -221,22 +249,9 @@ fn read_individual(
 ) -> Result<crate::store::IndividualRow, Status> {
     let store = Store::open_read_only(&dir.join(STORE_FILE))
         .map_err(|e| Status::internal(format!("{e:#}")))?;
-    let row = match index {
-        Some(i) => store
-            .individuals(generation)
-            .map_err(|e| Status::internal(format!("{e:#}")))?
-            .into_iter()
-            .nth(i),
-        None => store
-            .generation_best(generation)
-            .map_err(|e| Status::internal(format!("{e:#}")))?,
-    };
-    row.ok_or_else(|| match index {
-        Some(i) => Status::not_found(format!("generation {generation} has no individual {i}")),
-        None => Status::not_found(format!(
-            "generation {generation} has no individual with a fitness"
-        )),
-    })
+    read_row(&store, generation, index)
+        .map_err(|e| Status::internal(format!("{e:#}")))?
+        .ok_or_else(|| missing(generation, index))
 }
 
 /// Who may call the service and how it is reached.

@@ -6,7 +6,7 @@ use super::registry::Registry;
 use crate::remote::RemotePool;
 use crate::run::{Evaluators, STORE_FILE, run};
 use crate::stop::{Stop, Stopped};
-use crate::store::{GenerationRow, Store};
+use crate::store::{GenerationRow, IndividualRow, Store};
 use modbots_common::experiment::ExperimentConfig;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -51,12 +51,35 @@ impl State {
     }
 }
 
+/// A read of a stored individual waiting for a running experiment's next commit (the run holds
+/// its store exclusively in between).
+pub(crate) struct PendingRead {
+    pub(crate) generation: u64,
+    /// The individual, or None for the generation's best.
+    pub(crate) index: Option<usize>,
+    pub(crate) reply: tokio::sync::oneshot::Sender<anyhow::Result<Option<IndividualRow>>>,
+}
+
 /// What changes while an experiment runs.
 pub(crate) struct Live {
     pub(crate) state: State,
     pub(crate) error: String,
     /// Every committed generation, by number.
     pub(crate) history: Vec<GenerationRow>,
+    /// Reads to answer at the next commit; only while running.
+    pub(crate) reads: Vec<PendingRead>,
+}
+
+/// Reads `index` (or the best) of `generation` from an open store.
+pub(crate) fn read_row(
+    store: &Store,
+    generation: u64,
+    index: Option<usize>,
+) -> anyhow::Result<Option<IndividualRow>> {
+    Ok(match index {
+        Some(i) => store.individuals(generation)?.into_iter().nth(i),
+        None => store.generation_best(generation)?,
+    })
 }
 
 /// A snapshot for Get, List and Watch.
@@ -125,6 +148,7 @@ impl Experiment {
                 state: row.state,
                 error: row.error.clone(),
                 history,
+                reads: Vec::new(),
             }),
             changed: tokio::sync::watch::channel(0).0,
         })
@@ -158,6 +182,10 @@ impl Experiment {
             let mut live = self.live.lock().expect("experiment lock");
             live.state = state;
             live.error = error.to_string();
+            if state != State::Running {
+                // The store is free again: dropping the replies sends the readers to it.
+                live.reads.clear();
+            }
         }
         if let Err(e) = registry
             .lock()
@@ -197,14 +225,19 @@ impl Experiment {
         self.set_state(registry, State::Running, "");
         tracing::info!(id = %self.id, controller = %self.config.controller, seed = self.config.seed, "experiment started");
         let evaluators = Evaluators::Shared(pool, self.stop.clone());
-        let result = run(self.config.clone(), &self.dir, &evaluators, |g| {
-            self.live
-                .lock()
-                .expect("experiment lock")
-                .history
-                .push(g.clone());
+        let result = run(self.config.clone(), &self.dir, &evaluators, |g, store| {
+            let reads = {
+                let mut live = self.live.lock().expect("experiment lock");
+                live.history.push(g.clone());
+                std::mem::take(&mut live.reads)
+            };
+            for r in reads {
+                let _ = r.reply.send(read_row(store, r.generation, r.index));
+            }
             self.changed.send_modify(|v| *v += 1);
         });
+        // Stopped for shutdown, the state stays Running: free the readers waiting for a commit.
+        self.live.lock().expect("experiment lock").reads.clear();
         match result {
             Ok(_) => {
                 tracing::info!(id = %self.id, "experiment finished");
