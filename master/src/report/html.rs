@@ -1,10 +1,9 @@
 //! `index.html`: the whole report on one page that opens from disk with no network: the
 //! figures inlined as SVG, the tables as HTML, and links to the CSV and PNG files beside it.
 
-use super::changes::ChangeSummary;
+use super::Contents;
 use super::grid::Grid;
 use super::tables::{METHOD, finals, mean_sem};
-use super::{Group, TestRow};
 use anyhow::Context;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -41,15 +40,14 @@ const FIGURES: [(&str, &str); 5] = [
 ];
 
 /// Writes `index.html` from the files already in `out`.
-pub(crate) fn write(
-    out: &Path,
-    groups: &[Group],
-    grids: &[Grid],
-    rows: &[TestRow],
-    unfinished: &[String],
-    changes: &ChangeSummary,
-    files: &[String],
-) -> anyhow::Result<()> {
+pub(crate) fn write(out: &Path, contents: &Contents, files: &[String]) -> anyhow::Result<()> {
+    let Contents {
+        groups,
+        grids,
+        rows,
+        unfinished,
+        changes,
+    } = *contents;
     let mut h = String::from(
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>modbots report</title>\n<style>body{font-family:'DejaVu Sans',sans-serif;max-width:1250px;margin:2em auto;padding:0 1em;color:#222}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}td:first-child,th:first-child{text-align:left}figure{margin:2em 0}figure svg{max-width:100%;height:auto}.yes{font-weight:bold}.na{color:#888}</style></head><body>\n<h1>modbots report</h1>\n",
     );

@@ -166,6 +166,18 @@ pub(crate) struct Request {
     pub(crate) interval: u64,
 }
 
+/// Everything a report says, for the writers of its tables and page.
+pub(crate) struct Contents<'a> {
+    /// The groups compared with each other.
+    pub(crate) groups: &'a [Group],
+    /// Rate grids, summarised apart.
+    pub(crate) grids: &'a [grid::Grid],
+    pub(crate) rows: &'a [TestRow],
+    /// One line per unfinished run: included, or left out and why.
+    pub(crate) unfinished: &'a [String],
+    pub(crate) changes: &'a changes::ChangeSummary,
+}
+
 /// Writes every file of the report into `out` and returns a one-line summary.
 pub(crate) fn write(request: Request, out: &Path) -> anyhow::Result<String> {
     let Request {
@@ -178,12 +190,19 @@ pub(crate) fn write(request: Request, out: &Path) -> anyhow::Result<String> {
     let (grids, groups) = grid::split(group(runs));
     let rows = tests(&groups);
     let changes = changes::ChangeSummary::of(&groups, interval);
-    let mut files = tables::write(out, &groups, &grids, &rows, &unfinished, &changes)?;
+    let contents = Contents {
+        groups: &groups,
+        grids: &grids,
+        rows: &rows,
+        unfinished: &unfinished,
+        changes: &changes,
+    };
+    let mut files = tables::write(out, &contents)?;
     if !groups.is_empty() {
         files.extend(figures::write(out, &groups, &changes)?);
     }
     files.extend(grid::write(out, &grids)?);
-    html::write(out, &groups, &grids, &rows, &unfinished, &changes, &files)?;
+    html::write(out, &contents, &files)?;
     let mut summary = format!(
         "{} runs: {} groups compared in {} tests, {} rate grids",
         groups.iter().map(|g| g.runs.len()).sum::<usize>()

@@ -1,9 +1,7 @@
 //! The report's tables: `stats.md` (for reading), `stats.csv` (one row per test), `runs.csv`
 //! (one row per run, the values the tests use) and `changes.csv` (Fig. 10's numbers).
 
-use super::changes::ChangeSummary;
-use super::grid::Grid;
-use super::{Group, TestRow};
+use super::{Contents, Group};
 use crate::cli::csv_field;
 use anyhow::Context;
 use std::fmt::Write as _;
@@ -45,14 +43,14 @@ fn number(v: Option<f64>) -> String {
 }
 
 /// Writes the tables; returns the names of the files written.
-pub(crate) fn write(
-    out: &Path,
-    groups: &[Group],
-    grids: &[Grid],
-    rows: &[TestRow],
-    unfinished: &[String],
-    changes: &ChangeSummary,
-) -> anyhow::Result<Vec<String>> {
+pub(crate) fn write(out: &Path, contents: &Contents) -> anyhow::Result<Vec<String>> {
+    let Contents {
+        groups,
+        grids,
+        rows,
+        changes,
+        ..
+    } = *contents;
     let mut runs_csv = String::from(
         "group,dir,seed,last_generation,finished,fitness_50,fitness_final,best_expressed,morphology_changes\n",
     );
@@ -119,10 +117,7 @@ pub(crate) fn write(
     }
 
     let files = [
-        (
-            "stats.md",
-            markdown(groups, grids, rows, unfinished, changes),
-        ),
+        ("stats.md", markdown(contents)),
         ("stats.csv", stats_csv),
         ("runs.csv", runs_csv),
         ("changes.csv", changes_csv),
@@ -134,13 +129,14 @@ pub(crate) fn write(
     Ok(files.iter().map(|(name, _)| name.to_string()).collect())
 }
 
-fn markdown(
-    groups: &[Group],
-    grids: &[Grid],
-    rows: &[TestRow],
-    unfinished: &[String],
-    changes: &ChangeSummary,
-) -> String {
+fn markdown(contents: &Contents) -> String {
+    let Contents {
+        groups,
+        grids,
+        rows,
+        unfinished,
+        changes,
+    } = *contents;
     let mut md = format!("# Statistics\n\n{METHOD}\n\n## Groups\n\n");
     md.push_str("| group | runs | final generations | F(50) mean ± SEM | F(final) mean ± SEM | F(final) median | expressed modules of the best, mean ± SEM |\n|---|---|---|---|---|---|---|\n");
     let cell =

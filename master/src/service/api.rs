@@ -97,40 +97,30 @@ impl Experiments for Api {
                         .collect();
                     (generations, live.state)
                 };
+                use pb::watch_event::Event;
+                let send = |event: Event| {
+                    let tx = tx.clone();
+                    async move {
+                        tx.send(Ok(pb::WatchEvent { event: Some(event) }))
+                            .await
+                            .is_ok()
+                    }
+                };
+                // The status first, then the new generations, then the status if it changed.
                 if reported.is_none() {
-                    let s = status_to_proto(&experiment.status());
-                    if tx
-                        .send(Ok(pb::WatchEvent {
-                            event: Some(pb::watch_event::Event::Status(s)),
-                        }))
-                        .await
-                        .is_err()
-                    {
+                    if !send(Event::Status(status_to_proto(&experiment.status()))).await {
                         return;
                     }
                     reported = Some(status);
                 }
                 for g in generations {
                     next = g.generation + 1;
-                    if tx
-                        .send(Ok(pb::WatchEvent {
-                            event: Some(pb::watch_event::Event::Generation(g)),
-                        }))
-                        .await
-                        .is_err()
-                    {
+                    if !send(Event::Generation(g)).await {
                         return;
                     }
                 }
                 if reported != Some(status) {
-                    let s = status_to_proto(&experiment.status());
-                    if tx
-                        .send(Ok(pb::WatchEvent {
-                            event: Some(pb::watch_event::Event::Status(s)),
-                        }))
-                        .await
-                        .is_err()
-                    {
+                    if !send(Event::Status(status_to_proto(&experiment.status()))).await {
                         return;
                     }
                     reported = Some(status);
