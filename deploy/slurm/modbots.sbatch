@@ -36,6 +36,11 @@
 ##SBATCH --account=ec00        # Fox: your project account
 set -euo pipefail
 
+# Slurm may send the pre-walltime signal early (up to a minute before the time asked for),
+# even before the master runs: remember it, and do not start a run that would be stopped at once.
+stop_requested=0
+trap 'stop_requested=1' USR1 TERM
+
 CONTROLLER="${CONTROLLER:-sine}"
 SEED="${SEED:-1}"
 RUN_DIR="${RUN_DIR:-${SLURM_SUBMIT_DIR:-$PWD}/runs/${CONTROLLER}-seed${SEED}}"
@@ -95,6 +100,11 @@ else
 fi
 command+=(--workers "${addresses}")
 
+if [ "${stop_requested}" = 1 ]; then
+  echo "modbots.sbatch: stop signal before the master started; submit the same command again to run ${RUN_DIR}"
+  kill "${workers}" 2>/dev/null || true
+  exit 3
+fi
 "${command[@]}" &
 master=$!
 # Slurm signals this shell (B:), which passes the signal to the master and keeps waiting.

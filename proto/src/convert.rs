@@ -32,6 +32,40 @@ impl std::fmt::Display for WireError {
 
 impl std::error::Error for WireError {}
 
+/// The most modules a genome on the wire may have: twenty times what evolution can grow
+/// (`MAX_MODULES`), so a hand-made body still passes and an absurd one is refused before any
+/// work.
+pub const MAX_WIRE_MODULES: usize = 1_000;
+/// The most node and connection genes over all of a genome's networks.
+pub const MAX_WIRE_GENES: usize = 1_000_000;
+
+/// Refuses genomes too large to be meant.
+fn check_size(g: &pb::Genome) -> Result<(), WireError> {
+    if g.modules.len() > MAX_WIRE_MODULES {
+        return Err(err(
+            "body.modules",
+            format!(
+                "{} modules; at most {MAX_WIRE_MODULES} are accepted",
+                g.modules.len()
+            ),
+        ));
+    }
+    let genes: usize = g
+        .network
+        .iter()
+        .chain(&g.clones)
+        .chain(g.modules.iter().filter_map(|m| m.network.as_ref()))
+        .map(|n| n.nodes.len() + n.connections.len())
+        .sum();
+    if genes > MAX_WIRE_GENES {
+        return Err(err(
+            "networks",
+            format!("{genes} node and connection genes; at most {MAX_WIRE_GENES} are accepted"),
+        ));
+    }
+    Ok(())
+}
+
 fn err(field: impl Into<String>, reason: impl Into<String>) -> WireError {
     WireError {
         field: field.into(),
@@ -181,6 +215,7 @@ pub fn genome_to_proto(g: &Genome) -> pb::Genome {
 
 /// A genome from its wire message, validated as a JSON genome is.
 pub fn genome_from_proto(g: &pb::Genome) -> Result<Genome, WireError> {
+    check_size(g)?;
     let kind = match pb::ControllerType::try_from(g.controller) {
         Ok(pb::ControllerType::Sine) => "sine",
         Ok(pb::ControllerType::Centralized) => "centralized",
@@ -302,6 +337,33 @@ mod tests {
             ..EvalSettings::default()
         };
         assert_eq!(settings_from_proto(&settings_to_proto(&s)).unwrap(), s);
+    }
+
+    #[test]
+    fn absurdly_large_genomes_are_refused_before_any_work() {
+        let g = Genome::random(
+            ControllerKind::Decentralized,
+            &InitialBody::default(),
+            &mut Rng::new(3, Stream::Initial { individual: 0 }),
+        );
+        let wire = genome_to_proto(&g);
+        let mut big = wire.clone();
+        // (`Clone::clone`: prost gives `Module` a `clone()` accessor for its `clone` field.)
+        big.modules = vec![Clone::clone(&wire.modules[0]); MAX_WIRE_MODULES + 1];
+        let e = genome_from_proto(&big).unwrap_err().to_string();
+        assert!(
+            e.contains("body.modules") && e.contains("at most 1000"),
+            "{e}"
+        );
+        let mut dense = wire.clone();
+        let net = dense
+            .modules
+            .iter_mut()
+            .find_map(|m| m.network.as_mut())
+            .expect("a decentralized genome has networks");
+        net.connections = vec![pb::ConnectionGene::default(); MAX_WIRE_GENES + 1];
+        let e = genome_from_proto(&dense).unwrap_err().to_string();
+        assert!(e.contains("at most 1000000"), "{e}");
     }
 
     #[test]

@@ -232,6 +232,16 @@ fn a_worker_reachable_from_other_machines_requires_a_token() {
     assert!(stderr(&out).contains("at least 16"), "{}", stderr(&out));
 }
 
+/// A module gene like `m` with every slot empty.
+fn pb_module_without_children(m: &modbots_proto::pb::Module) -> modbots_proto::pb::Module {
+    // `Clone::clone`: prost gives `Module` a `clone()` accessor for its `clone` field.
+    let mut leaf = Clone::clone(m);
+    for c in &mut leaf.children {
+        c.child = None;
+    }
+    leaf
+}
+
 /// 1,000 unauthenticated, wrongly authenticated or malformed requests: each gets the right
 /// status, and the worker stays healthy and still evaluates a good job correctly.
 #[test]
@@ -277,6 +287,16 @@ fn a_thousand_bad_requests_leave_the_worker_healthy() {
                     with_token(job(None, Some(settings.clone())), TOKEN),
                     tonic::Code::InvalidArgument,
                 ),
+                3 if i % 50 == 3 => {
+                    // An absurd body: refused by size before any work.
+                    let mut bad = good.clone();
+                    let leaf = pb_module_without_children(&good.modules[0]);
+                    bad.modules = vec![leaf; 5_000];
+                    (
+                        with_token(job(Some(bad), Some(settings.clone())), TOKEN),
+                        tonic::Code::InvalidArgument,
+                    )
+                }
                 3 => {
                     let mut bad = good.clone();
                     bad.modules[0].children[0].child = Some(9999);

@@ -1,8 +1,9 @@
 //! `deploy/slurm/modbots.sbatch` on a real Slurm cluster (`deploy/slurm/local-cluster.sh start`
 //! makes one on this machine; CI does): a job runs an experiment to the end with results
 //! identical to a local run, and a job stopped by the pre-walltime signal (USR1, delivered with
-//! `scancel --signal=USR1 --batch`) checkpoints, exits 3, and a resubmission finishes it,
-//! identical to an uninterrupted run.
+//! `scancel --signal=USR1 --batch`, and by a real one-minute time limit) checkpoints, exits 3,
+//! and a resubmission finishes it, identical to an uninterrupted run; and a job array of
+//! workers joins a running `modbots serve`.
 //!
 //! Without Slurm the tests say so and pass, unless `MODBOTS_CI=1` (set by `.ci/run`), under
 //! which a missing Slurm is a failure.
@@ -36,6 +37,16 @@ fn script() -> PathBuf {
 
 /// Submits the script for the sine experiment in `dir` and returns the job id.
 fn submit(dir: &Path, generations: u32, wait: bool) -> (String, std::process::Output) {
+    submit_with(dir, generations, wait, &["--time=20"])
+}
+
+/// [`submit`] with more sbatch options (they override the script's `#SBATCH` lines).
+fn submit_with(
+    dir: &Path,
+    generations: u32,
+    wait: bool,
+    options: &[&str],
+) -> (String, std::process::Output) {
     let bin = binary("modbots");
     let bin_dir = bin.parent().unwrap();
     let export = format!(
@@ -49,10 +60,10 @@ fn submit(dir: &Path, generations: u32, wait: bool) -> (String, std::process::Ou
         "--parsable".to_string(),
         "--nodes=1".into(),
         "--cpus-per-task=2".into(),
-        "--time=20".into(),
         format!("--output={}", dir.with_extension("out").display()),
         format!("--export={export}"),
     ];
+    args.extend(options.iter().map(|o| o.to_string()));
     if wait {
         args.push("--wait".into());
     }
@@ -298,4 +309,51 @@ fn a_slurm_worker_array_joins_a_running_service() {
         std::thread::sleep(Duration::from_millis(200));
     }
     assert!(service.terminate().success());
+}
+
+#[test]
+fn a_slurm_job_that_reaches_its_time_limit_stops_cleanly_and_resumes_identically() {
+    if !slurm() {
+        return;
+    }
+    let dir = scratch_dir("slurm-walltime");
+    // A run (about 80 s) longer than the job's one minute. Slurm signals the batch shell 45 s
+    // before the limit, give or take its timer's resolution (about 30 s here, so at 15-45 s).
+    let generations = 800;
+    let (id, out) = submit_with(
+        &dir,
+        generations,
+        false,
+        &["--time=1", "--signal=B:USR1@45"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let started = Instant::now();
+    loop {
+        let (state, code) = job_state(&id);
+        if !["PENDING", "RUNNING", "COMPLETING"].contains(&state.as_str()) {
+            assert_eq!(code, "3:0", "job {id} ended {state}: {}", job_output(&dir));
+            break;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(240),
+            "job {id} did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert!(
+        job_output(&dir).contains("submit the same command again"),
+        "{}",
+        job_output(&dir)
+    );
+    assert!(committed_generations(&dir) < i64::from(generations) + 1);
+
+    // Resubmitted without the short limit, it finishes, identical to an uninterrupted run.
+    let (id, out) = submit(&dir, generations, true);
+    assert!(out.status.success(), "job {id}: {}", job_output(&dir));
+    let local = reference("slurm-walltime-local", generations);
+    assert_eq!(stored_results(&dir), stored_results(&local));
 }
