@@ -13,22 +13,36 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-/// Whether a Slurm cluster answers; panics under `MODBOTS_CI=1` if not.
-fn slurm() -> bool {
+/// The cluster is one small node: the tests take turns, so that no job waits behind another
+/// test's (a pending job would eat into its test's time limits).
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Whether a Slurm cluster answers; panics under `MODBOTS_CI=1` if not. Holds the turn until the
+/// returned guard is dropped.
+fn slurm() -> Option<std::sync::MutexGuard<'static, ()>> {
+    let turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // Any state of a node that answers (idle, or still completing a previous test's job).
     let up = Command::new("sinfo")
         .args(["-h", "-o", "%T"])
         .output()
-        .is_ok_and(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).contains("idle"));
+        .is_ok_and(|o| {
+            let states = String::from_utf8_lossy(&o.stdout).to_string();
+            o.status.success()
+                && ["idle", "mix", "alloc", "completing"]
+                    .iter()
+                    .any(|s| states.contains(s))
+        });
     if !up {
         assert!(
             std::env::var("MODBOTS_CI").as_deref() != Ok("1"),
-            "MODBOTS_CI=1 but no idle Slurm node answers (deploy/slurm/local-cluster.sh start)"
+            "MODBOTS_CI=1 but no Slurm node answers (deploy/slurm/local-cluster.sh start)"
         );
         eprintln!(
             "SKIPPED: no Slurm cluster (run deploy/slurm/local-cluster.sh install && deploy/slurm/local-cluster.sh start)"
         );
+        return None;
     }
-    up
+    Some(turn)
 }
 
 fn script() -> PathBuf {
@@ -137,9 +151,9 @@ fn job_state(id: &str) -> (String, String) {
 
 #[test]
 fn a_slurm_job_runs_an_experiment_identical_to_a_local_run() {
-    if !slurm() {
+    let Some(_turn) = slurm() else {
         return;
-    }
+    };
     let dir = scratch_dir("slurm-whole");
     let (id, out) = submit(&dir, 3, true);
     assert!(
@@ -160,9 +174,9 @@ fn a_slurm_job_runs_an_experiment_identical_to_a_local_run() {
 
 #[test]
 fn a_slurm_job_stopped_before_the_walltime_resumes_identically() {
-    if !slurm() {
+    let Some(_turn) = slurm() else {
         return;
-    }
+    };
     let dir = scratch_dir("slurm-stopped");
     let generations = 40;
     let (id, out) = submit(&dir, generations, false);
@@ -226,9 +240,9 @@ fn a_slurm_job_stopped_before_the_walltime_resumes_identically() {
 #[test]
 fn a_slurm_worker_array_joins_a_running_service() {
     use modbots_tests::ServiceProcess;
-    if !slurm() {
+    let Some(_turn) = slurm() else {
         return;
-    }
+    };
     let root = scratch_dir("slurm-workers");
     let token = "slurm-workers-token-0123456789";
     let service = ServiceProcess::start(&root.join("data"), &["--local-workers", "0"], Some(token));
@@ -313,9 +327,9 @@ fn a_slurm_worker_array_joins_a_running_service() {
 
 #[test]
 fn a_slurm_job_that_reaches_its_time_limit_stops_cleanly_and_resumes_identically() {
-    if !slurm() {
+    let Some(_turn) = slurm() else {
         return;
-    }
+    };
     let dir = scratch_dir("slurm-walltime");
     // A run (about 80 s) longer than the job's one minute. Slurm signals the batch shell 45 s
     // before the limit, give or take its timer's resolution (about 30 s here, so at 15-45 s).
