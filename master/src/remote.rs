@@ -161,17 +161,7 @@ impl RemotePool {
     /// A pool without workers yet. An `open` pool (a service's) waits for workers to join
     /// when it has none; a closed one fails a batch that no worker can take.
     pub fn empty(deadline: Duration, open: bool) -> anyhow::Result<RemotePool> {
-        Ok(RemotePool {
-            runtime: scheduler_runtime()?,
-            members: Mutex::new(Members {
-                next_id: 0,
-                workers: Vec::new(),
-            }),
-            changed: tokio::sync::watch::channel(0).0,
-            open,
-            deadline,
-            stop: Stop::new(),
-        })
+        RemotePool::blank(deadline, open)
     }
 
     /// Connects a worker, checks its fingerprint and adds it to the pool; batches in progress
@@ -189,21 +179,26 @@ impl<L: Link> RemotePool<L> {
         if links.is_empty() {
             bail!("no workers given");
         }
-        let pool = RemotePool {
+        let pool = Self::blank(deadline, false)?;
+        for (address, client, threads) in links {
+            pool.insert(address, client, threads);
+        }
+        Ok(pool)
+    }
+
+    /// A pool with no workers over links of type `L`.
+    fn blank(deadline: Duration, open: bool) -> anyhow::Result<Self> {
+        Ok(RemotePool {
             runtime: scheduler_runtime()?,
             members: Mutex::new(Members {
                 next_id: 0,
                 workers: Vec::new(),
             }),
             changed: tokio::sync::watch::channel(0).0,
-            open: false,
+            open,
             deadline,
             stop: Stop::new(),
-        };
-        for (address, client, threads) in links {
-            pool.insert(address, client, threads);
-        }
-        Ok(pool)
+        })
     }
 
     fn insert(&self, address: String, client: L, threads: usize) -> u64 {

@@ -149,6 +149,25 @@ fn job_state(id: &str) -> (String, String) {
     (field("JobState="), field("ExitCode="))
 }
 
+/// Waits for job `id` to end, within `limit` of `started`, and checks that it stopped as the
+/// pre-walltime signal makes it: exit 3, and the output says to resubmit.
+fn expect_stopped(id: &str, dir: &Path, started: Instant, limit: Duration) {
+    loop {
+        let (state, code) = job_state(id);
+        if !["PENDING", "RUNNING", "COMPLETING"].contains(&state.as_str()) {
+            assert_eq!(code, "3:0", "job {id} ended {state}: {}", job_output(dir));
+            break;
+        }
+        assert!(started.elapsed() < limit, "job {id} did not stop");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert!(
+        job_output(dir).contains("submit the same command again"),
+        "{}",
+        job_output(dir)
+    );
+}
+
 #[test]
 fn a_slurm_job_runs_an_experiment_identical_to_a_local_run() {
     let Some(_turn) = slurm() else {
@@ -202,23 +221,7 @@ fn a_slurm_job_stopped_before_the_walltime_resumes_identically() {
         .status()
         .unwrap();
     assert!(signal.success());
-    loop {
-        let (state, code) = job_state(&id);
-        if !["PENDING", "RUNNING", "COMPLETING"].contains(&state.as_str()) {
-            assert_eq!(code, "3:0", "job {id} ended {state}: {}", job_output(&dir));
-            break;
-        }
-        assert!(
-            started.elapsed() < Duration::from_secs(300),
-            "job {id} did not stop"
-        );
-        std::thread::sleep(Duration::from_millis(200));
-    }
-    assert!(
-        job_output(&dir).contains("submit the same command again"),
-        "{}",
-        job_output(&dir)
-    );
+    expect_stopped(&id, &dir, started, Duration::from_secs(300));
     let stored = committed_generations(&dir);
     assert!(
         stored >= 2 && stored < i64::from(generations) + 1,
@@ -346,23 +349,7 @@ fn a_slurm_job_that_reaches_its_time_limit_stops_cleanly_and_resumes_identically
         String::from_utf8_lossy(&out.stderr)
     );
     let started = Instant::now();
-    loop {
-        let (state, code) = job_state(&id);
-        if !["PENDING", "RUNNING", "COMPLETING"].contains(&state.as_str()) {
-            assert_eq!(code, "3:0", "job {id} ended {state}: {}", job_output(&dir));
-            break;
-        }
-        assert!(
-            started.elapsed() < Duration::from_secs(240),
-            "job {id} did not stop"
-        );
-        std::thread::sleep(Duration::from_millis(200));
-    }
-    assert!(
-        job_output(&dir).contains("submit the same command again"),
-        "{}",
-        job_output(&dir)
-    );
+    expect_stopped(&id, &dir, started, Duration::from_secs(240));
     assert!(committed_generations(&dir) < i64::from(generations) + 1);
 
     // Resubmitted without the short limit, it finishes, identical to an uninterrupted run.
