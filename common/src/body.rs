@@ -228,7 +228,7 @@ impl<L> Body<L> {
     }
 }
 
-/// Parameters of the random initial body (§2 of the reference: `ind_depth = 5`,
+/// Parameters of the random initial body (`docs/reference.md` §2: `ind_depth = 5`,
 /// `creation_mu = 0.75`, `creation_std = 0.35`, `force_interesting`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -323,7 +323,7 @@ mod tests {
             .collect()
     }
 
-    /// §2: after rejection, mean 6.126 and P(n = 3) = 15.05 % (analytic values).
+    /// `docs/reference.md` §2: after rejection, mean 6.126 and P(n = 3) = 15.05 % (analytic values).
     #[test]
     fn initial_body_sizes_match_the_reference_distribution() {
         let sizes = sample_sizes(100_000);

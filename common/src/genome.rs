@@ -43,11 +43,17 @@ pub enum Genome {
 }
 
 impl Genome {
-    /// A random initial genome (§2): a random body shape, then its controllers: sine and
-    /// decentralized draw one independent controller per module in DFS order; copy draws one
-    /// network and clones it; centralized draws one 45-45-15 network.
+    /// A random initial genome (`docs/reference.md` §2): a random body shape, then its
+    /// controllers (see [`Genome::with_random_controllers`]).
     pub fn random(kind: ControllerKind, shape: &InitialBody, rng: &mut Rng) -> Genome {
         let body = Body::from_tree(shape.sample_shape(rng));
+        Genome::with_random_controllers(kind, body, rng)
+    }
+
+    /// A given body with random initial controllers, drawn as for an initial genome: sine and
+    /// decentralized draw one independent controller per module in DFS order; copy draws one
+    /// network and clones it; centralized draws one 45-45-15 network.
+    pub fn with_random_controllers(kind: ControllerKind, body: Body<()>, rng: &mut Rng) -> Genome {
         match kind {
             ControllerKind::Sine => Genome::Sine {
                 body: body.map_locals(|_, ()| SineParams::random(rng)),

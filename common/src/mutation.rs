@@ -1,4 +1,4 @@
-//! Variation: control mutation, then body mutation (§3–§5). There is no crossover.
+//! Variation: control mutation, then body mutation (`docs/reference.md` §3–§5). There is no crossover.
 //!
 //! All draws of one offspring come from one [`Rng`] (its `Mutation` stream), in this fixed
 //! order: the control mutation (modules in DFS order; for copy: the switches, then clone 0, then
@@ -91,7 +91,7 @@ pub fn mutate(genome: &mut Genome, rates: &MutationRates, rng: &mut Rng) -> Muta
     log
 }
 
-/// The control mutation of §4 and the rate rules of §5.
+/// The control mutation of `docs/reference.md` §4 and the rate rules of its §5.
 pub fn mutate_control(
     genome: &mut Genome,
     rates: &MutationRates,
@@ -152,7 +152,7 @@ pub fn mutate_control(
     }
 }
 
-/// Body mutation (§3): a breadth-first pass over the tree with per-node probability
+/// Body mutation (`docs/reference.md` §3): a breadth-first pass over the tree with per-node probability
 /// `rate / n × weight` for each operator, tried independently in the order angle, remove, add,
 /// copy. n is counted once, before the pass. Nodes added in the pass are visited later in the
 /// same pass; removed subtrees are not visited. The root is never removed, and an add or copy

@@ -1,4 +1,4 @@
-//! The four controller types and the paper's mutation presets (§5, Table 1 of the paper).
+//! The four controller types and the paper's mutation presets (`docs/reference.md` §5; the paper's Table 1).
 
 use serde::{Deserialize, Serialize};
 

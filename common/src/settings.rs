@@ -10,7 +10,7 @@
 use crate::controller::ctrnn::CtrnnUpdate;
 use serde::{Deserialize, Serialize};
 
-/// Evaluation settings. The defaults are the new system's episode (§6.7): 0.02 s physics steps,
+/// Evaluation settings. The defaults are the new system's episode (`docs/reference.md` §6.7): 0.02 s physics steps,
 /// 10 per 0.2 s control step, a 2 s settle (10 control steps) and 100 controller calls (20 s).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -28,7 +28,7 @@ pub struct EvalSettings {
     /// physics; `true` at the last call itself, before its physics, as the original did (its
     /// last action was never measured).
     pub end_at_last_call: bool,
-    /// Stop an episode early when the robot has not moved (§6.9).
+    /// Stop an episode early when the robot has not moved (`docs/reference.md` §6.9).
     pub early_stop: bool,
     /// Control steps after the settle until the first early-stop check (20: t = 6 s, a 4 s
     /// window against the end of the settle).
@@ -76,16 +76,30 @@ pub enum EvalPreset {
     OriginalTiming,
 }
 
+impl EvalPreset {
+    /// Every preset.
+    pub const ALL: [EvalPreset; 2] = [EvalPreset::Paper, EvalPreset::OriginalTiming];
+
+    /// The preset's name, as `--eval-preset` takes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            EvalPreset::Paper => "paper",
+            EvalPreset::OriginalTiming => "original-timing",
+        }
+    }
+}
+
 impl std::str::FromStr for EvalPreset {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "paper" => Ok(EvalPreset::Paper),
-            "original-timing" => Ok(EvalPreset::OriginalTiming),
-            _ => Err(format!(
-                "unknown evaluation preset {s:?}: expected \"paper\" or \"original-timing\""
-            )),
-        }
+        EvalPreset::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown evaluation preset {s:?}: expected \"paper\" or \"original-timing\""
+                )
+            })
     }
 }
 

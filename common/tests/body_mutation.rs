@@ -1,4 +1,4 @@
-//! Body mutation against §3 of the reference: operator rates, P(genome unchanged), validity.
+//! Body mutation against `docs/reference.md` §3: operator rates, P(genome unchanged), validity.
 
 use modbots_common::body::{Body, InitialBody, MAX_MODULES};
 use modbots_common::mutation::{BODY_WEIGHTS, mutate_body};
@@ -108,7 +108,7 @@ fn the_module_cap_holds_under_heavy_mutation() {
     );
 }
 
-/// Expected attempts per individual and generation ≈ body rate (§3).
+/// Expected attempts per individual and generation ≈ body rate (`docs/reference.md` §3).
 #[test]
 fn expected_attempts_are_about_the_body_rate() {
     let rate = 0.24;

@@ -1,5 +1,5 @@
 //! Control mutation against neat-python 0.92's measured behaviour and the expected loads of
-//! §4.6 of the reference.
+//! `docs/reference.md` §4.6.
 
 use modbots_common::body::InitialBody;
 use modbots_common::controller::neat_genome::{NeatConfig, NeatRates, Network};
@@ -172,7 +172,7 @@ fn close(what: &str, got: f64, want: f64, tol: f64) {
     );
 }
 
-/// §4.6, for a 6-module body at the paper's rates.
+/// `docs/reference.md` §4.6, for a 6-module body at the paper's rates.
 #[test]
 fn expected_control_mutation_load_of_section_4_6() {
     // Sine: p = 0.64/6 per parameter of the 5 non-root modules: 15 × 0.1067 = 1.6.

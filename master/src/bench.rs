@@ -7,20 +7,16 @@
 //! * `modbots bench-distribution`: the same short run on 2 local worker processes (1 thread
 //!   each) and on 2 threads in one process, to show what distribution costs.
 
-use crate::local::LocalEvaluator;
-use crate::local_workers::LocalWorkers;
-use crate::remote::{Link, RemotePool};
-use crate::run::{Evaluators, RunSummary};
-use crate::store::GenerationRow;
+use crate::scheduler::{Job, Link, Lost, WorkerPool};
+use crate::stop::Stop;
 use modbots_common::body::InitialBody;
-use modbots_common::experiment::ExperimentConfig;
 use modbots_common::rng::{Rng, Stream};
-use modbots_common::{ControllerKind, EvalSettings, Genome};
+use modbots_common::{ControllerKind, EvalSettings, Evaluation, Genome, ModelVersion, Status};
 use modbots_proto::pb;
 use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
 use std::time::{Duration, Instant};
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::{Request, Response, Status};
+use tonic::{Request, Response};
 
 /// A worker that answers every job at once with a valid result for a body whose modules are all
 /// expressed, and fitness 0.
@@ -28,18 +24,23 @@ struct NullWorker {
     threads: u32,
 }
 
-/// The null worker's answer to a job.
+/// The null answer for a genome of `modules` modules.
+fn null_evaluation(modules: usize) -> Evaluation {
+    Evaluation {
+        status: Status::Ok,
+        fitness: Some(0.0),
+        expressed: (0..modules).collect(),
+        genome_modules: modules,
+        early_stopped: false,
+        stop_time: 22.0,
+        sim_steps: Some(0),
+    }
+}
+
+/// The null worker's answer to a job message.
 fn null_result(job: &pb::EvalJob) -> pb::EvalResult {
     let modules = job.genome.as_ref().map_or(1, |g| g.modules.len().max(1));
-    pb::EvalResult {
-        job_id: job.job_id.clone(),
-        status: pb::EvalStatus::Ok as i32,
-        fitness: Some(0.0),
-        expressed: (0..modules as u32).collect(),
-        genome_modules: modules as u32,
-        stop_time: 22.0,
-        ..Default::default()
-    }
+    modbots_proto::evaluation_to_proto(&job.job_id, &null_evaluation(modules), 0.0)
 }
 
 /// An in-process link to a null worker: no transport at all, so only the scheduler is timed.
@@ -47,19 +48,19 @@ fn null_result(job: &pb::EvalJob) -> pb::EvalResult {
 struct NullLink;
 
 impl Link for NullLink {
-    async fn call(&mut self, job: pb::EvalJob) -> Result<Option<pb::EvalResult>, Status> {
-        Ok(Some(null_result(&job)))
+    async fn call(&mut self, job: Job<'_>) -> Result<Evaluation, Lost> {
+        Ok(null_evaluation(job.genome.module_count()))
     }
 }
 
 #[tonic::async_trait]
 impl Evaluator for NullWorker {
-    type EvaluateStream = ReceiverStream<Result<pb::EvalResult, Status>>;
+    type EvaluateStream = ReceiverStream<Result<pb::EvalResult, tonic::Status>>;
 
     async fn evaluate(
         &self,
         request: Request<pb::EvaluateRequest>,
-    ) -> Result<Response<Self::EvaluateStream>, Status> {
+    ) -> Result<Response<Self::EvaluateStream>, tonic::Status> {
         let jobs = request.into_inner().jobs;
         let (tx, rx) = tokio::sync::mpsc::channel(jobs.len().max(1));
         for job in jobs {
@@ -71,11 +72,11 @@ impl Evaluator for NullWorker {
     async fn info(
         &self,
         _: Request<pb::InfoRequest>,
-    ) -> Result<Response<pb::InfoResponse>, Status> {
+    ) -> Result<Response<pb::InfoResponse>, tonic::Status> {
         Ok(Response::new(pb::InfoResponse {
             version: "null".into(),
             threads: self.threads,
-            engine_fingerprint: modbots_worker::model::engine_fingerprint(),
+            engine_fingerprint: ModelVersion::CURRENT.identity(),
         }))
     }
 }
@@ -151,22 +152,24 @@ fn random_genomes(count: usize) -> Vec<Genome> {
         .collect()
 }
 
-fn dispatch<L: Link>(pool: &RemotePool<L>, genomes: &[Genome]) -> anyhow::Result<Dispatch> {
-    let refs: Vec<&Genome> = genomes.iter().collect();
+async fn dispatch<L: Link>(pool: &WorkerPool<L>, genomes: Vec<Genome>) -> anyhow::Result<Dispatch> {
+    let n = genomes.len();
     let started = Instant::now();
-    let results = pool.evaluate(&refs, &EvalSettings::default())?;
+    let results = pool
+        .evaluate_batch(genomes, EvalSettings::default(), &Stop::new())
+        .await?;
     let seconds = started.elapsed().as_secs_f64();
-    anyhow::ensure!(results.len() == genomes.len(), "lost results");
+    anyhow::ensure!(results.len() == n, "lost results");
     Ok(Dispatch {
-        jobs: genomes.len(),
+        jobs: n,
         seconds,
-        dispatches_per_second: genomes.len() as f64 / seconds,
+        dispatches_per_second: n as f64 / seconds,
     })
 }
 
 /// Dispatches `in_process_jobs` jobs (random sine genomes) to `workers` in-process null links,
 /// then `grpc_jobs` to as many null workers over loopback gRPC.
-pub fn run(
+pub async fn scheduler(
     in_process_jobs: usize,
     grpc_jobs: usize,
     workers: usize,
@@ -175,12 +178,12 @@ pub fn run(
     let links = (0..workers)
         .map(|w| (format!("null-{w}"), NullLink, threads as usize))
         .collect();
-    let pool = RemotePool::with_links(links, Duration::from_secs(30))?;
-    let in_process = dispatch(&pool, &random_genomes(in_process_jobs))?;
+    let pool = WorkerPool::with_links(links, Duration::from_secs(30))?;
+    let in_process = dispatch(&pool, random_genomes(in_process_jobs)).await?;
 
     let addresses = serve_on_loopback(workers, move || NullWorker { threads });
-    let pool = RemotePool::connect(&addresses, Duration::from_secs(30), None)?;
-    let loopback_grpc = dispatch(&pool, &random_genomes(grpc_jobs))?;
+    let pool = WorkerPool::connect(&addresses, Duration::from_secs(30), None).await?;
+    let loopback_grpc = dispatch(&pool, random_genomes(grpc_jobs)).await?;
     Ok(SchedulerReport {
         workers,
         threads_per_worker: threads,
@@ -221,10 +224,15 @@ pub struct DistributionReport {
 
 /// Runs the experiment `repeats` times on each kind of evaluator, alternating, in scratch
 /// directories under the system's temporary directory (removed afterwards).
+#[cfg(feature = "simulator")]
 pub fn distribution(
-    config: ExperimentConfig,
+    config: modbots_common::experiment::ExperimentConfig,
     repeats: usize,
+    runtime: &tokio::runtime::Handle,
 ) -> anyhow::Result<DistributionReport> {
+    use crate::run::RunSummary;
+    use crate::scheduler::{Evaluate, LocalProcesses, Threads};
+    use crate::store::GenerationRow;
     let mut trials = Vec::new();
     // Each trial's generation statistics without their wall times.
     let mut outcomes: Vec<Vec<GenerationRow>> = Vec::new();
@@ -236,18 +244,18 @@ pub fn distribution(
         ));
         let _ = std::fs::remove_dir_all(&dir);
         // Worker processes live as long as this trial.
-        let (evaluators, name, _children) = if trial % 2 == 0 {
-            let children = LocalWorkers::start(2, 1, None)?;
-            let pool = RemotePool::connect(&children.addresses, Duration::from_secs(600), None)?;
-            (Evaluators::Remote(pool), "workers", Some(children))
+        let (evaluator, name): (Box<dyn Evaluate>, &str) = if trial % 2 == 0 {
+            let local =
+                runtime.block_on(LocalProcesses::start(2, 1, None, Duration::from_secs(600)))?;
+            (Box::new(local), "workers")
         } else {
-            (Evaluators::Local(LocalEvaluator::new(2)), "threads", None)
+            (Box::new(Threads::new(2)), "threads")
         };
         let mut stats = Vec::new();
         let mut simulated = 0;
         let started = Instant::now();
         let summary: anyhow::Result<RunSummary> =
-            crate::run::run(config.clone(), &dir, &evaluators, |g, _| {
+            crate::run::run(config.clone(), &dir, &*evaluator, &Stop::new(), |g, _| {
                 simulated += g.evaluations - g.cache_hits;
                 stats.push(GenerationRow {
                     wall_seconds: 0.0,

@@ -1,5 +1,72 @@
-//! `modbots`: the master's command line. All logic lives in the library.
+//! `modbots`: the master's binary. It parses the command line, installs logging, builds the
+//! process's one runtime, turns signals into the process's stop for the commands that stop
+//! cleanly, runs the command and exits with its status. Everything else lives in the library.
 
-fn main() -> std::process::ExitCode {
-    modbots_master::cli::main()
+use clap::Parser;
+use modbots_master::Stop;
+use modbots_master::cli::{Cli, Context, run};
+use std::process::ExitCode;
+
+/// Exit status when a second signal ends the process at once (128 + SIGINT).
+const EXIT_SIGNALLED: i32 = 130;
+
+/// Requests `stop` at the first SIGUSR1 (Slurm's pre-walltime signal), SIGTERM or SIGINT; a
+/// second SIGTERM or SIGINT while stopping ends the process at once, for a user who does not
+/// want to wait for the episodes in flight (nothing committed is lost either way).
+async fn stop_on_signals(stop: Stop) {
+    use tokio::signal::unix::{SignalKind, signal};
+    let (Ok(mut term), Ok(mut int), Ok(mut usr1)) = (
+        signal(SignalKind::terminate()),
+        signal(SignalKind::interrupt()),
+        signal(SignalKind::user_defined1()),
+    ) else {
+        tracing::error!("cannot install the signal handlers; signals will kill this process");
+        return;
+    };
+    tokio::select! {
+        _ = term.recv() => {}
+        _ = int.recv() => {}
+        _ = usr1.recv() => {}
+    }
+    stop.request();
+    tokio::select! {
+        _ = term.recv() => {}
+        _ = int.recv() => {}
+    }
+    std::process::exit(EXIT_SIGNALLED);
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let log = modbots_common::logging::init("modbots");
+    // Multi-threaded, so that a command's synchronous parts (a run loop's thread) can wait on
+    // async work with `Handle::block_on` while the runtime's own threads drive it.
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(cli.runtime_threads())
+        .enable_all()
+        .build();
+    let runtime = match runtime {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("modbots: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let stop = Stop::new();
+    if cli.stops_cleanly() {
+        runtime.spawn(stop_on_signals(stop.clone()));
+    }
+    let cx = Context {
+        runtime: runtime.handle().clone(),
+        stop,
+        log,
+    };
+    let code = {
+        // Async parts of the command (the scheduler, clients) find the runtime from here.
+        let _entered = runtime.enter();
+        run(cli, &cx)
+    };
+    // Tasks still running (local workers' supervisors) end here; their children are killed.
+    runtime.shutdown_timeout(std::time::Duration::from_secs(5));
+    code
 }

@@ -1,46 +1,42 @@
-//! Stopping a run early and cleanly: on SIGUSR1 (Slurm's pre-walltime signal, see
-//! `deploy/slurm/`), SIGTERM or SIGINT, a run takes no new job, lets the episodes in flight end,
-//! leaves the generation in progress uncommitted (it is recomputed identically on resume),
-//! marks the store `interrupted` and closes it. Killing the master would also lose nothing
-//! committed; stopping this way also closes the store and the register entry properly.
+//! Stopping work early and cleanly. A [`Stop`] is a cancellation token: the binary cancels the
+//! process's root stop on SIGUSR1 (Slurm's pre-walltime signal, see `deploy/slurm/`), SIGTERM or
+//! SIGINT; the service gives each experiment a child of its own (cancelled by Cancel, or with
+//! the root at shutdown); tests cancel one directly.
+//!
+//! A stopped run takes no new job, lets the episodes in flight end, leaves the generation in
+//! progress uncommitted (it is recomputed identically on resume), marks the store `interrupted`
+//! and closes it. Waiting code awaits [`Stop::stopped`]; nothing polls.
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use tokio_util::sync::CancellationToken;
 
-/// A shared request to stop, set by a signal or by [`Stop::request`].
+/// A shared request to stop.
 #[derive(Debug, Clone, Default)]
-pub struct Stop(Arc<AtomicBool>);
+pub struct Stop(CancellationToken);
 
 impl Stop {
-    /// A stop that only [`Stop::request`] sets.
+    /// A stop that only [`Stop::request`] (of it or of a parent) sets.
     pub fn new() -> Stop {
         Stop::default()
     }
 
-    /// A stop that SIGUSR1, SIGTERM and SIGINT set. A second SIGINT or SIGTERM while stopping
-    /// ends the process at once, for a user who does not want to wait for the episodes in
-    /// flight.
-    pub fn on_signals() -> std::io::Result<Stop> {
-        use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};
-        let stop = Stop::new();
-        for signal in [SIGINT, SIGTERM] {
-            // Registered first, so it fires only when the flag is already set.
-            signal_hook::flag::register_conditional_shutdown(signal, 130, stop.0.clone())?;
-        }
-        for signal in [SIGUSR1, SIGINT, SIGTERM] {
-            signal_hook::flag::register(signal, stop.0.clone())?;
-        }
-        Ok(stop)
+    /// A stop requested with this one, or on its own.
+    pub fn child(&self) -> Stop {
+        Stop(self.0.child_token())
     }
 
-    /// Asks the run to stop.
+    /// Asks the work to stop.
     pub fn request(&self) {
-        self.0.store(true, Ordering::SeqCst);
+        self.0.cancel();
     }
 
     /// Whether a stop was asked for.
     pub fn requested(&self) -> bool {
-        self.0.load(Ordering::SeqCst)
+        self.0.is_cancelled()
+    }
+
+    /// Completes once a stop is asked for.
+    pub async fn stopped(&self) {
+        self.0.cancelled().await;
     }
 
     /// `Err(Stopped)` once a stop was asked for.
@@ -53,7 +49,7 @@ impl Stop {
     }
 }
 
-/// The error of a run stopped by [`Stop`]: nothing failed, and `modbots resume` continues it.
+/// The error of work stopped by [`Stop`]: nothing failed, and `modbots resume` continues a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error("stopped on request (a signal) before the generation in progress was committed")]
 pub struct Stopped;

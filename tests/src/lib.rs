@@ -2,13 +2,60 @@
 //!
 //! The binaries are found under the same `target/<profile>/` directory as the running test, so
 //! `cargo test --workspace` (which builds the `modbots` and `modbots-worker` binaries for their
-//! own crates' tests) is all that is needed.
+//! own crates' tests) is all that is needed. A binary older than any source it is built from is
+//! stale (`cargo test -p modbots-tests` alone does not rebuild it): the tests then fail, naming
+//! it, rather than test old code.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
+use std::time::SystemTime;
 
-/// Path of a workspace binary next to the running test executable.
+/// The workspace's root directory.
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("the workspace")
+        .to_path_buf()
+}
+
+/// The crates each binary is built from (their `Cargo.toml`, `build.rs`, `src/` and, for the
+/// proto crate, the `.proto` files; the master also compiles in `assets/`).
+fn sources_of(name: &str) -> &'static [&'static str] {
+    match name {
+        "modbots" => &["common", "proto", "worker", "master"],
+        "modbots-worker" => &["common", "proto", "worker"],
+        other => panic!("no such binary {other:?}"),
+    }
+}
+
+/// The newest modification time under `path` (a file, or every file below a directory).
+fn newest(path: &Path) -> Option<(SystemTime, PathBuf)> {
+    let meta = std::fs::metadata(path).ok()?;
+    if meta.is_file() {
+        return Some((meta.modified().ok()?, path.to_path_buf()));
+    }
+    std::fs::read_dir(path)
+        .ok()?
+        .flatten()
+        .filter_map(|e| newest(&e.path()))
+        .max_by_key(|(t, _)| *t)
+}
+
+/// The newest source a binary is built from, and its time.
+fn newest_source(name: &str) -> Option<(SystemTime, PathBuf)> {
+    let root = workspace();
+    sources_of(name)
+        .iter()
+        .flat_map(|c| {
+            ["Cargo.toml", "build.rs", "src", "modbots", "assets"].map(|p| root.join(c).join(p))
+        })
+        .filter_map(|p| newest(&p))
+        .max_by_key(|(t, _)| *t)
+}
+
+/// Path of a workspace binary next to the running test executable. Fails, naming it, if it is
+/// missing or older than a source it is built from.
 pub fn binary(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
     // target/<profile>/deps/<test> -> target/<profile>/<name>
@@ -16,13 +63,45 @@ pub fn binary(name: &str) -> PathBuf {
         .parent()
         .and_then(|d| d.parent())
         .expect("target/<profile> directory");
+    binary_in(dir, name)
+}
+
+/// Path of binary `name` in `dir` (e.g. `target/release`), checked as [`binary`] checks it.
+pub fn binary_in(dir: &Path, name: &str) -> PathBuf {
     let path = dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
-    assert!(
-        path.exists(),
-        "{} is not built; run `cargo test --workspace` (or `cargo build --workspace`) first",
-        path.display()
-    );
+    let built = std::fs::metadata(&path)
+        .and_then(|m| m.modified())
+        .unwrap_or_else(|_| {
+            panic!(
+                "{} is not built; run `cargo test --workspace` (or `cargo build --workspace`) first",
+                path.display()
+            )
+        });
+    if let Some((changed, source)) = newest_source(name) {
+        assert!(
+            changed <= built,
+            "{} is stale: {} changed after it was built; rebuild it (`cargo test --workspace` builds every binary) and run the tests again",
+            path.display(),
+            source.display()
+        );
+    }
     path
+}
+
+/// A loopback TCP port that the system has just handed out and nobody holds (for a process that
+/// must be told its port in advance, such as a Slurm job's worker).
+pub fn free_port() -> u16 {
+    free_ports(1)[0]
+}
+
+/// `n` distinct free loopback ports (all held until every one is chosen).
+pub fn free_ports(n: usize) -> Vec<u16> {
+    let held: Vec<std::net::TcpListener> = (0..n)
+        .map(|_| std::net::TcpListener::bind("127.0.0.1:0").expect("a free loopback port"))
+        .collect();
+    held.iter()
+        .map(|l| l.local_addr().expect("its address").port())
+        .collect()
 }
 
 /// Runs a binary with arguments and optional standard input, returning its output.

@@ -7,6 +7,7 @@ use std::process::Command;
 fn the_two_worker_script_runs_an_experiment_and_stops_its_workers() {
     let bin = binary("modbots").parent().unwrap().to_path_buf();
     let out_dir = scratch_dir("deploy-local");
+    let ports = modbots_tests::free_ports(2);
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../deploy/local/two-workers.sh"
@@ -24,7 +25,7 @@ fn the_two_worker_script_runs_an_experiment_and_stops_its_workers() {
             out_dir.to_str().unwrap(),
         ])
         .env("MODBOTS_BIN", &bin)
-        .env("MODBOTS_PORTS", "50171 50172")
+        .env("MODBOTS_PORTS", format!("{} {}", ports[0], ports[1]))
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -32,7 +33,7 @@ fn the_two_worker_script_runs_an_experiment_and_stops_its_workers() {
     assert!(stderr.contains("2 workers (2 threads)"), "{stderr}");
     assert!(out_dir.join("run.sqlite").exists());
     // The workers are gone: their ports accept no connection.
-    for port in [50171, 50172] {
+    for port in ports {
         assert!(
             std::net::TcpStream::connect(("127.0.0.1", port)).is_err(),
             "worker on {port} still running"

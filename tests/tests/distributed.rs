@@ -112,10 +112,10 @@ fn workers_reject_invalid_jobs_keep_serving_and_stop_on_sigterm() {
             .unwrap();
         let info = client.info(pb::InfoRequest {}).await.unwrap().into_inner();
         assert_eq!(info.threads, 1);
-        assert!(
-            info.engine_fingerprint.contains("rapier3d 0.36.1"),
-            "{}",
-            info.engine_fingerprint
+        // The worker reports its model version (docs/architecture.md, "Model version").
+        assert_eq!(
+            info.engine_fingerprint,
+            modbots_common::ModelVersion::CURRENT.identity()
         );
 
         let genome = random_sine_genome();

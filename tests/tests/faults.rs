@@ -57,7 +57,7 @@ impl Evaluator for FakeWorker {
         Ok(Response::new(pb::InfoResponse {
             version: "fake".into(),
             threads: 1,
-            engine_fingerprint: modbots_worker::model::engine_fingerprint(),
+            engine_fingerprint: modbots_common::ModelVersion::CURRENT.identity(),
         }))
     }
 }

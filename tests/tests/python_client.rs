@@ -3,35 +3,32 @@
 //! the service's own.
 //!
 //! The Python comes from `MODBOTS_PYTHON` (`.ci/run` points it at a venv with
-//! `examples/python/requirements.txt`), else `python3`. Without grpcio the test says so and
-//! passes, unless `MODBOTS_CI=1`, under which it fails.
+//! `examples/python/requirements.txt`), else `python3`. The test needs grpcio, so it is ignored
+//! by default; `cargo test -- --include-ignored` runs it (CI does), and then a Python without
+//! grpcio is a failure.
 
 use modbots_tests::{ServiceProcess, binary, scratch_dir, stderr, stdout};
 use std::path::Path;
 use std::process::Command;
 
-fn python() -> Option<String> {
+/// The Python to run the client with; a failure if it lacks grpcio.
+fn python() -> String {
     let python = std::env::var("MODBOTS_PYTHON").unwrap_or_else(|_| "python3".into());
     let ok = Command::new(&python)
         .args(["-c", "import grpc, grpc_tools"])
         .output()
         .is_ok_and(|o| o.status.success());
-    if ok {
-        return Some(python);
-    }
     assert!(
-        std::env::var("MODBOTS_CI").as_deref() != Ok("1"),
-        "MODBOTS_CI=1 but {python} cannot import grpc and grpc_tools (pip install -r examples/python/requirements.txt)"
+        ok,
+        "{python} cannot import grpc and grpc_tools (pip install -r examples/python/requirements.txt, and set MODBOTS_PYTHON)"
     );
-    eprintln!(
-        "SKIPPED: {python} has no grpcio/grpcio-tools; install examples/python/requirements.txt and set MODBOTS_PYTHON"
-    );
-    None
+    python
 }
 
 #[test]
+#[ignore = "needs python3 with grpcio and grpcio-tools (examples/python/requirements.txt, MODBOTS_PYTHON)"]
 fn the_python_client_submits_watches_and_prints_the_best_fitness() {
-    let Some(python) = python() else { return };
+    let python = python();
     let root = scratch_dir("python-client");
     let token = "python-client-token-0123456789";
     let service = ServiceProcess::start(&root.join("data"), &[], Some(token));

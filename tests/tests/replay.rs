@@ -101,12 +101,9 @@ fn stored_individuals_replay_exactly_and_tampering_is_caught() {
     );
 }
 
-/// The glTF of a replayed episode loads with the `gltf` crate, animates every body over the
-/// whole episode, and passes the Khronos glTF validator (`tests/gltf/`, run with Node.js; the
-/// test says so and passes without it, unless `MODBOTS_CI=1`).
-#[test]
-fn a_replayed_episode_exports_a_valid_animated_gltf() {
-    let dir = scratch_dir("replay-gltf");
+/// A short run replayed into a glTF binary: (the binary's path, replay's report).
+fn replayed_gltf(name: &str) -> (std::path::PathBuf, serde_json::Value) {
+    let dir = scratch_dir(name);
     let d = dir.to_str().unwrap();
     let out = run(
         "modbots",
@@ -133,7 +130,14 @@ fn a_replayed_episode_exports_a_valid_animated_gltf() {
         None,
     );
     assert!(out.status.success(), "{}", stderr(&out));
-    let r = report(&out);
+    (glb, report(&out))
+}
+
+/// The glTF of a replayed episode loads with the `gltf` crate and animates every body over the
+/// whole episode.
+#[test]
+fn a_replayed_episode_exports_an_animated_gltf() {
+    let (glb, r) = replayed_gltf("replay-gltf");
     let stop_time = r["stop_time"].as_f64().unwrap() as f32;
     let modules = r["expressed_modules"].as_u64().unwrap() as usize;
 
@@ -169,18 +173,19 @@ fn a_replayed_episode_exports_a_valid_animated_gltf() {
         .filter(|n| n.mesh().is_some_and(|m| m.index() == 0))
         .count();
     assert_eq!(boxes, 4 * modules + 1);
+}
 
+/// The glTF of a replayed episode passes the Khronos glTF validator (`tests/gltf/`, run with
+/// Node.js).
+#[test]
+#[ignore = "needs Node.js and the Khronos glTF validator (npm ci --prefix tests/gltf)"]
+fn a_replayed_episode_passes_the_khronos_gltf_validator() {
+    let (glb, _) = replayed_gltf("replay-gltf-validator");
     let validator = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("gltf");
-    if !validator.join("node_modules/gltf-validator").exists() {
-        assert!(
-            std::env::var("MODBOTS_CI").as_deref() != Ok("1"),
-            "MODBOTS_CI=1 but the glTF validator is not installed (npm ci in tests/gltf)"
-        );
-        eprintln!(
-            "SKIPPED: the Khronos glTF validator (npm ci --prefix tests/gltf) is not installed"
-        );
-        return;
-    }
+    assert!(
+        validator.join("node_modules/gltf-validator").exists(),
+        "the glTF validator is not installed (npm ci --prefix tests/gltf)"
+    );
     let out = std::process::Command::new("node")
         .arg(validator.join("validate.js"))
         .arg(&glb)

@@ -4,8 +4,8 @@
 //! the Fig. 10 summary agrees with the per-run change counts, and a sweep's heat map names the
 //! pair with the highest mean.
 
-use modbots_master::stats::mann_whitney;
-use modbots_master::store::Store;
+use modbots_master::report::stats::mann_whitney;
+use modbots_master::store::RunStore;
 use modbots_tests::{binary, run, scratch_dir, stderr};
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -363,7 +363,7 @@ fn a_sweep_runs_its_grid_once_and_its_heat_map_names_the_best_pair() {
     // Again: every cell is finished, so nothing runs and the stores are untouched.
     // Opening a store may touch its file header, so compare what it holds.
     let stamp = |p: &Path| {
-        let store = Store::open_read_only(&p.join("run.sqlite")).unwrap();
+        let store = RunStore::open_read_only(&p.join("run.sqlite")).unwrap();
         let generations: Vec<_> = (0..=2).map(|g| store.generation(g).unwrap()).collect();
         format!("{:?} {:?}", store.all_individuals().unwrap(), generations)
     };

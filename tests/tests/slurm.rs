@@ -5,8 +5,8 @@
 //! and a resubmission finishes it, identical to an uninterrupted run; and a job array of
 //! workers joins a running `modbots serve`.
 //!
-//! Without Slurm the tests say so and pass, unless `MODBOTS_CI=1` (set by `.ci/run`), under
-//! which a missing Slurm is a failure.
+//! They need a Slurm cluster, so they are ignored by default; `cargo test -- --include-ignored`
+//! runs them (CI does), and then a missing cluster is a failure.
 
 use modbots_tests::{binary, run, scratch_dir, stderr, stored_results};
 use std::path::{Path, PathBuf};
@@ -17,9 +17,12 @@ use std::time::{Duration, Instant};
 /// test's (a pending job would eat into its test's time limits).
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-/// Whether a Slurm cluster answers; panics under `MODBOTS_CI=1` if not. Holds the turn until the
-/// returned guard is dropped.
-fn slurm() -> Option<std::sync::MutexGuard<'static, ()>> {
+/// Why these tests are ignored unless asked for.
+const NEEDS: &str = "needs a Slurm cluster (deploy/slurm/local-cluster.sh install && deploy/slurm/local-cluster.sh start)";
+
+/// Waits for the turn and checks that a Slurm cluster answers (a failure if not: the tests only
+/// run when asked for). Holds the turn until the returned guard is dropped.
+fn slurm() -> std::sync::MutexGuard<'static, ()> {
     let turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // Any state of a node that answers (idle, or still completing a previous test's job).
     let up = Command::new("sinfo")
@@ -32,17 +35,8 @@ fn slurm() -> Option<std::sync::MutexGuard<'static, ()>> {
                     .iter()
                     .any(|s| states.contains(s))
         });
-    if !up {
-        assert!(
-            std::env::var("MODBOTS_CI").as_deref() != Ok("1"),
-            "MODBOTS_CI=1 but no Slurm node answers (deploy/slurm/local-cluster.sh start)"
-        );
-        eprintln!(
-            "SKIPPED: no Slurm cluster (run deploy/slurm/local-cluster.sh install && deploy/slurm/local-cluster.sh start)"
-        );
-        return None;
-    }
-    Some(turn)
+    assert!(up, "no Slurm node answers: this test {NEEDS}");
+    turn
 }
 
 fn script() -> PathBuf {
@@ -67,8 +61,8 @@ fn submit_with(
         "ALL,MODBOTS_BIN={},RUN_DIR={},CONTROLLER=sine,SEED=5,GENERATIONS={generations},POPULATION=6,MODBOTS_PORT={}",
         bin_dir.display(),
         dir.display(),
-        // One port per test process, so tests of two checkouts on one machine do not collide.
-        50_000 + std::process::id() % 10_000
+        // A port the system has just handed out and nobody holds: no fixed port.
+        modbots_tests::free_port()
     );
     let mut args = vec![
         "--parsable".to_string(),
@@ -169,10 +163,9 @@ fn expect_stopped(id: &str, dir: &Path, started: Instant, limit: Duration) {
 }
 
 #[test]
+#[ignore = "needs a Slurm cluster (deploy/slurm/local-cluster.sh start)"]
 fn a_slurm_job_runs_an_experiment_identical_to_a_local_run() {
-    let Some(_turn) = slurm() else {
-        return;
-    };
+    let _turn = slurm();
     let dir = scratch_dir("slurm-whole");
     let (id, out) = submit(&dir, 3, true);
     assert!(
@@ -192,10 +185,9 @@ fn a_slurm_job_runs_an_experiment_identical_to_a_local_run() {
 }
 
 #[test]
+#[ignore = "needs a Slurm cluster (deploy/slurm/local-cluster.sh start)"]
 fn a_slurm_job_stopped_before_the_walltime_resumes_identically() {
-    let Some(_turn) = slurm() else {
-        return;
-    };
+    let _turn = slurm();
     let dir = scratch_dir("slurm-stopped");
     let generations = 40;
     let (id, out) = submit(&dir, generations, false);
@@ -241,11 +233,10 @@ fn a_slurm_job_stopped_before_the_walltime_resumes_identically() {
 }
 
 #[test]
+#[ignore = "needs a Slurm cluster (deploy/slurm/local-cluster.sh start)"]
 fn a_slurm_worker_array_joins_a_running_service() {
     use modbots_tests::ServiceProcess;
-    let Some(_turn) = slurm() else {
-        return;
-    };
+    let _turn = slurm();
     let root = scratch_dir("slurm-workers");
     let token = "slurm-workers-token-0123456789";
     let service = ServiceProcess::start(&root.join("data"), &["--local-workers", "0"], Some(token));
@@ -329,10 +320,9 @@ fn a_slurm_worker_array_joins_a_running_service() {
 }
 
 #[test]
+#[ignore = "needs a Slurm cluster (deploy/slurm/local-cluster.sh start)"]
 fn a_slurm_job_that_reaches_its_time_limit_stops_cleanly_and_resumes_identically() {
-    let Some(_turn) = slurm() else {
-        return;
-    };
+    let _turn = slurm();
     let dir = scratch_dir("slurm-walltime");
     // A run (about 80 s) longer than the job's one minute. Slurm signals the batch shell 45 s
     // before the limit, give or take its timer's resolution (about 30 s here, so at 15-45 s).

@@ -2,8 +2,8 @@
 //! bodies of 3, 6, 10 and 15 modules under sine control, with the joint accuracy, using the
 //! same measurement as `modbots-worker bench --modules K`.
 //!
-//! Quote speed only as a ratio against the MuJoCo peer (`../shared/bench/`) measured in the
-//! same run: these machines vary about 2× from day to day.
+//! Quote speed only as a ratio against a MuJoCo benchmark of the same bodies measured in the
+//! same run (`docs/simulation.md`): these machines vary about 2× from day to day.
 
 use modbots_common::ControllerKind;
 use modbots_worker::bench::{BenchConfig, run};

@@ -1,6 +1,7 @@
 //! `modbots-worker bench`: episode cost and joint accuracy on the paper's body distribution,
-//! defined as the MuJoCo peer benchmark (`../shared/bench/`) defines them, so the two can be
-//! compared as a ratio measured in one run.
+//! defined so that a MuJoCo benchmark of the same bodies, drive, limits and timing can be
+//! compared with it as a ratio measured in one run (`docs/simulation.md` describes the
+//! measurement).
 //!
 //! Each body is timed in a full 22 s episode with early stop off, on one thread, in CPU time of
 //! that thread; world building (layout, pruning, the rapier world) is timed separately. The
@@ -8,10 +9,10 @@
 //! so measuring it does not slow the timed run. Episodes are bit-identical, so both runs see the
 //! same motion.
 
-use crate::episode::{Accuracy, Probes, Status, prepare, run_prepared};
+use crate::episode::{Accuracy, Probes, prepare, run_prepared};
 use modbots_common::body::InitialBody;
 use modbots_common::rng::{Rng, Stream};
-use modbots_common::{ControllerKind, EvalSettings, Genome};
+use modbots_common::{ControllerKind, EvalSettings, Genome, Status};
 use serde::Serialize;
 
 /// What to benchmark.
@@ -127,7 +128,7 @@ pub fn run(config: &BenchConfig) -> BenchReport {
         let t2 = thread_cpu_ms();
         build_ms.push(t1 - t0);
         episode_ms.push(t2 - t1);
-        steps += r.sim_steps;
+        steps += r.sim_steps.unwrap_or(0);
         failed += u64::from(matches!(r.status, Status::Failed { .. }));
         modules += g.module_count();
         expressed += r.expressed.len();

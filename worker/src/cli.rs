@@ -1,10 +1,12 @@
-//! The `modbots-worker` command line.
+//! The `modbots-worker` command line: arguments parsed without side effects ([`Cli`]), then
+//! run ([`run`]). The binary (`main.rs`) owns logging, signals and the exit status.
 
-use crate::episode::{Probes, Status, evaluate_with};
+use crate::episode::{Probes, evaluate_with};
 use clap::{Parser, Subcommand};
+use modbots_common::Evaluation;
 use modbots_common::format::decode_documents;
 use modbots_common::settings::EvalSettingsArgs;
-use serde_json::json;
+use serde::Serialize;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -13,7 +15,7 @@ use std::time::Instant;
 /// modbots-worker: evaluates modbots genomes.
 #[derive(Debug, Parser)]
 #[command(name = "modbots-worker", version, about)]
-struct Cli {
+pub struct Cli {
     #[command(subcommand)]
     command: Command,
 }
@@ -33,7 +35,8 @@ enum Command {
         settings: EvalSettingsArgs,
     },
     /// Time full episodes (early stop off) of random bodies on one thread and report the cost
-    /// and the joint accuracy as JSON (compare with ../shared/bench/mujoco_peer.py).
+    /// and the joint accuracy as JSON (quote speed as a ratio against a MuJoCo benchmark of the
+    /// same bodies measured in the same run; see docs/simulation.md).
     Bench {
         /// Number of bodies.
         #[arg(long, default_value_t = 100)]
@@ -48,7 +51,7 @@ enum Command {
         #[arg(long)]
         modules: Option<usize>,
     },
-    /// Serve the Evaluator gRPC service (stateless; SIGTERM stops it gracefully).
+    /// Serve the Evaluator gRPC service (stateless; SIGTERM or Ctrl-C stops it gracefully).
     Serve {
         /// Address to listen on (loopback by default).
         #[arg(long, default_value = "127.0.0.1:50061")]
@@ -78,11 +81,30 @@ enum Command {
         #[command(flatten)]
         settings: EvalSettingsArgs,
     },
+    /// Check this build's evaluations against the golden record (`--check`), or regenerate it
+    /// (`--write`, refused when results change under an unchanged model version).
+    #[command(hide = true)]
+    Golden {
+        /// The record to check this build against.
+        #[arg(long, conflicts_with = "write", required_unless_present = "write")]
+        check: Option<PathBuf>,
+        /// The record to (re)write.
+        #[arg(long)]
+        write: Option<PathBuf>,
+        /// Evaluation threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+    },
 }
 
-/// Parses the command line and runs the command.
-pub fn main() -> ExitCode {
-    let result = match Cli::parse().command {
+/// Runs a parsed command line. `shutdown` completes when the process is asked to stop (the
+/// binary turns SIGTERM and Ctrl-C into it); only `serve` waits on it. The error is the message
+/// for the user (exit status 2).
+pub fn run(
+    cli: Cli,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<ExitCode, String> {
+    match cli.command {
         Command::Eval {
             file,
             trace,
@@ -123,16 +145,82 @@ pub fn main() -> ExitCode {
             token_file.as_deref(),
             protect_health,
             master.map(|m| (m, advertise)),
+            shutdown,
         ),
         Command::Settings { settings } => settings.resolve().map(|s| {
             print!("{}", s.to_toml_document());
             ExitCode::SUCCESS
         }),
-    };
-    result.unwrap_or_else(|e| {
-        eprintln!("modbots-worker: {e}");
-        ExitCode::from(2)
-    })
+        Command::Golden {
+            check,
+            write,
+            threads,
+        } => match (check, write) {
+            (Some(path), _) => crate::golden::check(&path, threads).map(|n| {
+                println!(
+                    "{n} golden evaluations identical to {} (model version {})",
+                    path.display(),
+                    modbots_common::MODEL_VERSION
+                );
+                ExitCode::SUCCESS
+            }),
+            (None, Some(path)) => crate::golden::write(&path, threads).map(|said| {
+                println!("{said}");
+                ExitCode::SUCCESS
+            }),
+            (None, None) => Err("give --check FILE or --write FILE".into()),
+        },
+    }
+}
+
+/// One line of `eval`'s output. Fields are in alphabetical order, the order this output has
+/// always had.
+#[derive(Serialize)]
+struct EvalRecord<'a> {
+    early_stopped: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<&'a str>,
+    expressed: &'a [usize],
+    expressed_modules: usize,
+    fitness: Option<f64>,
+    genome_modules: usize,
+    sim_steps: Option<u64>,
+    status: &'static str,
+    stop_time: f64,
+    wall_ms: f64,
+}
+
+impl<'a> EvalRecord<'a> {
+    fn of(e: &'a Evaluation, wall_ms: f64) -> EvalRecord<'a> {
+        let Evaluation {
+            status,
+            fitness,
+            expressed,
+            genome_modules,
+            early_stopped,
+            stop_time,
+            sim_steps,
+        } = e;
+        EvalRecord {
+            early_stopped: *early_stopped,
+            error: status.reason(),
+            expressed,
+            expressed_modules: expressed.len(),
+            fitness: *fitness,
+            genome_modules: *genome_modules,
+            sim_steps: *sim_steps,
+            status: status.name(),
+            stop_time: *stop_time,
+            wall_ms,
+        }
+    }
+}
+
+/// `eval`'s line for a genome that does not decode.
+#[derive(Serialize)]
+struct InvalidRecord {
+    error: String,
+    status: &'static str,
 }
 
 fn read_input(path: &Path) -> Result<String, String> {
@@ -165,10 +253,13 @@ fn eval(
     let mut invalid = false;
     let mut rows = Vec::new();
     for doc in docs {
-        let record = match doc {
+        let line = match doc {
             Err(e) => {
                 invalid = true;
-                json!({"status": "invalid", "error": e.to_string()})
+                serde_json::to_string(&InvalidRecord {
+                    error: e.to_string(),
+                    status: "invalid",
+                })
             }
             Ok(genome) => {
                 let started = Instant::now();
@@ -178,24 +269,11 @@ fn eval(
                 };
                 let r = evaluate_with(&genome, &settings, probes);
                 let wall_ms = started.elapsed().as_secs_f64() * 1000.0;
-                let mut v = json!({
-                    "status": match r.status { Status::Ok => "ok", Status::Failed { .. } => "failed" },
-                    "fitness": r.fitness,
-                    "expressed": r.expressed,
-                    "expressed_modules": r.expressed.len(),
-                    "genome_modules": r.genome_modules,
-                    "early_stopped": r.early_stopped,
-                    "stop_time": r.stop_time,
-                    "sim_steps": r.sim_steps,
-                    "wall_ms": wall_ms,
-                });
-                if let Status::Failed { reason } = r.status {
-                    v["error"] = json!(reason);
-                }
-                v
+                serde_json::to_string(&EvalRecord::of(&r, wall_ms))
             }
-        };
-        writeln!(out, "{record}").map_err(|e| format!("cannot write output: {e}"))?;
+        }
+        .expect("records serialize");
+        writeln!(out, "{line}").map_err(|e| format!("cannot write output: {e}"))?;
     }
     if let Some(path) = trace_path {
         crate::trace::write_csv(path, &rows)?;
@@ -207,14 +285,15 @@ fn eval(
     })
 }
 
-/// Serves the Evaluator; with `master` (its address and the address to advertise), also joins
-/// that master. Exits 2 if the master refuses the worker.
+/// Serves the Evaluator until `shutdown`; with `master` (its address and the address to
+/// advertise), also joins that master. Exits 2 if the master refuses the worker.
 fn serve(
     listen: &str,
     threads: Option<usize>,
     token_file: Option<&Path>,
     protect_health: bool,
     master: Option<(String, Option<String>)>,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<ExitCode, String> {
     let threads =
         threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
@@ -232,9 +311,9 @@ fn serve(
         modbots_proto::auth::check_exposure(addr, access.token.as_ref())?;
         // The bound address on stdout, so a parent that asked for port 0 learns the port.
         println!("listening on {addr}");
-        eprintln!("modbots-worker: serving on {addr} with {threads} threads");
+        tracing::info!("serving on {addr} with {threads} threads");
         let token = access.token.clone();
-        let serving = crate::service::serve(listener, threads, access);
+        let serving = crate::service::serve(listener, threads, access, shutdown);
         match master {
             None => serving.await.map_err(|e| e.to_string()).map(|()| ExitCode::SUCCESS),
             Some((master, advertise)) => {
@@ -242,7 +321,7 @@ fn serve(
                 tokio::select! {
                     served = serving => served.map_err(|e| e.to_string()).map(|()| ExitCode::SUCCESS),
                     refused = crate::join::join(master, advertise, threads, token) => {
-                        eprintln!("modbots-worker: {refused}");
+                        tracing::error!("{refused}");
                         Ok(ExitCode::from(2))
                     }
                 }

@@ -1,11 +1,11 @@
 //! One evaluation: layout, pruning, world, the settle and controller episode, and the fitness.
 //!
-//! Timing (§6.7 as decided): control step k lasts `physics_steps_per_control` physics steps.
+//! Timing (`docs/reference.md` §6.7, as decided): control step k lasts `physics_steps_per_control` physics steps.
 //! Steps k < `settle_steps` hold every target at 0 and do not call the controller. At every
 //! later step the controller is called with the sensor readings and the targets become
 //! θ* = 2·atan(action), unclamped (the ±90° limit is the joint's). The start point is observed
 //! at k = settle (t = 2 s); the end after the last call's physics (t = 22 s), or, with
-//! `end_at_last_call`, at the last call itself. Early stop checks (§6.9) run at
+//! `end_at_last_call`, at the last call itself. Early stop checks (reference §6.9) run at
 //! k = settle + first, then every `every` steps, each against the previous check.
 //!
 //! An episode's length is fixed by its step counts, so the result never depends on the
@@ -18,38 +18,9 @@ use crate::prune;
 use crate::sensors::FaceRays;
 use modbots_common::controller::robot::{ModuleAction, RobotController, Sensors};
 use modbots_common::{EvalSettings, Genome};
+/// The evaluation contract (defined in `modbots-common`, which master and worker share).
+pub use modbots_common::{Evaluation, Status};
 use rapier3d::prelude::*;
-
-/// How an evaluation ended.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Status {
-    /// A fitness was measured.
-    Ok,
-    /// The health guard ended the episode; deterministic, so it is a result.
-    Failed {
-        /// What went wrong, for the record.
-        reason: String,
-    },
-}
-
-/// The result of one evaluation: a pure function of (genome, settings, engine version).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Evaluation {
-    /// Ok or failed.
-    pub status: Status,
-    /// Planar (x–z) distance of the tracked point, in the original's unit; `None` when failed.
-    pub fitness: Option<f64>,
-    /// DFS indices of the expressed modules.
-    pub expressed: Vec<usize>,
-    /// The genome's module count (expressed or not).
-    pub genome_modules: usize,
-    /// Whether the early-stop rule ended the episode.
-    pub early_stopped: bool,
-    /// Absolute simulated time of the end observation, s (22.0 when not stopped).
-    pub stop_time: f64,
-    /// Physics steps simulated.
-    pub sim_steps: u64,
-}
 
 /// One row of the trace: one module at one control step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -129,7 +100,7 @@ pub fn evaluate(genome: &Genome, settings: &EvalSettings) -> Evaluation {
             genome_modules: genome.module_count(),
             early_stopped: false,
             stop_time: 0.0,
-            sim_steps: 0,
+            sim_steps: Some(0),
         }
     })
 }
@@ -255,7 +226,7 @@ pub fn run_prepared(
         genome_modules: n,
         early_stopped,
         stop_time: k as f64 * control_dt,
-        sim_steps,
+        sim_steps: Some(sim_steps),
     };
 
     for k in 0..=total {

@@ -1,4 +1,4 @@
-//! The EMeRGE module's geometry (§6.2 of the reference), and exact 90° rotations.
+//! The EMeRGE module's geometry (`docs/reference.md` §6.2), and exact 90° rotations.
 //!
 //! Module frame: origin at the parent-face attachment point, +y along the long axis toward the
 //! top face, +x along the hinge axis. All numbers are the original prefab's, in its unit (a
@@ -194,7 +194,7 @@ mod tests {
         for (slot, normal) in NORMALS.iter().enumerate() {
             assert_eq!(Rot::site(slot).apply([0.0, 1.0, 0.0]), *normal);
         }
-        // Child +x at angle 0: slot 1 -> parent -y, slot 2 -> parent +y (§6.2 table).
+        // Child +x at angle 0: slot 1 -> parent -y, slot 2 -> parent +y (`docs/reference.md` §6.2 table).
         assert_eq!(Rot::site(1).apply([1.0, 0.0, 0.0]), [0.0, -1.0, 0.0]);
         assert_eq!(Rot::site(2).apply([1.0, 0.0, 0.0]), [0.0, 1.0, 0.0]);
         assert_eq!(Rot::X90.apply([0.0, 1.0, 0.0]), [0.0, 0.0, 1.0]);

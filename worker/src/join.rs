@@ -2,9 +2,9 @@
 //! master can dial, then heartbeat. A master that forgets the worker (it was dropped for missed
 //! heartbeats, or the master restarted) answers NOT_FOUND, and the worker registers again; an
 //! unreachable master is retried with backoff. Only a refusal of the worker itself (a different
-//! engine fingerprint, a wrong token) ends the worker, with the master's message.
+//! model version, a wrong token) ends the worker, with the master's message.
 
-use crate::model::engine_fingerprint;
+use modbots_common::ModelVersion;
 use modbots_proto::auth::{PresentToken, Token};
 use modbots_proto::pb;
 use modbots_proto::pb::workers_client::WorkersClient;
@@ -37,7 +37,7 @@ pub async fn join(
                 .register(pb::RegisterRequest {
                     address: advertise.clone(),
                     threads: threads as u32,
-                    engine_fingerprint: engine_fingerprint(),
+                    engine_fingerprint: ModelVersion::CURRENT.identity(),
                     version: env!("CARGO_PKG_VERSION").to_string(),
                 })
                 .await
@@ -51,8 +51,8 @@ pub async fn join(
                     _ => Ok(format!("registering with {master} failed: {s}")),
                 })?
                 .into_inner();
-            eprintln!(
-                "modbots-worker: joined {master} as worker {} ({advertise})",
+            tracing::info!(
+                "joined {master} as worker {} ({advertise})",
                 reply.worker_id
             );
             let every = Duration::from_millis(u64::from(reply.heartbeat_interval_ms.max(100)));
@@ -72,7 +72,7 @@ pub async fn join(
         };
         match session.await {
             Err(Err(refused)) => return refused,
-            Err(Ok(why)) => eprintln!("modbots-worker: {why}"),
+            Err(Ok(why)) => tracing::warn!("{why}"),
             Ok(()) => {}
         }
         tokio::time::sleep(backoff).await;

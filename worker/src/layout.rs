@@ -1,7 +1,7 @@
 //! The neutral pose of every module of a genome: pure geometry, no physics.
 //!
 //! The root's frame origin is at the world origin with orientation R_x(+90°), so its long axis
-//! and hinge are horizontal (§6.4). A child's frame origin sits at its parent's site point, with
+//! and hinge are horizontal (`docs/reference.md` §6.4). A child's frame origin sits at its parent's site point, with
 //! orientation parent · site rotation · R_y(angle). Every hinge is at 0.
 
 use crate::geometry::{BoxShape, CUBE, FACE_PLATES, PARENT_PLATE, Rot, SITES, V3, add};

@@ -1,11 +1,14 @@
 //! The modbots worker: it builds a genome's robot in rapier3d, prunes colliding modules, runs the
 //! episode and returns the fitness. It is stateless: an evaluation is a pure function of the
-//! genome, the [`modbots_common::EvalSettings`] and this crate's version.
+//! genome, the [`modbots_common::EvalSettings`] and the model version
+//! ([`modbots_common::model`]), and it returns the [`modbots_common::Evaluation`] the master
+//! expects.
 
 pub mod bench;
 pub mod cli;
 pub mod episode;
 pub mod geometry;
+pub mod golden;
 pub mod join;
 pub mod layout;
 pub mod model;
@@ -14,4 +17,3 @@ pub mod prune;
 pub mod sensors;
 pub mod service;
 pub mod trace;
-pub mod wire;

@@ -1,4 +1,4 @@
-//! The rapier model of an expressed body (§6.1–§6.3 of the reference).
+//! The rapier model of an expressed body (`docs/reference.md` §6.1–§6.3).
 //!
 //! **Bodies.** One rigid body per module's distal half, which also carries the proximal halves
 //! of that module's expressed children (they are rigidly attached to it in the original, by a
@@ -81,11 +81,18 @@ pub enum Part {
     Proximal(usize),
     /// A module's face plate of the given slot (distal half).
     FacePlate(usize, usize),
-    /// The face plate of module `.0`'s slot `.1` and the parent plate of the child `.2` that
-    /// it carries, as one box. The two plates are rigidly attached, face to face across a
-    /// 0.015 gap that nothing can enter, so one box bounding both has the same outer surface
-    /// (within the child plate's 0.002 offset) and saves a collider per module.
-    Seam(usize, usize, usize),
+    /// The face plate of a module's slot and the parent plate of the child that it carries, as
+    /// one box. The two plates are rigidly attached, face to face across a 0.015 gap that
+    /// nothing can enter, so one box bounding both has the same outer surface (within the child
+    /// plate's 0.002 offset) and saves a collider per module.
+    Seam {
+        /// The module whose face plate it is.
+        module: usize,
+        /// The slot of that face.
+        slot: usize,
+        /// The child whose parent plate it also is.
+        child: usize,
+    },
 }
 
 impl Part {
@@ -94,9 +101,11 @@ impl Part {
             Part::Floor => 0,
             Part::Proximal(m) => ((m as u128 + 1) << 4) | 1,
             Part::FacePlate(m, slot) => ((m as u128 + 1) << 4) | (2 + slot as u128),
-            Part::Seam(m, slot, child) => {
-                ((child as u128 + 1) << 64) | ((m as u128 + 1) << 4) | (2 + slot as u128)
-            }
+            Part::Seam {
+                module: m,
+                slot,
+                child,
+            } => ((child as u128 + 1) << 64) | ((m as u128 + 1) << 4) | (2 + slot as u128),
         }
     }
 
@@ -109,7 +118,11 @@ impl Part {
         let child = (data >> 64) as usize;
         match data & 0xF {
             1 => Part::Proximal(module),
-            p if child > 0 => Part::Seam(module, p as usize - 2, child - 1),
+            p if child > 0 => Part::Seam {
+                module,
+                slot: p as usize - 2,
+                child: child - 1,
+            },
             p => Part::FacePlate(module, p as usize - 2),
         }
     }
@@ -305,7 +318,14 @@ impl Robot {
             // (see `Part::Seam`), so a module adds four boxes, not five.
             let colliders = (0..3)
                 .map(|slot| match seams[slot] {
-                    Some((c, seam)) => (seam, Part::Seam(m, slot, c)),
+                    Some((c, seam)) => (
+                        seam,
+                        Part::Seam {
+                            module: m,
+                            slot,
+                            child: c,
+                        },
+                    ),
                     None => (plates[slot], Part::FacePlate(m, slot)),
                 })
                 .chain(cubes.into_iter().map(|(c, cube)| (cube, Part::Proximal(c))));
@@ -466,36 +486,4 @@ fn child_frame_in_distal(layout: &Layout, p: usize, c: usize, slot: usize) -> (V
     let cf = &layout.frames[c];
     let rel_rot = pf.rot.transpose().mul(&cf.rot);
     (sub(SITES[slot], HINGE), rel_rot)
-}
-
-/// The rapier3d version this model is pinned to (checked against `Cargo.lock` by a test).
-pub const RAPIER_VERSION: &str = "0.36.1";
-
-/// Identifies everything besides the genome and the settings that a result depends on: the
-/// worker's version, a hash of the model's sources (`build.rs`), the engine and the model's
-/// fixed physics settings. Results are only
-/// comparable (and cacheable) between identical fingerprints.
-pub fn engine_fingerprint() -> String {
-    format!(
-        "modbots-worker {} model {} rapier3d {RAPIER_VERSION} f32 enhanced-determinism solver {SOLVER_ITERATIONS}x{PGS_ITERATIONS}+{STABILIZATION_ITERATIONS} corrective {MAX_CORRECTIVE_VELOCITY} gyroscopic {GYROSCOPIC} ccd off bvh-static groups seams drive {STIFFNESS}/{DAMPING} limit {LIMIT} friction {MODULE_FRICTION}/{FLOOR_FRICTION} damping {PROXIMAL_ANGULAR_DAMPING} gravity {GRAVITY}",
-        env!("CARGO_PKG_VERSION"),
-        env!("MODBOTS_MODEL_HASH")
-    )
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn the_pinned_rapier_version_is_the_one_built() {
-        let lock = include_str!("../../Cargo.lock");
-        let entry = format!(
-            "name = \"rapier3d\"\nversion = \"{}\"",
-            super::RAPIER_VERSION
-        );
-        assert!(
-            lock.contains(&entry),
-            "Cargo.lock's rapier3d is not {}",
-            super::RAPIER_VERSION
-        );
-    }
 }

@@ -1,4 +1,4 @@
-//! Collision pruning at spawn (§6.5, as decided for the new system).
+//! Collision pruning at spawn (`docs/reference.md` §6.5, as decided).
 //!
 //! Scanning breadth-first modules from the last back to index 1 (the root is never tested), a
 //! module is dropped, with its whole gene subtree, when one of its top plate, side plates or

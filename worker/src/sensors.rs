@@ -1,4 +1,4 @@
-//! Face sensors (§6.8): one ray per child face, from 0.1 inside the face along its outward
+//! Face sensors (`docs/reference.md` §6.8): one ray per child face, from 0.1 inside the face along its outward
 //! normal, unlimited range, hitting the floor and any robot collider.
 //!
 //! A ray skips only its own module's face plates (it starts inside one of them), never another
@@ -50,7 +50,7 @@ impl FaceRays {
                         pose.transform_point(self.origins[slot]),
                         pose.rotation * self.dirs[slot],
                     );
-                    let own_plate = |_: ColliderHandle, c: &Collider| !matches!(Part::decode(c.user_data), Part::FacePlate(k, _) | Part::Seam(k, _, _) if k == m);
+                    let own_plate = |_: ColliderHandle, c: &Collider| !matches!(Part::decode(c.user_data), Part::FacePlate(k, _) | Part::Seam { module: k, .. } if k == m);
                     let filter = QueryFilter {
                         predicate: Some(&own_plate),
                         ..QueryFilter::default()

@@ -10,11 +10,10 @@
 //! runtime to be scheduled on a machine whose cores are busy with episodes.
 
 use crate::episode::evaluate;
-use crate::model::engine_fingerprint;
-use crate::wire::{job_from_proto, result_to_proto};
+use modbots_common::ModelVersion;
 use modbots_proto::auth::{RequireToken, Token};
-use modbots_proto::pb;
 use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
+use modbots_proto::{Job, evaluation_to_proto, job_from_proto, pb};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use tokio::sync::mpsc;
@@ -24,7 +23,7 @@ use tonic::{Request, Response, Status};
 
 /// One queued job and where its result goes.
 struct Task {
-    job: crate::wire::Job,
+    job: Job,
     results: mpsc::Sender<Result<pb::EvalResult, Status>>,
 }
 
@@ -97,7 +96,7 @@ impl Evaluator for EvaluatorService {
         Ok(Response::new(pb::InfoResponse {
             version: env!("CARGO_PKG_VERSION").into(),
             threads: self.threads as u32,
-            engine_fingerprint: engine_fingerprint(),
+            engine_fingerprint: ModelVersion::CURRENT.identity(),
         }))
     }
 }
@@ -116,7 +115,7 @@ fn evaluation_thread(tasks: &Mutex<std::sync::mpsc::Receiver<Task>>) {
         }
         let started = Instant::now();
         let r = evaluate(&job.genome, &job.settings);
-        let message = result_to_proto(&job.id, &r, started.elapsed().as_secs_f64() * 1000.0);
+        let message = evaluation_to_proto(&job.id, &r, started.elapsed().as_secs_f64() * 1000.0);
         // The channel has room for every result of the request; a closed one means the client
         // left, and its result is not needed.
         let _ = results.try_send(Ok(message));
@@ -134,13 +133,15 @@ pub struct Access {
     pub protect_health: bool,
 }
 
-/// Serves on `listener` until SIGTERM or SIGINT, then stops accepting, lets in-flight
+/// Serves on `listener` until `shutdown` completes, then stops accepting, lets in-flight
 /// requests finish, and returns. Beside the `Evaluator` it serves the standard
-/// `grpc.health.v1` health service and server reflection (`v1` and `v1alpha`).
+/// `grpc.health.v1` health service and server reflection (`v1` and `v1alpha`). The caller owns
+/// the signals (a binary turns SIGTERM into `shutdown`; a test just drops a sender).
 pub async fn serve(
     listener: tokio::net::TcpListener,
     threads: usize,
     access: Access,
+    shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<(), ServeError> {
     modbots_proto::auth::check_exposure(listener.local_addr()?, access.token.as_ref())
         .map_err(ServeError::Exposed)?;
@@ -177,7 +178,10 @@ pub async fn serve(
             reflection().build_v1alpha()?,
             guard,
         ))
-        .serve_with_incoming_shutdown(incoming, shutdown_signal())
+        .serve_with_incoming_shutdown(incoming, async {
+            shutdown.await;
+            tracing::info!("shutting down: finishing in-flight evaluations");
+        })
         .await?;
     Ok(())
 }
@@ -197,14 +201,4 @@ pub enum ServeError {
     /// The server failed.
     #[error("server error: {0}")]
     Transport(#[from] tonic::transport::Error),
-}
-
-async fn shutdown_signal() {
-    use tokio::signal::unix::{SignalKind, signal};
-    let mut term = signal(SignalKind::terminate()).expect("SIGTERM handler");
-    tokio::select! {
-        _ = term.recv() => {}
-        _ = tokio::signal::ctrl_c() => {}
-    }
-    eprintln!("modbots-worker: shutting down: finishing in-flight evaluations");
 }

@@ -69,11 +69,11 @@ fn bodies_joined_by_a_hinge_never_touch_within_the_limits() {
                             // The one pair the original also excludes: a module's two halves.
                             // (A seam box holds a child's parent plate, see `Part::Seam`.)
                             let proximal_of = |p: &Part| match *p {
-                                Part::Proximal(a) | Part::Seam(_, _, a) => Some(a),
+                                Part::Proximal(a) | Part::Seam { child: a, .. } => Some(a),
                                 _ => None,
                             };
                             let distal_of = |p: &Part| match *p {
-                                Part::FacePlate(b, _) | Part::Seam(b, _, _) => Some(b),
+                                Part::FacePlate(b, _) | Part::Seam { module: b, .. } => Some(b),
                                 _ => None,
                             };
                             let same_module =

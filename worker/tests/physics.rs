@@ -149,7 +149,7 @@ fn joints_hold_over_a_full_episode_of_a_15_module_body() {
         },
     );
     assert_eq!(r.status, Status::Ok);
-    assert_eq!(r.sim_steps, 1100);
+    assert_eq!(r.sim_steps, Some(1100));
     assert!(
         acc.limit_excess_deg < 5.0,
         "limit overshoot {}°",
@@ -172,7 +172,7 @@ fn a_passive_robot_stops_early_at_six_seconds() {
     assert!(r.fitness.unwrap() < 0.05, "fitness {:?}", r.fitness);
     assert!(r.early_stopped);
     assert_eq!(r.stop_time, 6.0);
-    assert_eq!(r.sim_steps, 300);
+    assert_eq!(r.sim_steps, Some(300));
 
     // Once at rest it stays at rest: no solver jitter over the rest of a full episode.
     let mut trace = Vec::new();
@@ -272,7 +272,7 @@ fn the_health_guard_turns_faults_into_failed_results() {
                 assert!(reason.contains("exceeds the health limit"), "{reason}")
             }
         }
-        assert_eq!(r.sim_steps, 250);
+        assert_eq!(r.sim_steps, Some(250));
     }
 }
 

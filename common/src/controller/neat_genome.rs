@@ -1,4 +1,4 @@
-//! CTRNN genomes with neat-python 0.92's semantics (§4.2): genes, initial connectivity and
+//! CTRNN genomes with neat-python 0.92's semantics (`docs/reference.md` §4.2): genes, initial connectivity and
 //! `DefaultGenome.mutate`.
 //!
 //! The data layout mirrors neat-python's so networks can be carried between the two: a

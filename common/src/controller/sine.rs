@@ -1,4 +1,4 @@
-//! The open-loop sine controller (§4.1): y = A·sin(f·t + φ) + O per module.
+//! The open-loop sine controller (`docs/reference.md` §4.1): y = A·sin(f·t + φ) + O per module.
 
 use crate::rng::Rng;
 use serde::{Deserialize, Serialize};

@@ -1,25 +1,17 @@
 //! The experiment service from the command line: `serve` starts it; `submit`, `list`, `watch`,
 //! `cancel` and `results` are its clients.
 
-use super::{EXIT_INVALID, EXIT_STOPPED};
-use crate::local_workers::LocalWorkers;
-use crate::remote::RemotePool;
-use crate::service::{ServeOptions, serve};
-use crate::wire::{generation_json, individual_json, state_name, status_json};
-use anyhow::Context;
+use super::{Context, EXIT_INVALID, EXIT_STOPPED};
+use crate::scheduler::WorkerPool;
+use crate::service::client::{DEFAULT_SERVER, ResultsView, ServiceClient, WatchEvent};
+use crate::service::{ServeOptions, run};
+use anyhow::Context as _;
 use clap::Args;
-use modbots_proto::auth::{PresentToken, Token};
-use modbots_proto::pb;
-use modbots_proto::pb::experiments_client::ExperimentsClient;
+use modbots_proto::auth::Token;
 use sha2::Digest;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
-use tonic::service::interceptor::InterceptedService;
-use tonic::transport::Channel;
-
-/// The address clients use unless told otherwise (also `MODBOTS_SERVER`).
-const DEFAULT_SERVER: &str = "127.0.0.1:50051";
 
 #[derive(Debug, Args)]
 pub(crate) struct ServeArgs {
@@ -51,7 +43,7 @@ pub(crate) struct ServeArgs {
     job_timeout: u64,
 }
 
-pub(crate) fn serve_main(args: ServeArgs) -> anyhow::Result<ExitCode> {
+pub(crate) fn serve_main(args: ServeArgs, cx: &Context) -> anyhow::Result<ExitCode> {
     let token = match Token::load(args.token_file.as_deref()) {
         Ok(t) => t,
         Err(why) => return super::run::invalid(why),
@@ -61,43 +53,89 @@ pub(crate) fn serve_main(args: ServeArgs) -> anyhow::Result<ExitCode> {
     }
     std::fs::create_dir_all(&args.data)
         .with_context(|| format!("cannot create {}", args.data.display()))?;
-    super::run::start_log(&args.data.join("serve.log"))?;
-    let mut _children = None;
-    let addresses = if args.workers.is_empty() {
-        let children = LocalWorkers::start(
-            args.local_workers.unwrap_or(2),
-            args.worker_threads.max(1),
-            token.as_ref(),
-        )?;
-        let a = children.addresses.clone();
-        _children = Some(children);
-        a
-    } else {
-        args.workers.clone()
-    };
-    // The service's pool stays open: workers may join (`modbots-worker serve --master`).
-    let pool = RemotePool::empty(Duration::from_secs(args.job_timeout.max(1)), true)?;
-    for address in &addresses {
-        if let Err(e) = pool.add_worker(address, token.as_ref()) {
-            return super::run::invalid(format!("{e:#}"));
+    super::run::start_log(cx, &args.data.join("serve.log"))?;
+    cx.runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind(args.listen)
+            .await
+            .with_context(|| format!("cannot listen on {}", args.listen))?;
+        let (addresses, local) = match local_workers(&args, token.as_ref()).await? {
+            Ok(l) => l,
+            Err(why) => return super::run::invalid(why),
+        };
+        // The service's pool stays open: workers may join (`modbots-worker serve --master`).
+        let pool = WorkerPool::open(Duration::from_secs(args.job_timeout.max(1)));
+        for address in &addresses {
+            if let Err(e) = pool.add_worker(address, token.as_ref()).await {
+                return super::run::invalid(format!("{e:#}"));
+            }
         }
-    }
-    eprintln!(
-        "modbots: {} workers ({} threads): {}",
-        addresses.len(),
-        pool.threads(),
-        addresses.join(", ")
-    );
-    serve(
-        ServeOptions {
-            listen: args.listen,
-            data: args.data,
+        tracing::info!(
+            "{} workers ({} threads): {}",
+            addresses.len(),
+            pool.threads(),
+            addresses.join(", ")
+        );
+        let options = ServeOptions {
+            data: args.data.clone(),
             token,
             protect_health: args.protect_health,
-        },
-        pool,
-    )?;
-    Ok(ExitCode::SUCCESS)
+        };
+        run(listener, options, pool, cx.stop.stopped()).await?;
+        shut_down(local).await;
+        Ok(ExitCode::SUCCESS)
+    })
+}
+
+/// Local worker processes, in a build with the simulator.
+#[cfg(feature = "simulator")]
+type Children = crate::scheduler::LocalWorkers;
+/// Without the simulator there are none.
+#[cfg(not(feature = "simulator"))]
+type Children = std::convert::Infallible;
+
+/// The workers `serve` starts with: the addresses to add to the pool, and the local worker
+/// processes behind them (none with `--workers` or `--local-workers 0`).
+#[cfg(feature = "simulator")]
+async fn local_workers(
+    args: &ServeArgs,
+    token: Option<&Token>,
+) -> anyhow::Result<Result<(Vec<String>, Option<Children>), String>> {
+    if !args.workers.is_empty() || args.local_workers == Some(0) {
+        return Ok(Ok((args.workers.clone(), None)));
+    }
+    let workers = Children::start(
+        args.local_workers.unwrap_or(2),
+        args.worker_threads.max(1),
+        token,
+    )
+    .await?;
+    Ok(Ok((workers.addresses().to_vec(), Some(workers))))
+}
+
+/// Without the simulator `serve` starts no local worker; it says so unless told to start none.
+#[cfg(not(feature = "simulator"))]
+async fn local_workers(
+    args: &ServeArgs,
+    _: Option<&Token>,
+) -> anyhow::Result<Result<(Vec<String>, Option<Children>), String>> {
+    if !args.workers.is_empty() || args.local_workers == Some(0) {
+        return Ok(Ok((args.workers.clone(), None)));
+    }
+    Ok(Err(super::needs_simulator(
+        "serve with local worker processes (give --local-workers 0 for joining workers only)",
+    )))
+}
+
+/// Stops the local worker processes and waits until they are gone.
+async fn shut_down(children: Option<Children>) {
+    #[cfg(feature = "simulator")]
+    if let Some(c) = children {
+        c.shut_down().await;
+    }
+    #[cfg(not(feature = "simulator"))]
+    if let Some(never) = children {
+        match never {}
+    }
 }
 
 /// How a client reaches the service.
@@ -111,44 +149,20 @@ pub(crate) struct Connection {
     token_file: Option<PathBuf>,
 }
 
-type Client = ExperimentsClient<InterceptedService<Channel, PresentToken>>;
-
 impl Connection {
-    async fn connect(&self) -> anyhow::Result<Client> {
+    async fn connect(&self) -> anyhow::Result<ServiceClient> {
         let token = Token::load(self.token_file.as_deref()).map_err(anyhow::Error::msg)?;
-        let address = self
-            .server
-            .clone()
-            .or_else(|| std::env::var("MODBOTS_SERVER").ok())
-            .unwrap_or_else(|| DEFAULT_SERVER.to_string());
-        let uri = if address.contains("://") {
-            address.clone()
-        } else {
-            format!("http://{address}")
-        };
-        let channel = tonic::transport::Endpoint::from_shared(uri)
-            .with_context(|| format!("bad server address {address:?}"))?
-            .connect_timeout(Duration::from_secs(10))
-            .connect()
-            .await
-            .with_context(|| format!("cannot reach the modbots service at {address}"))?;
-        Ok(ExperimentsClient::with_interceptor(
-            channel,
-            PresentToken::new(token.as_ref()),
-        ))
+        ServiceClient::connect(self.server.as_deref(), token.as_ref()).await
     }
 }
 
-/// Runs one client command on a small runtime; a refused call is printed with its status and
-/// exits with [`EXIT_INVALID`] when it was the request's fault.
-fn client<F>(f: impl FnOnce() -> F) -> anyhow::Result<ExitCode>
+/// Runs one client command on the process's runtime; a refused call is printed with its status
+/// and exits with [`EXIT_INVALID`] when it was the request's fault.
+fn client<F>(cx: &Context, f: impl FnOnce() -> F) -> anyhow::Result<ExitCode>
 where
     F: std::future::Future<Output = anyhow::Result<ExitCode>>,
 {
-    let runtime = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()?;
-    match runtime.block_on(f()) {
+    match cx.runtime.block_on(f()) {
         Ok(code) => Ok(code),
         Err(e) => match e.downcast_ref::<tonic::Status>() {
             Some(status) => {
@@ -186,7 +200,7 @@ pub(crate) struct SubmitArgs {
     connection: Connection,
 }
 
-pub(crate) fn submit_main(args: SubmitArgs) -> anyhow::Result<ExitCode> {
+pub(crate) fn submit_main(args: SubmitArgs, cx: &Context) -> anyhow::Result<ExitCode> {
     let spec = std::fs::read_to_string(&args.spec)
         .with_context(|| format!("cannot read {}", args.spec.display()))?;
     let request_id = args.request_id.clone().unwrap_or_else(|| {
@@ -202,20 +216,13 @@ pub(crate) fn submit_main(args: SubmitArgs) -> anyhow::Result<ExitCode> {
             .collect();
         format!("spec-{hex}")
     });
-    client(|| async {
+    client(cx, || async {
         let mut c = args.connection.connect().await?;
-        let r = c
-            .submit(pb::SubmitRequest {
-                request_id,
-                config_toml: spec,
-                name: args.name.clone(),
-            })
-            .await?
-            .into_inner();
-        if !r.created {
-            eprintln!("modbots: already submitted as {}", r.id);
+        let (id, created) = c.submit(request_id, args.name.clone(), spec).await?;
+        if !created {
+            eprintln!("modbots: already submitted as {id}");
         }
-        println!("{}", r.id);
+        println!("{id}");
         Ok(ExitCode::SUCCESS)
     })
 }
@@ -229,25 +236,25 @@ pub(crate) struct ListArgs {
     connection: Connection,
 }
 
-pub(crate) fn list_main(args: ListArgs) -> anyhow::Result<ExitCode> {
-    client(|| async {
+pub(crate) fn list_main(args: ListArgs, cx: &Context) -> anyhow::Result<ExitCode> {
+    client(cx, || async {
         let mut c = args.connection.connect().await?;
-        let list = c.list(pb::ListRequest {}).await?.into_inner();
+        let list = c.list().await?;
         if !args.json {
             println!(
                 "{:<10} {:<10} {:<14} {:>6} {:>11} {:>10}  name",
                 "id", "state", "controller", "seed", "generation", "best"
             );
         }
-        for s in &list.experiments {
+        for s in &list {
             if args.json {
-                println!("{}", status_json(s));
+                println!("{}", serde_json::to_string(s)?);
                 continue;
             }
             println!(
                 "{:<10} {:<10} {:<14} {:>6} {:>11} {:>10}  {}",
                 s.id,
-                state_name(s.state),
+                s.state,
                 s.controller,
                 s.seed,
                 format!(
@@ -272,25 +279,19 @@ pub(crate) struct IdArgs {
     connection: Connection,
 }
 
-pub(crate) fn watch_main(args: IdArgs) -> anyhow::Result<ExitCode> {
+pub(crate) fn watch_main(args: IdArgs, cx: &Context) -> anyhow::Result<ExitCode> {
     use std::io::IsTerminal;
-    client(|| async {
+    client(cx, || async {
         let mut next = 0;
         let mut bar: Option<indicatif::ProgressBar> = None;
         let mut lost = 0;
         loop {
             let attempt = async {
                 let mut c = args.connection.connect().await?;
-                let mut stream = c
-                    .watch(pb::WatchRequest {
-                        id: args.id.clone(),
-                        from_generation: next,
-                    })
-                    .await?
-                    .into_inner();
-                while let Some(event) = stream.message().await? {
-                    match event.event {
-                        Some(pb::watch_event::Event::Generation(g)) => {
+                let mut stream = c.watch(args.id.clone(), next).await?;
+                while let Some(event) = stream.next().await? {
+                    match event {
+                        WatchEvent::Generation(g) => {
                             next = g.generation + 1;
                             lost = 0;
                             match &bar {
@@ -301,10 +302,10 @@ pub(crate) fn watch_main(args: IdArgs) -> anyhow::Result<ExitCode> {
                                         g.best_so_far.map_or("-".into(), |f| format!("{f:.3}"))
                                     ));
                                 }
-                                None => println!("{}", generation_json(&g)),
+                                None => println!("{}", serde_json::to_string(&g)?),
                             }
                         }
-                        Some(pb::watch_event::Event::Status(s)) => {
+                        WatchEvent::Status(s) => {
                             if bar.is_none() && std::io::stderr().is_terminal() {
                                 let b = indicatif::ProgressBar::new(s.generations + 1);
                                 b.set_style(
@@ -318,10 +319,10 @@ pub(crate) fn watch_main(args: IdArgs) -> anyhow::Result<ExitCode> {
                                 bar = Some(b);
                             }
                             if bar.is_none() {
-                                println!("{}", status_json(&s));
+                                println!("{}", serde_json::to_string(&s)?);
                             }
-                            let state = state_name(s.state);
-                            if matches!(state, "finished" | "cancelled" | "failed") {
+                            let state = s.state;
+                            if s.is_final() {
                                 if let Some(b) = &bar {
                                     b.finish_with_message(state.to_string());
                                 }
@@ -341,7 +342,6 @@ pub(crate) fn watch_main(args: IdArgs) -> anyhow::Result<ExitCode> {
                                 }));
                             }
                         }
-                        None => {}
                     }
                 }
                 Ok(None)
@@ -370,16 +370,11 @@ pub(crate) fn watch_main(args: IdArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
-pub(crate) fn cancel_main(args: IdArgs) -> anyhow::Result<ExitCode> {
-    client(|| async {
+pub(crate) fn cancel_main(args: IdArgs, cx: &Context) -> anyhow::Result<ExitCode> {
+    client(cx, || async {
         let mut c = args.connection.connect().await?;
-        let s = c
-            .cancel(pb::CancelRequest {
-                id: args.id.clone(),
-            })
-            .await?
-            .into_inner();
-        println!("{}", status_json(&s));
+        let s = c.cancel(args.id.clone()).await?;
+        println!("{}", serde_json::to_string(&s)?);
         Ok(ExitCode::SUCCESS)
     })
 }
@@ -401,31 +396,27 @@ pub(crate) struct ResultsArgs {
     connection: Connection,
 }
 
-pub(crate) fn results_main(args: ResultsArgs) -> anyhow::Result<ExitCode> {
-    client(|| async {
+pub(crate) fn results_main(args: ResultsArgs, cx: &Context) -> anyhow::Result<ExitCode> {
+    client(cx, || async {
         let mut c = args.connection.connect().await?;
         if args.generation.is_some() && args.individual.is_none() && !args.best_genome {
             eprintln!("modbots: --generation needs --individual or --best-genome");
             return Ok(ExitCode::from(EXIT_INVALID));
         }
         let r = c
-            .results(pb::ResultsRequest {
-                id: args.id.clone(),
-                generation: args.generation,
-                individual: args.individual,
-                best_genome: args.best_genome,
-            })
-            .await?
-            .into_inner();
-        match r.individual {
-            Some(i) if args.best_genome => println!("{}", i.genome_json),
-            Some(i) => println!(
-                "{}",
-                serde_json::to_string_pretty(&individual_json(&i)).expect("json")
-            ),
-            None => {
-                for g in &r.generations {
-                    println!("{}", generation_json(g));
+            .results(
+                args.id.clone(),
+                args.generation,
+                args.individual,
+                args.best_genome,
+            )
+            .await?;
+        match r {
+            ResultsView::Individual(i) if args.best_genome => println!("{}", i.genome_json),
+            ResultsView::Individual(i) => println!("{}", serde_json::to_string_pretty(&i)?),
+            ResultsView::Generations(generations) => {
+                for g in &generations {
+                    println!("{}", serde_json::to_string(g)?);
                 }
             }
         }

@@ -1,10 +1,12 @@
 //! `modbots export RUN --csv DIR`: a run's tables as CSV, in population order.
 
-use crate::run::STORE_FILE;
-use crate::store::Store;
+use crate::store::{GenerationRow, IndividualRow, RunStore, STORE_FILE};
+use crate::table::CsvFile;
 use anyhow::Context;
 use clap::Args;
-use std::fmt::Write as _;
+use modbots_common::Evaluation;
+use modbots_common::float_text::{full, full_opt};
+use serde::Serialize;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -17,11 +19,119 @@ pub(crate) struct ExportArgs {
     csv: PathBuf,
 }
 
-fn opt(v: Option<f64>) -> String {
-    v.map_or(String::new(), |v| format!("{v:?}"))
+/// A row of `generations.csv`: the result columns only (wall times stay in the store).
+#[derive(Serialize, Default)]
+struct GenerationCsv {
+    generation: u64,
+    #[serde(serialize_with = "full_opt")]
+    max: Option<f64>,
+    #[serde(serialize_with = "full_opt")]
+    mean: Option<f64>,
+    #[serde(serialize_with = "full_opt")]
+    median: Option<f64>,
+    #[serde(serialize_with = "full_opt")]
+    min: Option<f64>,
+    #[serde(serialize_with = "full_opt")]
+    best_so_far: Option<f64>,
+    best_so_far_generation: Option<u64>,
+    best_so_far_index: Option<usize>,
+    #[serde(serialize_with = "full")]
+    mean_genome_modules: f64,
+    #[serde(serialize_with = "full")]
+    mean_expressed_modules: f64,
+    evaluations: usize,
+    cache_hits: usize,
+    failures: usize,
 }
 
-use super::csv_field as field;
+impl From<&GenerationRow> for GenerationCsv {
+    fn from(g: &GenerationRow) -> Self {
+        let GenerationRow {
+            generation,
+            fitness,
+            best_so_far,
+            mean_genome_modules,
+            mean_expressed_modules,
+            evaluations,
+            cache_hits,
+            failures,
+            wall_seconds: _,
+        } = *g;
+        GenerationCsv {
+            generation,
+            max: fitness.map(|f| f.max),
+            mean: fitness.map(|f| f.mean),
+            median: fitness.map(|f| f.median),
+            min: fitness.map(|f| f.min),
+            best_so_far: best_so_far.map(|b| b.fitness),
+            best_so_far_generation: best_so_far.map(|b| b.generation),
+            best_so_far_index: best_so_far.map(|b| b.index),
+            mean_genome_modules,
+            mean_expressed_modules,
+            evaluations,
+            cache_hits,
+            failures,
+        }
+    }
+}
+
+/// A row of `individuals.csv` (the mutation log stays in the store).
+#[derive(Serialize, Default)]
+struct IndividualCsv<'a> {
+    generation: u64,
+    index: usize,
+    status: &'static str,
+    #[serde(serialize_with = "full_opt")]
+    fitness: Option<f64>,
+    error: &'a str,
+    expressed_count: usize,
+    genome_modules: usize,
+    expressed: String,
+    parent: Option<usize>,
+    early_stopped: u8,
+    #[serde(serialize_with = "full")]
+    stop_time: f64,
+    cached: u8,
+    genome: &'a str,
+}
+
+impl<'a> From<&'a IndividualRow> for IndividualCsv<'a> {
+    fn from(r: &'a IndividualRow) -> Self {
+        let IndividualRow {
+            generation,
+            index,
+            genome,
+            evaluation:
+                Evaluation {
+                    status,
+                    fitness,
+                    expressed,
+                    genome_modules,
+                    early_stopped,
+                    stop_time,
+                    sim_steps: _,
+                },
+            parent,
+            mutations: _,
+            cached,
+        } = r;
+        IndividualCsv {
+            generation: *generation,
+            index: *index,
+            status: status.name(),
+            fitness: *fitness,
+            error: status.reason().unwrap_or(""),
+            expressed_count: expressed.len(),
+            genome_modules: *genome_modules,
+            expressed: r.expressed_json(),
+            parent: *parent,
+            early_stopped: u8::from(*early_stopped),
+            stop_time: *stop_time,
+            cached: u8::from(*cached),
+            genome,
+        }
+    }
+}
 
 pub(crate) fn main(args: ExportArgs) -> anyhow::Result<ExitCode> {
     let path = args.run.join(STORE_FILE);
@@ -33,68 +143,27 @@ pub(crate) fn main(args: ExportArgs) -> anyhow::Result<ExitCode> {
         );
         return Ok(ExitCode::from(super::EXIT_INVALID));
     }
-    let store = Store::open_read_only(&path)?;
-    let last = store.last_generation()?;
+    let store = RunStore::open_read_only(&path)?;
     std::fs::create_dir_all(&args.csv)
         .with_context(|| format!("cannot create {}", args.csv.display()))?;
-    // Result columns only: wall times stay in the store.
-    let mut gens = String::from(
-        "generation,max,mean,median,min,best_so_far,best_so_far_generation,best_so_far_index,mean_genome_modules,mean_expressed_modules,evaluations,cache_hits,failures\n",
+    let (gens_path, inds_path) = (
+        args.csv.join("generations.csv"),
+        args.csv.join("individuals.csv"),
     );
-    let mut inds = String::from(
-        "generation,index,status,fitness,error,expressed_count,genome_modules,expressed,parent,early_stopped,stop_time,cached,genome\n",
-    );
-    for g in 0..last.map_or(0, |l| l + 1) {
-        let s = store.generation(g)?.context("missing generation")?;
-        let (bg, bi) = s
-            .best_so_far_at
-            .map_or((String::new(), String::new()), |(g, i)| {
-                (g.to_string(), i.to_string())
-            });
-        writeln!(
-            gens,
-            "{},{},{},{},{},{},{bg},{bi},{:?},{:?},{},{},{}",
-            s.generation,
-            opt(s.max),
-            opt(s.mean),
-            opt(s.median),
-            opt(s.min),
-            opt(s.best_so_far),
-            s.mean_genome_modules,
-            s.mean_expressed_modules,
-            s.evaluations,
-            s.cache_hits,
-            s.failures
-        )?;
-        for r in store.individuals(g)? {
-            writeln!(
-                inds,
-                "{},{},{},{},{},{},{},{},{},{},{:?},{},{}",
-                r.generation,
-                r.index,
-                r.status,
-                opt(r.fitness),
-                field(r.error.as_deref().unwrap_or("")),
-                r.expressed_count,
-                r.genome_modules,
-                field(&r.expressed),
-                r.parent.map_or(String::new(), |p| p.to_string()),
-                u8::from(r.early_stopped),
-                r.stop_time,
-                u8::from(r.cached),
-                field(&r.genome)
-            )?;
+    let (mut gens, mut inds) = (CsvFile::create(&gens_path)?, CsvFile::create(&inds_path)?);
+    for g in store.generations()? {
+        gens.row(&GenerationCsv::from(&g))?;
+        for r in store.individuals(g.generation)? {
+            inds.row(&IndividualCsv::from(&r))?;
         }
     }
     store.close()?;
-    for (name, text) in [("generations.csv", gens), ("individuals.csv", inds)] {
-        let p = args.csv.join(name);
-        std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?;
-    }
+    gens.finish::<GenerationCsv>()?;
+    inds.finish::<IndividualCsv>()?;
     eprintln!(
         "modbots: wrote {} and {}",
-        args.csv.join("generations.csv").display(),
-        args.csv.join("individuals.csv").display()
+        gens_path.display(),
+        inds_path.display()
     );
     Ok(ExitCode::SUCCESS)
 }

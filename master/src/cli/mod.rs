@@ -1,5 +1,6 @@
-//! The `modbots` command line: argument parsing and dispatch. Each command group lives in its
-//! own file and returns an exit status; errors that end a command are printed here.
+//! The `modbots` command line: arguments parsed without side effects ([`Cli`]), then run
+//! ([`run`]) with the [`Context`] the binary provides. Each command group lives in its own file
+//! and returns an exit status; errors that end a command are printed here.
 
 mod client;
 mod export;
@@ -10,15 +11,53 @@ mod report;
 mod run;
 mod sweep;
 
+use crate::stop::Stop;
 use clap::{Parser, Subcommand};
+use modbots_common::logging::LogFile;
 use std::process::ExitCode;
 
 /// modbots: co-evolution of bodies and brains of modular robots.
 #[derive(Debug, Parser)]
 #[command(name = "modbots", version, about)]
-struct Cli {
+pub struct Cli {
     #[command(subcommand)]
     command: Command,
+}
+
+/// What the binary gives every command: the process's one runtime, the process's stop (which
+/// the binary requests on SIGUSR1, SIGTERM and SIGINT for the commands that
+/// [stop cleanly](Cli::stops_cleanly)), and the log file.
+pub struct Context {
+    /// The runtime every async part of the command runs on.
+    pub runtime: tokio::runtime::Handle,
+    /// Requested when the process is asked to stop.
+    pub stop: Stop,
+    /// Where a run's, sweep's or service's log goes once the command names it.
+    pub log: LogFile,
+}
+
+impl Cli {
+    /// Whether a signal should stop this command cleanly (no new job, the episodes in flight
+    /// end, nothing committed lost) rather than kill it: the commands that run or serve.
+    pub fn stops_cleanly(&self) -> bool {
+        match self.command {
+            Command::Run(_) | Command::Resume(_) | Command::Sweep(_) | Command::Serve(_) => true,
+            #[cfg(feature = "simulator")]
+            Command::WorkerServe { .. } => true,
+            _ => false,
+        }
+    }
+
+    /// The runtime threads the command wants. The scheduler only waits on links, and a local
+    /// worker's gRPC side only hands jobs to its evaluation threads, so one thread leaves the
+    /// cores to the episodes (local workers share this machine); the service answers clients
+    /// too and gets two.
+    pub fn runtime_threads(&self) -> usize {
+        match self.command {
+            Command::Serve(_) => 2,
+            _ => 1,
+        }
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -90,6 +129,7 @@ enum Command {
         repeats: usize,
     },
     /// Serve the worker library's Evaluator (the local workers `run` starts).
+    #[cfg(feature = "simulator")]
     #[command(name = "worker-serve", hide = true)]
     WorkerServe {
         #[arg(long)]
@@ -103,15 +143,6 @@ enum Command {
 /// errors, so scripts can tell bad input from a crash (1).
 pub(crate) const EXIT_INVALID: u8 = 2;
 
-/// Quotes a CSV field when it needs it (`export` and `report` write CSV).
-pub(crate) fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
 fn print_report(report: impl serde::Serialize) -> ExitCode {
     println!(
         "{}",
@@ -124,35 +155,44 @@ fn print_report(report: impl serde::Serialize) -> ExitCode {
 /// `modbots resume` continues it. Scripts (e.g. `deploy/slurm/modbots.sbatch`) resubmit on it.
 pub(crate) const EXIT_STOPPED: u8 = 3;
 
-/// Parses the command line and runs the command.
-pub fn main() -> ExitCode {
-    let cli = Cli::parse();
+/// The error of a command that needs the simulator, in a build without it.
+#[cfg(not(feature = "simulator"))]
+pub(crate) fn needs_simulator(what: &str) -> String {
+    format!(
+        "{what} needs the simulator, and this modbots was built without it (cargo feature `simulator`)"
+    )
+}
+
+/// Runs a parsed command line and returns its exit status.
+pub fn run(cli: Cli, cx: &Context) -> ExitCode {
     let result = match cli.command {
         Command::Genome(cmd) => genome::run(cmd),
-        Command::Run(args) => run::run_main(args),
-        Command::Resume(args) => run::resume_main(args),
+        Command::Run(args) => run::run_main(args, cx),
+        Command::Resume(args) => run::resume_main(args, cx),
         Command::Export(args) => export::main(args),
         Command::Replay(args) => replay::main(args),
         Command::Report(args) => report::main(args),
-        Command::Sweep(args) => sweep::main(args),
-        Command::Serve(args) => client::serve_main(args),
-        Command::Submit(args) => client::submit_main(args),
-        Command::List(args) => client::list_main(args),
-        Command::Watch(args) => client::watch_main(args),
-        Command::Cancel(args) => client::cancel_main(args),
-        Command::Results(args) => client::results_main(args),
+        Command::Sweep(args) => sweep::main(args, cx),
+        Command::Serve(args) => client::serve_main(args, cx),
+        Command::Submit(args) => client::submit_main(args, cx),
+        Command::List(args) => client::list_main(args, cx),
+        Command::Watch(args) => client::watch_main(args, cx),
+        Command::Cancel(args) => client::cancel_main(args, cx),
+        Command::Results(args) => client::results_main(args, cx),
         Command::BenchScheduler {
             in_process_jobs,
             jobs,
             workers,
             threads,
-        } => crate::bench::run(
-            in_process_jobs.max(1),
-            jobs.max(1),
-            workers.max(1),
-            threads.max(1),
-        )
-        .map(print_report),
+        } => cx
+            .runtime
+            .block_on(crate::bench::scheduler(
+                in_process_jobs.max(1),
+                jobs.max(1),
+                workers.max(1),
+                threads.max(1),
+            ))
+            .map(print_report),
         Command::BenchDistribution {
             controller,
             generations,
@@ -163,11 +203,17 @@ pub fn main() -> ExitCode {
             let mut config = modbots_common::experiment::ExperimentConfig::paper(controller, seed);
             config.generations = generations;
             config.population = population;
-            crate::bench::distribution(config, repeats.max(1)).map(print_report)
+            bench_distribution(config, repeats.max(1), cx)
         }
-        Command::WorkerServe { listen, threads } => {
-            crate::local_workers::serve_child(&listen, threads).map(|()| ExitCode::SUCCESS)
-        }
+        #[cfg(feature = "simulator")]
+        Command::WorkerServe { listen, threads } => cx
+            .runtime
+            .block_on(crate::scheduler::serve_child(
+                &listen,
+                threads,
+                cx.stop.stopped(),
+            ))
+            .map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,
@@ -176,4 +222,22 @@ pub fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+#[cfg(feature = "simulator")]
+fn bench_distribution(
+    config: modbots_common::experiment::ExperimentConfig,
+    repeats: usize,
+    cx: &Context,
+) -> anyhow::Result<ExitCode> {
+    crate::bench::distribution(config, repeats, &cx.runtime).map(print_report)
+}
+
+#[cfg(not(feature = "simulator"))]
+fn bench_distribution(
+    _: modbots_common::experiment::ExperimentConfig,
+    _: usize,
+    _: &Context,
+) -> anyhow::Result<ExitCode> {
+    run::invalid(needs_simulator("bench-distribution"))
 }

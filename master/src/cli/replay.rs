@@ -4,13 +4,19 @@
 //! the stored one bit for bit. A result that does not reproduce is an error that says what
 //! differs: it means the store, the build or the machine cannot be trusted for this run.
 
-use crate::run::STORE_FILE;
-use crate::store::{IndividualRow, Store};
+#[cfg(feature = "simulator")]
+use crate::run::check_model;
+#[cfg(feature = "simulator")]
+use crate::store::{RunStore, STORE_FILE};
+#[cfg(feature = "simulator")]
 use anyhow::{Context, bail};
 use clap::Args;
-use modbots_common::Genome;
-use modbots_worker::episode::{Probes, Status, evaluate_with};
-use modbots_worker::model::engine_fingerprint;
+#[cfg(feature = "simulator")]
+use modbots_common::{Evaluation, Genome};
+#[cfg(feature = "simulator")]
+use modbots_worker::episode::{Probes, evaluate_with};
+#[cfg(feature = "simulator")]
+use serde::Serialize;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -39,8 +45,15 @@ pub(crate) struct ReplayArgs {
     svg: Option<PathBuf>,
 }
 
+/// Without the simulator nothing can be re-simulated; `replay` says so.
+#[cfg(not(feature = "simulator"))]
+pub(crate) fn main(_: ReplayArgs) -> anyhow::Result<ExitCode> {
+    super::run::invalid(super::needs_simulator("replay"))
+}
+
 /// Which stored individual to replay, as (generation, index).
-fn choose(store: &Store, args: &ReplayArgs) -> anyhow::Result<(u64, usize)> {
+#[cfg(feature = "simulator")]
+fn choose(store: &RunStore, args: &ReplayArgs) -> anyhow::Result<(u64, usize)> {
     let last = store
         .last_generation()?
         .context("the run has no committed generation")?;
@@ -52,13 +65,15 @@ fn choose(store: &Store, args: &ReplayArgs) -> anyhow::Result<(u64, usize)> {
         Some(i) => Ok((generation, i)),
         None => store
             .generation(generation)?
-            .and_then(|g| g.best_so_far_at)
+            .and_then(|g| g.best_so_far)
+            .map(|b| (b.generation, b.index))
             .with_context(|| {
                 format!("no individual up to generation {generation} has a fitness; name one with --individual")
             }),
     }
 }
 
+#[cfg(feature = "simulator")]
 pub(crate) fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     let path = args.run.join(STORE_FILE);
     if !path.exists() {
@@ -68,15 +83,8 @@ pub(crate) fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         );
         return Ok(ExitCode::from(super::EXIT_INVALID));
     }
-    let store = Store::open_read_only(&path)?;
-    store.check_schema()?;
-    let engine = store.meta("engine")?.unwrap_or_default();
-    if engine != engine_fingerprint() {
-        bail!(
-            "this run was made with engine `{engine}`, this build is `{}`: its results cannot be reproduced here (use the build that made the run)",
-            engine_fingerprint()
-        );
-    }
+    let store = RunStore::open_read_only(&path)?;
+    check_model(&store, "reproduced")?;
     let config = store.config()?;
     let (generation, index) = match choose(&store, &args) {
         Ok(c) => c,
@@ -119,35 +127,32 @@ pub(crate) fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             args.run.display(),
             expressed.iter().filter(|&&e| e).count(),
             shape.len(),
-            stored.fitness.map_or("none".into(), |f| format!("{f:.4}"))
+            stored
+                .fitness()
+                .map_or("none".into(), |f| format!("{f:.4}"))
         );
-        std::fs::write(path, crate::svg::body_diagram(&shape, &expressed, &title))
+        std::fs::write(path, crate::viz::body_diagram(&shape, &expressed, &title))
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     if let Some(path) = &args.gltf {
-        std::fs::write(path, crate::gltf::glb(&motion))
+        std::fs::write(path, crate::viz::glb(&motion))
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
 
-    let (status, reason) = match &replayed.status {
-        Status::Ok => ("ok", None),
-        Status::Failed { reason } => ("failed", Some(reason.clone())),
+    let differences = differences(&stored.evaluation, &replayed);
+    let report = ReplayReport {
+        early_stopped: replayed.early_stopped,
+        error: replayed.status.reason(),
+        expressed_modules: replayed.expressed.len(),
+        generation,
+        identical: differences.is_empty(),
+        individual: index,
+        replayed_fitness: replayed.fitness,
+        status: replayed.status.name(),
+        stop_time: replayed.stop_time,
+        stored_fitness: stored.fitness(),
     };
-    let expressed = serde_json::to_string(&replayed.expressed).expect("indices serialize");
-    let differences = differences(stored, status, &replayed, &expressed);
-    let report = serde_json::json!({
-        "generation": generation,
-        "individual": index,
-        "status": status,
-        "stored_fitness": stored.fitness,
-        "replayed_fitness": replayed.fitness,
-        "expressed_modules": replayed.expressed.len(),
-        "early_stopped": replayed.early_stopped,
-        "stop_time": replayed.stop_time,
-        "error": reason,
-        "identical": differences.is_empty(),
-    });
-    println!("{report}");
+    println!("{}", serde_json::to_string(&report)?);
     if !differences.is_empty() {
         bail!(
             "individual {index} of generation {generation} does not reproduce: {}",
@@ -157,35 +162,67 @@ pub(crate) fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// What `replay` prints (fields in alphabetical order, the order this output has always had).
+#[cfg(feature = "simulator")]
+#[derive(Serialize)]
+struct ReplayReport<'a> {
+    early_stopped: bool,
+    error: Option<&'a str>,
+    expressed_modules: usize,
+    generation: u64,
+    identical: bool,
+    individual: usize,
+    replayed_fitness: Option<f64>,
+    status: &'static str,
+    stop_time: f64,
+    stored_fitness: Option<f64>,
+}
+
 /// What differs between the stored and the replayed result (empty: identical, bit for bit).
-fn differences(
-    stored: &IndividualRow,
-    status: &str,
-    replayed: &modbots_worker::episode::Evaluation,
-    expressed: &str,
-) -> Vec<String> {
+/// Every stored field is compared; `sim_steps` is not stored.
+#[cfg(feature = "simulator")]
+fn differences(stored: &Evaluation, replayed: &Evaluation) -> Vec<String> {
+    let Evaluation {
+        status,
+        fitness,
+        expressed,
+        genome_modules,
+        early_stopped,
+        stop_time,
+        sim_steps: _,
+    } = stored;
     let mut out = Vec::new();
-    if stored.status != status {
-        out.push(format!("status {} stored, {status} now", stored.status));
-    }
-    if stored.fitness.map(f64::to_bits) != replayed.fitness.map(f64::to_bits) {
+    if status.name() != replayed.status.name() {
         out.push(format!(
-            "fitness {:?} stored, {:?} now",
-            stored.fitness, replayed.fitness
+            "status {} stored, {} now",
+            status.name(),
+            replayed.status.name()
         ));
     }
-    if stored.expressed != expressed {
+    if fitness.map(f64::to_bits) != replayed.fitness.map(f64::to_bits) {
         out.push(format!(
-            "expressed modules {} stored, {expressed} now",
-            stored.expressed
+            "fitness {fitness:?} stored, {:?} now",
+            replayed.fitness
         ));
     }
-    if stored.early_stopped != replayed.early_stopped
-        || stored.stop_time.to_bits() != replayed.stop_time.to_bits()
+    if *expressed != replayed.expressed {
+        out.push(format!(
+            "expressed modules {expressed:?} stored, {:?} now",
+            replayed.expressed
+        ));
+    }
+    if *genome_modules != replayed.genome_modules {
+        out.push(format!(
+            "{genome_modules} genome modules stored, {} now",
+            replayed.genome_modules
+        ));
+    }
+    if *early_stopped != replayed.early_stopped
+        || stop_time.to_bits() != replayed.stop_time.to_bits()
     {
         out.push(format!(
-            "stop at {} s (early {}) stored, {} s (early {}) now",
-            stored.stop_time, stored.early_stopped, replayed.stop_time, replayed.early_stopped
+            "stop at {stop_time} s (early {early_stopped}) stored, {} s (early {}) now",
+            replayed.stop_time, replayed.early_stopped
         ));
     }
     out

@@ -2,7 +2,7 @@
 //! runs, sets unfinished ones aside unless asked, and hands the rest to [`crate::report`].
 
 use crate::report::{Request, read_run, write};
-use crate::run::STORE_FILE;
+use crate::store::STORE_FILE;
 use clap::Args;
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -1,16 +1,16 @@
 //! `modbots run` and `modbots resume`: the GA on local worker processes, remote gRPC workers
 //! or in-process threads, stored in SQLite.
 
-use super::{EXIT_INVALID, EXIT_STOPPED};
-use crate::local::LocalEvaluator;
-use crate::local_workers::LocalWorkers;
-use crate::remote::RemotePool;
-use crate::run::{Evaluators, STORE_FILE, config_diff, run, stored_run};
-use crate::stop::{Stop, Stopped};
-use anyhow::Context;
+use super::{Context, EXIT_INVALID, EXIT_STOPPED};
+use crate::run::{config_diff, run};
+use crate::scheduler::{Evaluate, WorkerPool};
+use crate::stop::Stopped;
+use crate::store::{Best, Outcome, RunEntry, STORE_FILE, run_index, stored_run};
+use anyhow::Context as _;
 use clap::Args;
 use modbots_common::ControllerKind;
 use modbots_common::experiment::ExperimentConfig;
+use modbots_common::logging::RECORD;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
@@ -122,7 +122,7 @@ pub(crate) fn invalid(message: impl std::fmt::Display) -> anyhow::Result<ExitCod
     Ok(ExitCode::from(EXIT_INVALID))
 }
 
-pub(crate) fn run_main(args: RunArgs) -> anyhow::Result<ExitCode> {
+pub(crate) fn run_main(args: RunArgs, cx: &Context) -> anyhow::Result<ExitCode> {
     let config = match args.experiment.resolve()? {
         Ok(c) => c,
         Err(why) => return invalid(why),
@@ -150,10 +150,10 @@ pub(crate) fn run_main(args: RunArgs) -> anyhow::Result<ExitCode> {
             config_diff(&stored.config, &config)
         ));
     }
-    execute(config, &dir, &args.evaluators)
+    execute(config, &dir, &args.evaluators, cx)
 }
 
-pub(crate) fn resume_main(args: ResumeArgs) -> anyhow::Result<ExitCode> {
+pub(crate) fn resume_main(args: ResumeArgs, cx: &Context) -> anyhow::Result<ExitCode> {
     let Some(stored) = stored_run(&args.run)? else {
         return invalid(format!(
             "{} holds no run to resume (no committed generation in {})",
@@ -173,73 +173,95 @@ pub(crate) fn resume_main(args: ResumeArgs) -> anyhow::Result<ExitCode> {
         );
         return Ok(ExitCode::SUCCESS);
     }
-    execute(config, &args.run, &args.evaluators)
+    execute(config, &args.run, &args.evaluators, cx)
 }
 
-fn execute(config: ExperimentConfig, dir: &Path, e: &EvaluatorArgs) -> anyhow::Result<ExitCode> {
-    let pool = match Pool::start(e)? {
+fn execute(
+    config: ExperimentConfig,
+    dir: &Path,
+    e: &EvaluatorArgs,
+    cx: &Context,
+) -> anyhow::Result<ExitCode> {
+    let pool = match Pool::start(e, cx)? {
         Ok(p) => p,
         Err(why) => return invalid(why),
     };
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    start_log(&dir.join("run.log"))?;
-    run_one(config, dir, &pool)
+    start_log(cx, &dir.join("run.log"))?;
+    run_one(config, dir, &pool, cx)
 }
 
 /// The evaluators of one command, started once: a sweep runs all its cells on the same pool.
 pub(crate) struct Pool {
-    evaluators: Evaluators,
-    description: String,
-    /// Local worker processes live as long as the pool.
-    _children: Option<LocalWorkers>,
+    evaluator: Box<dyn Evaluate>,
 }
 
 impl Pool {
     /// Starts (or connects to) the evaluators `e` names. The inner error is a mistake of the
-    /// user's (a bad token file, unreachable workers), reported without a backtrace.
-    pub(crate) fn start(e: &EvaluatorArgs) -> anyhow::Result<Result<Pool, String>> {
+    /// user's (a bad token file, unreachable workers, no simulator in this build), reported
+    /// without a backtrace.
+    pub(crate) fn start(e: &EvaluatorArgs, cx: &Context) -> anyhow::Result<Result<Pool, String>> {
         let token = match modbots_proto::auth::Token::load(e.token_file.as_deref()) {
             Ok(t) => t,
             Err(why) => return Ok(Err(why)),
         };
-        // SIGUSR1 (Slurm's pre-walltime signal), SIGTERM and Ctrl-C stop the run cleanly.
-        let stop = Stop::on_signals().context("cannot install the signal handlers")?;
-        if let Some(threads) = e.threads {
-            return Ok(Ok(Pool {
-                evaluators: Evaluators::Local(LocalEvaluator::new(threads).with_stop(stop)),
-                description: format!("{threads} in-process threads"),
-                _children: None,
-            }));
-        }
-        let mut children = None;
-        let addresses = if e.workers.is_empty() {
-            let count = e.local_workers.unwrap_or(2).max(1);
-            let started = LocalWorkers::start(count, e.worker_threads.max(1), token.as_ref())?;
-            let a = started.addresses.clone();
-            children = Some(started);
-            a
-        } else {
-            e.workers.clone()
-        };
         let timeout = Duration::from_secs(e.job_timeout.max(1));
-        let pool = match RemotePool::connect(&addresses, timeout, token.as_ref()) {
-            Ok(p) => p,
-            Err(err) => return Ok(Err(format!("{err:#}"))),
+        let evaluator: Box<dyn Evaluate> = if !e.workers.is_empty() {
+            match cx
+                .runtime
+                .block_on(WorkerPool::connect(&e.workers, timeout, token.as_ref()))
+            {
+                Ok(p) => Box::new(p),
+                Err(err) => return Ok(Err(format!("{err:#}"))),
+            }
+        } else {
+            match local_evaluator(e, token.as_ref(), timeout, cx)? {
+                Ok(l) => l,
+                Err(why) => return Ok(Err(why)),
+            }
         };
-        let description = match &children {
-            Some(_) => format!(
-                "{} local worker processes ({} threads)",
-                addresses.len(),
-                pool.threads()
-            ),
-            None => format!("{} workers ({} threads)", addresses.len(), pool.threads()),
-        };
-        Ok(Ok(Pool {
-            evaluators: Evaluators::Remote(pool.with_stop(stop)),
-            description,
-            _children: children,
-        }))
+        Ok(Ok(Pool { evaluator }))
     }
+}
+
+/// In-process threads (`--threads`) or local worker processes (the default).
+#[cfg(feature = "simulator")]
+fn local_evaluator(
+    e: &EvaluatorArgs,
+    token: Option<&modbots_proto::auth::Token>,
+    timeout: Duration,
+    cx: &Context,
+) -> anyhow::Result<Result<Box<dyn Evaluate>, String>> {
+    use crate::scheduler::{LocalProcesses, Threads};
+    if let Some(threads) = e.threads {
+        return Ok(Ok(Box::new(Threads::new(threads))));
+    }
+    let count = e.local_workers.unwrap_or(2).max(1);
+    let local = cx.runtime.block_on(LocalProcesses::start(
+        count,
+        e.worker_threads.max(1),
+        token,
+        timeout,
+    ))?;
+    Ok(Ok(Box::new(local)))
+}
+
+#[cfg(not(feature = "simulator"))]
+fn local_evaluator(
+    e: &EvaluatorArgs,
+    _: Option<&modbots_proto::auth::Token>,
+    _: Duration,
+    _: &Context,
+) -> anyhow::Result<Result<Box<dyn Evaluate>, String>> {
+    let what = if e.threads.is_some() {
+        "--threads (in-process evaluation)"
+    } else {
+        "running without --workers (local worker processes)"
+    };
+    Ok(Err(format!(
+        "{}; evaluate on remote workers with --workers HOST:PORT,...",
+        super::needs_simulator(what)
+    )))
 }
 
 /// Runs or resumes one experiment on `pool`, reporting progress on stderr and the outcome in the
@@ -248,8 +270,9 @@ pub(crate) fn run_one(
     config: ExperimentConfig,
     dir: &Path,
     pool: &Pool,
+    cx: &Context,
 ) -> anyhow::Result<ExitCode> {
-    let where_ = &pool.description;
+    let where_ = &pool.evaluator.describe();
     eprintln!(
         "modbots: {} seed {}, population {}, {} generations, {where_}, store {}",
         config.controller,
@@ -259,11 +282,22 @@ pub(crate) fn run_one(
         dir.join(STORE_FILE).display()
     );
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    tracing::info!(controller = %config.controller, seed = config.seed, population = config.population,
+    tracing::info!(target: RECORD, controller = %config.controller, seed = config.seed, population = config.population,
         generations = config.generations, evaluators = %where_, "run started");
-    crate::register::record(dir, &config, "running", None, None)?;
-    let total = config.generations;
     let register_config = config.clone();
+    let index = |outcome, last_generation, best: Option<Best>| {
+        run_index::record(
+            dir,
+            &RunEntry {
+                config: &register_config,
+                outcome,
+                last_generation,
+                best_fitness: best.map(|b| b.fitness),
+            },
+        )
+    };
+    index(Outcome::Running, None, None)?;
+    let total = config.generations;
     // A progress bar on a terminal; one line per generation otherwise (logs, pipes, tests).
     use std::io::IsTerminal;
     let bar = std::io::stderr().is_terminal().then(|| {
@@ -274,8 +308,11 @@ pub(crate) fn run_one(
         );
         bar
     });
-    let result = run(config, dir, &pool.evaluators, |g, _| {
-        tracing::info!(generation = g.generation, max = ?g.max, mean = ?g.mean, best_so_far = ?g.best_so_far,
+    let result = run(config, dir, &*pool.evaluator, &cx.stop, |g, _| {
+        let max = g.fitness.map(|f| f.max);
+        let mean = g.fitness.map(|f| f.mean);
+        let best_so_far = g.best_so_far.map(|b| b.fitness);
+        tracing::info!(target: RECORD, generation = g.generation, max = ?max, mean = ?mean, best_so_far = ?best_so_far,
             cache_hits = g.cache_hits, failures = g.failures, wall_seconds = g.wall_seconds, "generation committed");
         let fmt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
         let simulated = g.evaluations - g.cache_hits;
@@ -283,9 +320,9 @@ pub(crate) fn run_one(
         let line = format!(
             "gen {:>4}/{total}  best {}  mean {}  best-so-far {}  modules {:.1} (expressed {:.1})  cached {}  failed {}  {:.1}s  {rate:.1} eval/s",
             g.generation,
-            fmt(g.max),
-            fmt(g.mean),
-            fmt(g.best_so_far),
+            fmt(max),
+            fmt(mean),
+            fmt(best_so_far),
             g.mean_genome_modules,
             g.mean_expressed_modules,
             g.cache_hits,
@@ -297,9 +334,9 @@ pub(crate) fn run_one(
                 bar.set_position(g.generation + 1);
                 bar.set_message(format!(
                     "best {}  mean {}  best-so-far {}  {rate:.1} eval/s  failed {}",
-                    fmt(g.max),
-                    fmt(g.mean),
-                    fmt(g.best_so_far),
+                    fmt(max),
+                    fmt(mean),
+                    fmt(best_so_far),
                     g.failures
                 ));
             }
@@ -312,12 +349,9 @@ pub(crate) fn run_one(
     let summary = match result {
         Ok(s) => s,
         Err(e) if e.is::<Stopped>() => {
-            tracing::warn!("run stopped: {e:#}");
-            let committed = crate::run::stored_run(dir)
-                .ok()
-                .flatten()
-                .map(|r| r.last_generation);
-            let _ = crate::register::record(dir, &register_config, "interrupted", committed, None);
+            tracing::warn!(target: RECORD, "run stopped: {e:#}");
+            let committed = stored_run(dir).ok().flatten().map(|r| r.last_generation);
+            let _ = index(Outcome::Interrupted, committed, None);
             eprintln!(
                 "modbots: stopped; generations up to {} are committed; `modbots resume {}` continues the run",
                 committed.map_or("none".into(), |g| g.to_string()),
@@ -326,32 +360,27 @@ pub(crate) fn run_one(
             return Ok(ExitCode::from(EXIT_STOPPED));
         }
         Err(e) => {
-            tracing::error!("run failed: {e:#}");
-            let _ = crate::register::record(
-                dir,
-                &register_config,
-                &format!("failed: {e:#}"),
-                None,
-                None,
-            );
+            tracing::error!(target: RECORD, "run failed: {e:#}");
+            let _ = index(Outcome::Failed(format!("{e:#}")), None, None);
             return Err(e);
         }
     };
-    let last = register_config.generations;
-    crate::register::record(
-        dir,
-        &register_config,
-        "finished",
-        Some(last),
-        summary.best.map(|b| b.0),
+    index(
+        Outcome::Finished,
+        Some(register_config.generations),
+        summary.best,
     )?;
-    tracing::info!(best = ?summary.best, "run finished");
+    tracing::info!(target: RECORD, best = ?summary.best, "run finished");
     if let Some(g) = summary.resumed_after {
         eprintln!("modbots: resumed after generation {g}");
     }
     match summary.best {
-        Some((f, g, i)) => println!(
-            "best fitness {f} (generation {g}, individual {i}); store {}",
+        Some(Best {
+            fitness,
+            generation,
+            index,
+        }) => println!(
+            "best fitness {fitness} (generation {generation}, individual {index}); store {}",
             summary.store.display()
         ),
         None => println!(
@@ -362,20 +391,10 @@ pub(crate) fn run_one(
     Ok(ExitCode::SUCCESS)
 }
 
-/// Sends `tracing` events (progress, worker faults, from every thread) to the log file `path`
-/// (a run's `run.log`, a sweep's `sweep.log`, the service's `serve.log`).
-pub(crate) fn start_log(path: &Path) -> anyhow::Result<()> {
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
+/// Sends the log (progress, worker faults, from every thread) to the log file `path` as well
+/// as stderr (a run's `run.log`, a sweep's `sweep.log`, the service's `serve.log`).
+pub(crate) fn start_log(cx: &Context, path: &Path) -> anyhow::Result<()> {
+    cx.log
         .open(path)
-        .with_context(|| format!("cannot open {}", path.display()))?;
-    let subscriber = tracing_subscriber::fmt()
-        .with_writer(std::sync::Mutex::new(file))
-        .with_ansi(false)
-        .with_target(false)
-        .finish();
-    // One log per process: the first subscriber stays.
-    let _ = tracing::subscriber::set_global_default(subscriber);
-    Ok(())
+        .with_context(|| format!("cannot open {}", path.display()))
 }

@@ -1,4 +1,4 @@
-//! `modbots sweep`: the paper's tuning grid (reference §5): every (body rate, control rate) pair
+//! `modbots sweep`: the paper's tuning grid (`docs/reference.md` §5): every (body rate, control rate) pair
 //! of two lists, `--repeats` runs each, through one worker pool, each cell an ordinary run
 //! directory. Then a report over the finished cells, whose heat map names the best pair.
 //!
@@ -6,11 +6,12 @@
 //! numbers. A sweep started again skips finished cells and resumes an interrupted one, so a
 //! sweep survives a crash or a Slurm time limit like a single run.
 
-use super::EXIT_STOPPED;
 use super::run::{EvaluatorArgs, ExperimentArgs, Pool, invalid, run_one, start_log};
+use super::{Context, EXIT_STOPPED};
 use crate::report::{Request, read_run, write};
-use crate::run::{config_diff, stored_run};
-use anyhow::Context;
+use crate::run::config_diff;
+use crate::store::stored_run;
+use anyhow::Context as _;
 use clap::Args;
 use modbots_common::ControllerKind;
 use std::path::PathBuf;
@@ -61,7 +62,7 @@ fn rates(given: &[f64], default: &[f64], what: &str) -> Result<Vec<f64>, String>
     Ok(list)
 }
 
-pub(crate) fn main(args: SweepArgs) -> anyhow::Result<ExitCode> {
+pub(crate) fn main(args: SweepArgs, cx: &Context) -> anyhow::Result<ExitCode> {
     let mut base = match args.experiment.resolve()? {
         Ok(c) => c,
         Err(why) => return invalid(why),
@@ -125,12 +126,12 @@ pub(crate) fn main(args: SweepArgs) -> anyhow::Result<ExitCode> {
         }
     }
 
-    let pool = match Pool::start(&args.evaluators)? {
+    let pool = match Pool::start(&args.evaluators, cx)? {
         Ok(p) => p,
         Err(why) => return invalid(why),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    start_log(&dir.join("sweep.log"))?;
+    start_log(cx, &dir.join("sweep.log"))?;
     for (i, (cell, config)) in plan.iter().enumerate() {
         if stored_run(cell)?.is_some_and(|s| s.finished) {
             continue;
@@ -143,7 +144,7 @@ pub(crate) fn main(args: SweepArgs) -> anyhow::Result<ExitCode> {
             config.rates.control,
             config.seed
         );
-        let code = run_one(config.clone(), cell, &pool)?;
+        let code = run_one(config.clone(), cell, &pool, cx)?;
         if code == ExitCode::from(EXIT_STOPPED) {
             eprintln!(
                 "modbots: sweep stopped; run the same command again to continue it ({} of {} cells finished before this one)",

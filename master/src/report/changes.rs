@@ -3,6 +3,7 @@
 //! least one change.
 
 use super::Group;
+use super::stats::percentile;
 
 /// One interval of one group.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,32 +67,5 @@ impl ChangeSummary {
             })
             .collect();
         ChangeSummary { interval, groups }
-    }
-}
-
-/// The q-th percentile with linear interpolation between order statistics (numpy's default,
-/// R's type 7). `values` must not be empty.
-pub(crate) fn percentile(values: &[f64], q: f64) -> f64 {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    let pos = q / 100.0 * (v.len() - 1) as f64;
-    let lo = pos.floor() as usize;
-    let hi = pos.ceil() as usize;
-    v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::percentile;
-
-    #[test]
-    fn percentiles_interpolate_as_numpy() {
-        // numpy.percentile([1, 2, 3, 4], [25, 50, 75]) == [1.75, 2.5, 3.25]
-        let v = [4.0, 1.0, 3.0, 2.0];
-        assert_eq!(
-            [25.0, 50.0, 75.0].map(|q| percentile(&v, q)),
-            [1.75, 2.5, 3.25]
-        );
-        assert_eq!(percentile(&[7.0], 75.0), 7.0);
     }
 }

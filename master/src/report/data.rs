@@ -5,8 +5,7 @@
 //! Only each generation's best row is read, so a report over hundreds of 500-generation runs
 //! decodes one genome per generation rather than fifty.
 
-use crate::run::{STORE_FILE, StoredRun};
-use crate::store::{IndividualRow, Store};
+use crate::store::{IndividualRow, RunStore, STORE_FILE, StoredRun};
 use anyhow::Context;
 use modbots_common::Genome;
 use modbots_common::body::SLOTS;
@@ -32,8 +31,11 @@ pub(crate) struct RunData {
 }
 
 /// The expressed body as the Fig. 10 comparison sees it: modules in breadth-first order, each
-/// with its hinge angle and the slots its expressed children occupy. Two bodies "differ" when
-/// these sequences differ, which covers a different module count too.
+/// with its angle gene and the slots its expressed children occupy. Two bodies "differ" when
+/// these sequences differ, which covers a different module count too. The root's angle gene is
+/// left out (recorded as 0): the root's pose is fixed at assembly whatever its gene says, so a
+/// mutation of that gene alone changes nothing about the body (`docs/reference.md` §7, and the
+/// original's defect 12 in §8).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub(crate) struct Morphology(Vec<(u16, [bool; SLOTS])>);
 
@@ -46,15 +48,7 @@ impl Morphology {
                 row.generation, row.index
             )
         })?;
-        let expressed: HashSet<usize> = serde_json::from_str::<Vec<usize>>(&row.expressed)
-            .with_context(|| {
-                format!(
-                    "expressed modules of generation {} individual {}",
-                    row.generation, row.index
-                )
-            })?
-            .into_iter()
-            .collect();
+        let expressed: HashSet<usize> = row.evaluation.expressed.iter().copied().collect();
         let body = genome.shape();
         let modules = body.modules();
         let mut out = Vec::new();
@@ -72,13 +66,18 @@ impl Morphology {
                     queue.push_back(*c);
                 }
             }
-            out.push((modules[m].angle.degrees(), occupied));
+            let angle = if m == 0 {
+                0
+            } else {
+                modules[m].angle.degrees()
+            };
+            out.push((angle, occupied));
         }
         Ok(Morphology(out))
     }
 }
 
-/// The Fig. 10 walk (reference §7): keep a reference R, starting as generation 0's best; for
+/// The Fig. 10 walk (`docs/reference.md` §7): keep a reference R, starting as generation 0's best; for
 /// g = 1..=last, whenever the generation best is at least as fit as R, count a change if its
 /// expressed morphology differs from R's, and make it the new R. Returns the generations with
 /// a change. A generation whose evaluations all failed has no best and is skipped.
@@ -103,8 +102,7 @@ pub(crate) fn morphology_changes(bests: &[Option<(f64, Morphology)>]) -> Vec<u64
 
 /// Reads one run directory.
 pub(crate) fn read_run(dir: &Path) -> anyhow::Result<RunData> {
-    let store = Store::open_read_only(&dir.join(STORE_FILE))?;
-    store.check_schema()?;
+    let store = RunStore::open_read_only(&dir.join(STORE_FILE))?;
     let StoredRun {
         config,
         last_generation: last,
@@ -122,18 +120,18 @@ pub(crate) fn read_run(dir: &Path) -> anyhow::Result<RunData> {
         let stats = store
             .generation(g)?
             .with_context(|| format!("{}: generation {g} is missing", dir.display()))?;
-        best_so_far.push(stats.best_so_far);
+        best_so_far.push(stats.best_so_far.map(|b| b.fitness));
         let best = store.generation_best(g)?;
         if let Some(b) = &best {
-            let f = b.fitness.expect("generation_best has a fitness");
+            let f = b.fitness().expect("generation_best has a fitness");
             if champion.is_none_or(|(c, _)| f > c) {
-                champion = Some((f, b.expressed_count));
+                champion = Some((f, b.evaluation.expressed.len()));
             }
         }
         best_so_far_expressed.push(champion.map(|c| c.1));
         bests.push(match best {
             Some(b) => Some((
-                b.fitness.expect("generation_best has a fitness"),
+                b.fitness().expect("generation_best has a fitness"),
                 Morphology::of(&b).with_context(|| dir.display().to_string())?,
             )),
             None => None,
@@ -198,6 +196,57 @@ mod tests {
         let a = Morphology(vec![(0, [true, false, false]), (0, [false; SLOTS])]);
         let b = Morphology(vec![(0, [false, true, false]), (0, [false; SLOTS])]);
         let bests = vec![Some((1.0, a)), Some((1.0, b))];
+        assert_eq!(morphology_changes(&bests), vec![1]);
+    }
+
+    /// A stored individual of a genome given as JSON, every module expressed.
+    fn row(genome: &serde_json::Value) -> IndividualRow {
+        let g = Genome::from_json(&genome.to_string()).unwrap();
+        let n = g.module_count();
+        IndividualRow {
+            generation: 1,
+            index: 0,
+            genome: genome.to_string(),
+            evaluation: modbots_common::Evaluation {
+                status: modbots_common::Status::Ok,
+                fitness: Some(1.0),
+                expressed: (0..n).collect(),
+                genome_modules: n,
+                early_stopped: false,
+                stop_time: 22.0,
+                sim_steps: None,
+            },
+            parent: None,
+            mutations: None,
+            cached: false,
+        }
+    }
+
+    #[test]
+    fn the_root_angle_gene_alone_is_not_a_morphology_change() {
+        use modbots_common::rng::{Rng, Stream};
+        let g = Genome::random(
+            modbots_common::ControllerKind::Sine,
+            &Default::default(),
+            &mut Rng::new(4, Stream::Initial { individual: 0 }),
+        );
+        let base = g.to_json_value();
+        let with_angle = |module: usize, degrees: u64| {
+            let mut v = base.clone();
+            let a = &mut v["body"]["modules"][module]["angle"];
+            *a = serde_json::json!((a.as_u64().unwrap() + degrees) % 360);
+            v
+        };
+        let reference = Morphology::of(&row(&base)).unwrap();
+        // Only the root's angle differs: the same body, so no change is counted.
+        let root_turned = Morphology::of(&row(&with_angle(0, 90))).unwrap();
+        assert_eq!(root_turned, reference);
+        let bests = vec![Some((1.0, reference.clone())), Some((1.0, root_turned))];
+        assert_eq!(morphology_changes(&bests), Vec::<u64>::new());
+        // Another module's angle is a different body.
+        let child_turned = Morphology::of(&row(&with_angle(1, 90))).unwrap();
+        assert_ne!(child_turned, reference);
+        let bests = vec![Some((1.0, reference)), Some((1.0, child_turned))];
         assert_eq!(morphology_changes(&bests), vec![1]);
     }
 }

@@ -16,7 +16,8 @@
 
 use super::Group;
 use super::changes::ChangeSummary;
-use super::tables::{finals, mean_sem};
+use super::stats::{kde, mean_sem, pearson};
+use super::tables::finals;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;
@@ -246,29 +247,6 @@ impl Draw for Progression<'_> {
     }
 }
 
-/// A Gaussian kernel density estimate with scipy's `gaussian_kde(bw_method=factor)` bandwidth:
-/// the kernel's sd is `factor` times the sample sd (ddof 1). None for fewer than two distinct
-/// values.
-fn kde(values: &[f64], factor: f64) -> Option<impl Fn(f64) -> f64 + '_> {
-    let n = values.len() as f64;
-    if values.len() < 2 {
-        return None;
-    }
-    let mean = values.iter().sum::<f64>() / n;
-    let sd = (values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1.0)).sqrt();
-    if sd <= 0.0 {
-        return None;
-    }
-    let h = factor * sd;
-    Some(move |x: f64| {
-        values
-            .iter()
-            .map(|v| libm::exp(-0.5 * ((x - v) / h) * ((x - v) / h)))
-            .sum::<f64>()
-            / (n * h * (2.0 * std::f64::consts::PI).sqrt())
-    })
-}
-
 /// A deterministic jitter in [-1, 1] for point `i`: the same figure every time.
 fn jitter(i: usize) -> f64 {
     let mut x = (i as u64).wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -296,7 +274,7 @@ impl Draw for Raincloud<'_> {
     where
         DB::ErrorType: 'static,
     {
-        let values: Vec<Vec<f64>> = self.0.iter().map(|g| finals(g).1).collect();
+        let values: Vec<Vec<f64>> = self.0.iter().map(|g| finals(g).fitness_final).collect();
         let n = self.0.len().max(1) as f64;
         let mut chart = ChartBuilder::on(root)
             .caption("Final best-so-far fitness", title_style())
@@ -343,7 +321,7 @@ impl Draw for Raincloud<'_> {
                 )))?;
             }
             // Box: quartiles, median, whiskers to the furthest runs within 1.5 IQR, mean marked.
-            let q = [25.0, 50.0, 75.0].map(|p| super::changes::percentile(v, p));
+            let q = [25.0, 50.0, 75.0].map(|p| super::stats::percentile(v, p));
             let iqr = q[2] - q[0];
             let low = v
                 .iter()
@@ -479,22 +457,6 @@ impl Draw for Modules<'_> {
         }
         Ok(())
     }
-}
-
-/// Pearson's r, or None when either variable is constant.
-fn pearson(points: &[(f64, f64)]) -> Option<f64> {
-    let n = points.len() as f64;
-    if points.len() < 2 {
-        return None;
-    }
-    let (mx, my) = (
-        points.iter().map(|p| p.0).sum::<f64>() / n,
-        points.iter().map(|p| p.1).sum::<f64>() / n,
-    );
-    let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-    let sxx: f64 = points.iter().map(|p| (p.0 - mx) * (p.0 - mx)).sum();
-    let syy: f64 = points.iter().map(|p| (p.1 - my) * (p.1 - my)).sum();
-    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
 }
 
 /// Fig. 9.
@@ -674,32 +636,6 @@ impl Draw for Changes<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_kde_integrates_to_one_and_uses_scipys_bandwidth() {
-        let v = [1.0, 2.0, 2.5, 4.0, 7.0];
-        let f = kde(&v, 0.2).unwrap();
-        let (lo, hi, n) = (-10.0, 20.0, 30_000);
-        let dx = (hi - lo) / n as f64;
-        let area: f64 = (0..n).map(|k| f(lo + (k as f64 + 0.5) * dx) * dx).sum();
-        assert!((area - 1.0).abs() < 1e-9, "{area}");
-        // scipy's definition: a kernel sd of 0.2 × the sample sd (ddof 1, here 2.3345…).
-        let h = 0.2 * 2.334_523_505_985_750_5;
-        let want: f64 = v
-            .iter()
-            .map(|x: &f64| (-0.5 * ((2.0 - x) / h).powi(2)).exp())
-            .sum::<f64>()
-            / (5.0 * h * (2.0 * std::f64::consts::PI).sqrt());
-        assert!((f(2.0) - want).abs() < 1e-12);
-        assert!(kde(&[3.0, 3.0], 0.2).is_none());
-    }
-
-    #[test]
-    fn pearson_is_one_on_a_line_and_undefined_without_spread() {
-        let line = [(1.0, 2.0), (2.0, 4.0), (3.0, 6.0)];
-        assert!((pearson(&line).unwrap() - 1.0).abs() < 1e-12);
-        assert!(pearson(&[(1.0, 2.0), (1.0, 3.0)]).is_none());
-    }
 
     #[test]
     fn jitter_is_deterministic_and_bounded() {

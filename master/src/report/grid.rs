@@ -1,4 +1,4 @@
-//! Rate grids (reference §5, Fig. 5): groups of one controller whose configurations differ only
+//! Rate grids (`docs/reference.md` §5, Fig. 5): groups of one controller whose configurations differ only
 //! in the body and control rates, as `modbots sweep` makes them. A grid is summarised by the
 //! mean final best-so-far fitness of every (body, control) pair, the rows and columns collapsed
 //! (pooled over the runs of each body rate and of each control rate), and the best pair; it is
@@ -124,7 +124,7 @@ pub(crate) fn split(groups: Vec<Group>) -> (Vec<Grid>, Vec<Group>) {
                 .iter()
                 .position(|&c| c == r.control)
                 .expect("listed");
-            cells[i][j] = super::tables::finals(g).1;
+            cells[i][j] = super::tables::finals(g).fitness_final;
         }
         let same = grids.iter().filter(|g| g.controller == controller).count();
         let name = match same {

@@ -3,7 +3,8 @@
 
 use super::Contents;
 use super::grid::Grid;
-use super::tables::{METHOD, finals, mean_sem};
+use super::stats::mean_sem;
+use super::tables::{Finals, METHOD, finals};
 use anyhow::Context;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -57,15 +58,19 @@ pub(crate) fn write(out: &Path, contents: &Contents, files: &[String]) -> anyhow
     let cell =
         |v: &[f64]| mean_sem(v).map_or("–".to_string(), |(m, s)| format!("{m:.3} ± {s:.3}"));
     for g in groups {
-        let (f50, ffinal, modules) = finals(g);
+        let Finals {
+            fitness_50,
+            fitness_final,
+            best_expressed,
+        } = finals(g);
         let _ = writeln!(
             h,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             escape(&g.label),
             g.runs.len(),
-            cell(&f50),
-            cell(&ffinal),
-            cell(&modules)
+            cell(&fitness_50),
+            cell(&fitness_final),
+            cell(&best_expressed)
         );
     }
     h.push_str("</table>\n");
@@ -125,8 +130,8 @@ pub(crate) fn write(out: &Path, contents: &Contents, files: &[String]) -> anyhow
     } else {
         h.push_str("<table><tr><th>measure</th><th>groups</th><th>n</th><th>U</th><th>p</th><th>α</th><th>significant</th></tr>\n");
         for t in rows {
-            let cells = match t.result {
-                Some((u, p, _)) => {
+            let cells = match t.result.map(|r| (r.u, r.p)) {
+                Some((u, p)) => {
                     let yes = p < t.alpha;
                     format!(
                         "<td>{u}</td><td>{p:.3e}</td><td>{:.5}</td><td class=\"{}\">{}</td>",
@@ -147,8 +152,8 @@ pub(crate) fn write(out: &Path, contents: &Contents, files: &[String]) -> anyhow
                 escape(&t.measure),
                 escape(&t.a),
                 escape(&t.b),
-                t.n.0,
-                t.n.1
+                t.sizes[0],
+                t.sizes[1]
             );
         }
         h.push_str("</table>\n");

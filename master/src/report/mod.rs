@@ -1,4 +1,4 @@
-//! `modbots report`: the paper's analysis (§7 of the reference) over stored runs.
+//! `modbots report`: the paper's analysis (`docs/reference.md` §7) over stored runs.
 //!
 //! Runs are grouped by their configuration without the seed; a group is named by its
 //! controller, with a variant number when two groups share one. The tests are the paper's:
@@ -13,12 +13,13 @@ mod data;
 mod figures;
 mod grid;
 mod html;
+pub mod stats;
 mod tables;
 
 pub(crate) use data::{RunData, read_run};
 
-use crate::stats::{Method, mann_whitney};
 use modbots_common::ControllerKind;
+use stats::{MannWhitney, mann_whitney};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -75,9 +76,10 @@ pub(crate) struct TestRow {
     pub(crate) measure: String,
     pub(crate) a: String,
     pub(crate) b: String,
-    pub(crate) n: (usize, usize),
+    /// The two groups' sample sizes.
+    pub(crate) sizes: [usize; 2],
     /// U, p and how p was computed; None when the test cannot apply.
-    pub(crate) result: Option<(f64, f64, Method)>,
+    pub(crate) result: Option<MannWhitney>,
     pub(crate) alpha: f64,
     pub(crate) note: String,
 }
@@ -134,7 +136,7 @@ pub(crate) fn tests(groups: &[Group]) -> Vec<TestRow> {
         for i in 0..groups.len() {
             for j in i + 1..groups.len() {
                 let (x, y) = (values(&groups[i]), values(&groups[j]));
-                let result = mann_whitney(&x, &y).map(|r| (r.u, r.p, r.method));
+                let result = mann_whitney(&x, &y);
                 let note = if result.is_none() {
                     "not applicable: a group has no run with this measure".to_string()
                 } else {
@@ -145,7 +147,7 @@ pub(crate) fn tests(groups: &[Group]) -> Vec<TestRow> {
                     measure: measure.clone(),
                     a: groups[i].label.clone(),
                     b: groups[j].label.clone(),
-                    n: (x.len(), y.len()),
+                    sizes: [x.len(), y.len()],
                     result,
                     alpha: *alpha,
                     note,

@@ -1,45 +1,97 @@
 //! The report's tables: `stats.md` (for reading), `stats.csv` (one row per test), `runs.csv`
 //! (one row per run, the values the tests use) and `changes.csv` (Fig. 10's numbers).
 
+use super::stats::{mean_sem, percentile};
 use super::{Contents, Group};
-use crate::cli::csv_field;
+use crate::table::CsvFile;
 use anyhow::Context;
+use modbots_common::float_text::{full, full_opt};
+use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::Path;
 
 /// The sentence every statistics page opens with: what exactly was computed.
 pub(crate) const METHOD: &str = "Two-sided Mann–Whitney U tests as `scipy.stats.mannwhitneyu(x, y)` computes them by default (checked against scipy 1.16.3): the exact distribution when a group has at most 8 values and nothing is tied, else the normal approximation with tie and continuity corrections. Bonferroni α as in the paper: 0.05/12 for the 12 fitness tests, 0.05/6 for the 6 module-count tests.";
 
-/// Mean and standard error (population sd / √n, as the paper's Fig. 6) of `v`.
-pub(crate) fn mean_sem(v: &[f64]) -> Option<(f64, f64)> {
-    if v.is_empty() {
-        return None;
-    }
-    let n = v.len() as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
-    Some((mean, var.sqrt() / n.sqrt()))
+/// A group's values that the tests and figures use, one per run that has it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub(crate) struct Finals {
+    /// Best-so-far fitness at generation 50.
+    pub(crate) fitness_50: Vec<f64>,
+    /// Best-so-far fitness at each run's final generation.
+    pub(crate) fitness_final: Vec<f64>,
+    /// Expressed modules of each run's best individual.
+    pub(crate) best_expressed: Vec<f64>,
 }
 
-/// Per group: (F(50) values, F(final) values, best individuals' expressed counts).
-pub(crate) fn finals(g: &Group) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let mut out = (Vec::new(), Vec::new(), Vec::new());
+/// A group's [`Finals`].
+pub(crate) fn finals(g: &Group) -> Finals {
+    let mut out = Finals::default();
     for r in &g.runs {
         if let Some(f) = r.best_so_far.get(50).copied().flatten() {
-            out.0.push(f);
+            out.fitness_50.push(f);
         }
         if let Some(f) = r.best_so_far.last().copied().flatten() {
-            out.1.push(f);
+            out.fitness_final.push(f);
         }
         if let Some(m) = r.best_expressed {
-            out.2.push(m as f64);
+            out.best_expressed.push(m as f64);
         }
     }
     out
 }
 
-fn number(v: Option<f64>) -> String {
-    v.map_or(String::new(), |v| format!("{v:?}"))
+/// A row of `runs.csv`.
+#[derive(Serialize, Default)]
+struct RunCsv<'a> {
+    group: &'a str,
+    dir: String,
+    seed: u64,
+    last_generation: u64,
+    finished: bool,
+    #[serde(serialize_with = "full_opt")]
+    fitness_50: Option<f64>,
+    #[serde(serialize_with = "full_opt")]
+    fitness_final: Option<f64>,
+    best_expressed: Option<usize>,
+    morphology_changes: usize,
+}
+
+/// A row of `stats.csv`: one test.
+#[derive(Serialize, Default)]
+struct TestCsv<'a> {
+    family: &'a str,
+    measure: &'a str,
+    group_a: &'a str,
+    group_b: &'a str,
+    n_a: usize,
+    n_b: usize,
+    #[serde(serialize_with = "full_opt")]
+    u: Option<f64>,
+    #[serde(serialize_with = "full_opt")]
+    p: Option<f64>,
+    method: Option<&'static str>,
+    #[serde(serialize_with = "full")]
+    alpha: f64,
+    significant: Option<bool>,
+    note: &'a str,
+}
+
+/// A row of `changes.csv`: one interval of one group.
+#[derive(Serialize, Default)]
+struct ChangeCsv<'a> {
+    group: &'a str,
+    from: u64,
+    to: u64,
+    runs: usize,
+    #[serde(serialize_with = "full")]
+    p25: f64,
+    #[serde(serialize_with = "full")]
+    p50: f64,
+    #[serde(serialize_with = "full")]
+    p75: f64,
+    #[serde(serialize_with = "full")]
+    share_changing: f64,
 }
 
 /// Writes the tables; returns the names of the files written.
@@ -49,86 +101,69 @@ pub(crate) fn write(out: &Path, contents: &Contents) -> anyhow::Result<Vec<Strin
         grids,
         rows,
         changes,
-        ..
+        unfinished: _,
     } = *contents;
-    let mut runs_csv = String::from(
-        "group,dir,seed,last_generation,finished,fitness_50,fitness_final,best_expressed,morphology_changes\n",
-    );
+    let mut runs = CsvFile::create(&out.join("runs.csv"))?;
     for g in groups.iter().chain(grids.iter().flat_map(|g| &g.groups)) {
         for r in &g.runs {
-            let _ = writeln!(
-                runs_csv,
-                "{},{},{},{},{},{},{},{},{}",
-                csv_field(&g.label),
-                csv_field(&r.dir.display().to_string()),
-                r.config.seed,
-                r.last,
-                r.finished,
-                number(r.best_so_far.get(50).copied().flatten()),
-                number(r.best_so_far.last().copied().flatten()),
-                r.best_expressed.map_or(String::new(), |m| m.to_string()),
-                r.changes.len()
-            );
+            runs.row(&RunCsv {
+                group: &g.label,
+                dir: r.dir.display().to_string(),
+                seed: r.config.seed,
+                last_generation: r.last,
+                finished: r.finished,
+                fitness_50: r.best_so_far.get(50).copied().flatten(),
+                fitness_final: r.best_so_far.last().copied().flatten(),
+                best_expressed: r.best_expressed,
+                morphology_changes: r.changes.len(),
+            })?;
         }
     }
+    runs.finish::<RunCsv>()?;
 
-    let mut stats_csv =
-        String::from("family,measure,group_a,group_b,n_a,n_b,u,p,method,alpha,significant,note\n");
+    let mut stats = CsvFile::create(&out.join("stats.csv"))?;
     for t in rows {
-        let (u, p, method, significant) = match t.result {
-            Some((u, p, m)) => (
-                format!("{u:?}"),
-                format!("{p:?}"),
-                format!("{m:?}").to_lowercase(),
-                (p < t.alpha).to_string(),
-            ),
-            None => Default::default(),
-        };
-        let _ = writeln!(
-            stats_csv,
-            "{},{},{},{},{},{},{u},{p},{method},{:?},{significant},{}",
-            t.family,
-            csv_field(&t.measure),
-            csv_field(&t.a),
-            csv_field(&t.b),
-            t.n.0,
-            t.n.1,
-            t.alpha,
-            csv_field(&t.note)
-        );
+        stats.row(&TestCsv {
+            family: t.family,
+            measure: &t.measure,
+            group_a: &t.a,
+            group_b: &t.b,
+            n_a: t.sizes[0],
+            n_b: t.sizes[1],
+            u: t.result.map(|r| r.u),
+            p: t.result.map(|r| r.p),
+            method: t.result.map(|r| r.method.name()),
+            alpha: t.alpha,
+            significant: t.result.map(|r| r.p < t.alpha),
+            note: &t.note,
+        })?;
     }
+    stats.finish::<TestCsv>()?;
 
-    let mut changes_csv = String::from("group,from,to,runs,p25,p50,p75,share_changing\n");
+    let mut changes_csv = CsvFile::create(&out.join("changes.csv"))?;
     for (g, intervals) in groups.iter().zip(&changes.groups) {
         for i in intervals {
-            let _ = writeln!(
-                changes_csv,
-                "{},{},{},{},{:?},{:?},{:?},{:?}",
-                csv_field(&g.label),
-                i.from,
-                i.to,
-                i.runs,
-                i.quartiles[0],
-                i.quartiles[1],
-                i.quartiles[2],
-                i.share_changing
-            );
+            changes_csv.row(&ChangeCsv {
+                group: &g.label,
+                from: i.from,
+                to: i.to,
+                runs: i.runs,
+                p25: i.quartiles[0],
+                p50: i.quartiles[1],
+                p75: i.quartiles[2],
+                share_changing: i.share_changing,
+            })?;
         }
     }
+    changes_csv.finish::<ChangeCsv>()?;
 
-    let files = [
-        ("stats.md", markdown(contents)),
-        ("stats.csv", stats_csv),
-        ("runs.csv", runs_csv),
-        ("changes.csv", changes_csv),
-    ];
-    for (name, text) in &files {
-        let path = out.join(name);
-        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    Ok(files.iter().map(|(name, _)| name.to_string()).collect())
+    let path = out.join("stats.md");
+    std::fs::write(&path, markdown(contents))
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(["stats.md", "stats.csv", "runs.csv", "changes.csv"]
+        .map(String::from)
+        .to_vec())
 }
-
 fn markdown(contents: &Contents) -> String {
     let Contents {
         groups,
@@ -146,11 +181,15 @@ fn markdown(contents: &Contents) -> String {
         lasts.sort_unstable();
         lasts.dedup();
         let lasts: Vec<String> = lasts.iter().map(u64::to_string).collect();
-        let (f50, ffinal, modules) = finals(g);
-        let median = if ffinal.is_empty() {
+        let Finals {
+            fitness_50,
+            fitness_final,
+            best_expressed,
+        } = finals(g);
+        let median = if fitness_final.is_empty() {
             "–".to_string()
         } else {
-            format!("{:.3}", super::changes::percentile(&ffinal, 50.0))
+            format!("{:.3}", percentile(&fitness_final, 50.0))
         };
         let _ = writeln!(
             md,
@@ -158,9 +197,9 @@ fn markdown(contents: &Contents) -> String {
             g.label,
             g.runs.len(),
             lasts.join(", "),
-            cell(&f50),
-            cell(&ffinal),
-            cell(&modules)
+            cell(&fitness_50),
+            cell(&fitness_final),
+            cell(&best_expressed)
         );
     }
     // A controller with several configurations: say how each differs from its first.
@@ -203,8 +242,8 @@ fn markdown(contents: &Contents) -> String {
             "| measure | groups | n | U | p | α | significant |\n|---|---|---|---|---|---|---|\n",
         );
         for t in rows {
-            let cells = match t.result {
-                Some((u, p, _)) => format!(
+            let cells = match t.result.map(|r| (r.u, r.p)) {
+                Some((u, p)) => format!(
                     "{u} | {p:.3e} | {:.5} | {}",
                     t.alpha,
                     if p < t.alpha { "yes" } else { "no" }
@@ -214,7 +253,7 @@ fn markdown(contents: &Contents) -> String {
             let _ = writeln!(
                 md,
                 "| {} | {} – {} | {}, {} | {cells} |",
-                t.measure, t.a, t.b, t.n.0, t.n.1
+                t.measure, t.a, t.b, t.sizes[0], t.sizes[1]
             );
         }
     }

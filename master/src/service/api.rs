@@ -1,17 +1,15 @@
-//! The `Experiments` gRPC service over [`Service`], and the server around it: token check on
-//! every call (the health service exempt unless asked), a request size limit, health and
-//! reflection, graceful shutdown on SIGTERM, SIGINT or SIGUSR1.
+//! The `Experiments` gRPC service over [`Service`], and the server around it ([`run`]): token
+//! check on every call (the health service exempt unless asked), a request size limit, health
+//! and reflection, and a graceful shutdown when the caller's shutdown future completes.
 
-use super::experiment::{PendingRead, State, read_row};
-use super::{MAX_SPEC_BYTES, Refusal, Service};
-use crate::remote::RemotePool;
-use crate::run::STORE_FILE;
-use crate::store::Store;
-use crate::wire::{generation_to_proto, individual_to_proto, status_to_proto};
+use super::convert::{generation_to_proto, individual_to_proto, status_to_proto};
+use super::experiment::{PendingRead, read_row};
+use super::{MAX_SPEC_BYTES, Refusal, Service, State};
+use crate::scheduler::WorkerPool;
+use crate::store::{IndividualRow, RunStore, STORE_FILE};
 use modbots_proto::auth::{RequireToken, Token};
 use modbots_proto::pb;
 use modbots_proto::pb::experiments_server::{Experiments, ExperimentsServer};
-use std::net::SocketAddr;
 use std::path::Path;
 use std::pin::Pin;
 use std::sync::Arc;
@@ -182,8 +180,8 @@ impl Experiments for Api {
             }
             (g, Some(i)) => (g.unwrap_or(last.generation), Some(i as usize)),
             (Some(g), None) => (g, None),
-            (None, None) => match last.best_so_far_at {
-                Some((g, i)) => (g, Some(i)),
+            (None, None) => match last.best_so_far {
+                Some(b) => (b.generation, Some(b.index)),
                 None => return Err(Status::not_found("no individual has a fitness")),
             },
         };
@@ -236,18 +234,16 @@ fn read_individual(
     dir: &Path,
     generation: u64,
     index: Option<usize>,
-) -> Result<crate::store::IndividualRow, Status> {
-    let store = Store::open_read_only(&dir.join(STORE_FILE))
+) -> Result<IndividualRow, Status> {
+    let store = RunStore::open_read_only(&dir.join(STORE_FILE))
         .map_err(|e| Status::internal(format!("{e:#}")))?;
     read_row(&store, generation, index)
         .map_err(|e| Status::internal(format!("{e:#}")))?
         .ok_or_else(|| missing(generation, index))
 }
 
-/// Who may call the service and how it is reached.
+/// Who may call the service and where it keeps its data.
 pub struct ServeOptions {
-    /// Address to listen on; anything but loopback needs a token.
-    pub listen: SocketAddr,
     /// The data directory: the experiment table and every experiment's run store.
     pub data: std::path::PathBuf,
     /// The secret every call must present, also presented to the workers.
@@ -256,90 +252,82 @@ pub struct ServeOptions {
     pub protect_health: bool,
 }
 
-/// Serves until SIGTERM, SIGINT or SIGUSR1; then pauses every experiment (the next `serve`
-/// resumes them) and returns.
-pub fn serve(options: ServeOptions, pool: RemotePool) -> anyhow::Result<()> {
-    modbots_proto::auth::check_exposure(options.listen, options.token.as_ref())
+/// Serves the `Experiments` and `Workers` services on `listener`, with every experiment of the
+/// data directory running on `pool`, until `shutdown` completes; then pauses every experiment
+/// (the next `serve` resumes them), waits for their threads and returns. The caller owns the
+/// signals: the binary turns SIGTERM, SIGINT and SIGUSR1 into `shutdown`, a test completes it
+/// directly.
+pub async fn run(
+    listener: tokio::net::TcpListener,
+    options: ServeOptions,
+    pool: WorkerPool,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let local = listener.local_addr()?;
+    modbots_proto::auth::check_exposure(local, options.token.as_ref())
         .map_err(anyhow::Error::msg)?;
-    let service = Service::start(&options.data, pool)?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()?;
-    let result = runtime.block_on(async {
-        let listener = tokio::net::TcpListener::bind(options.listen)
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", options.listen))?;
-        let local = listener.local_addr()?;
-        // Tests and scripts read the address from here (the port may have been 0).
-        eprintln!(
-            "modbots: serving experiments on {local}, data in {}",
-            options.data.display()
-        );
-        let (health, health_service) = tonic_health::server::health_reporter();
-        health.set_serving::<ExperimentsServer<Api>>().await;
-        let reflection = || {
-            tonic_reflection::server::Builder::configure()
-                .register_encoded_file_descriptor_set(modbots_proto::FILE_DESCRIPTOR_SET)
-                .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        };
-        let guard = RequireToken(options.token.clone());
-        let health_guard = RequireToken(options.token.clone().filter(|_| options.protect_health));
-        let api = ExperimentsServer::new(Api(service.clone()))
-            .max_decoding_message_size(4 * MAX_SPEC_BYTES);
-        let registrar = super::workers::Registrar::new(service.pool(), options.token.clone());
-        tokio::spawn(registrar.clone().reap());
-        let workers = pb::workers_server::WorkersServer::new(super::workers::WorkersApi(registrar))
-            .max_decoding_message_size(64 * 1024);
-        let (stop_serving, stopped) = tokio::sync::oneshot::channel::<()>();
-        let mut server = tokio::spawn(
-            tonic::transport::Server::builder()
-                .add_service(InterceptedService::new(health_service, health_guard))
-                .add_service(InterceptedService::new(api, guard.clone()))
-                .add_service(InterceptedService::new(workers, guard.clone()))
-                .add_service(InterceptedService::new(
-                    reflection().build_v1()?,
-                    guard.clone(),
-                ))
-                .add_service(InterceptedService::new(
-                    reflection().build_v1alpha()?,
-                    guard,
-                ))
-                .serve_with_incoming_shutdown(
-                    tokio_stream::wrappers::TcpListenerStream::new(listener),
-                    async {
-                        let _ = stopped.await;
-                    },
-                ),
-        );
-        tokio::select! {
-            ended = &mut server => {
-                ended??;
-                return Ok(());
-            }
-            () = shutdown_signal() => {}
+    let data = options.data.clone();
+    let service =
+        tokio::task::spawn_blocking(move || Service::start(&data, Arc::new(pool))).await??;
+    // Tests and scripts read the address from here (the port may have been 0).
+    tracing::info!(
+        "serving experiments on {local}, data in {}",
+        options.data.display()
+    );
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health.set_serving::<ExperimentsServer<Api>>().await;
+    let reflection = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(modbots_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let guard = RequireToken(options.token.clone());
+    let health_guard = RequireToken(options.token.clone().filter(|_| options.protect_health));
+    let api =
+        ExperimentsServer::new(Api(service.clone())).max_decoding_message_size(4 * MAX_SPEC_BYTES);
+    let membership = super::workers::Membership::new(service.pool(), options.token.clone());
+    let reaper = tokio::spawn(membership.clone().reap(service.stop.clone()));
+    let workers = pb::workers_server::WorkersServer::new(super::workers::WorkersApi(membership))
+        .max_decoding_message_size(64 * 1024);
+    let (stop_serving, stopped) = tokio::sync::oneshot::channel::<()>();
+    let mut server = tokio::spawn(
+        tonic::transport::Server::builder()
+            .add_service(InterceptedService::new(health_service, health_guard))
+            .add_service(InterceptedService::new(api, guard.clone()))
+            .add_service(InterceptedService::new(workers, guard.clone()))
+            .add_service(InterceptedService::new(
+                reflection().build_v1()?,
+                guard.clone(),
+            ))
+            .add_service(InterceptedService::new(
+                reflection().build_v1alpha()?,
+                guard,
+            ))
+            .serve_with_incoming_shutdown(
+                tokio_stream::wrappers::TcpListenerStream::new(listener),
+                async {
+                    let _ = stopped.await;
+                },
+            ),
+    );
+    let served = tokio::select! {
+        ended = &mut server => Some(ended),
+        () = shutdown => None,
+    };
+    // No new generation starts from here on, whatever the connections do.
+    service.pause_all();
+    let result = match served {
+        Some(ended) => ended.map_err(anyhow::Error::from).and_then(|r| Ok(r?)),
+        None => {
+            let _ = stop_serving.send(());
+            // Open Watch streams and idle clients keep connections alive; give them a moment
+            // to finish, then stop regardless.
+            let _ = tokio::time::timeout(std::time::Duration::from_secs(5), server).await;
+            Ok(())
         }
-        // No new generation starts from here on, whatever the connections do.
-        service.pause_all();
-        let _ = stop_serving.send(());
-        // Open Watch streams and idle clients keep connections alive; give them a moment to
-        // finish, then stop regardless.
-        let _ = tokio::time::timeout(std::time::Duration::from_secs(5), server).await;
-        Ok::<_, anyhow::Error>(())
-    });
-    eprintln!("modbots: stopping; experiments in progress resume on the next `modbots serve`");
-    service.shut_down();
+    };
+    tracing::info!("stopping; experiments in progress resume on the next `modbots serve`");
+    let _ = reaper.await;
+    tokio::task::spawn_blocking(move || service.shut_down()).await?;
     result
-}
-
-async fn shutdown_signal() {
-    use tokio::signal::unix::{SignalKind, signal};
-    let mut term = signal(SignalKind::terminate()).expect("SIGTERM handler");
-    let mut int = signal(SignalKind::interrupt()).expect("SIGINT handler");
-    let mut usr1 = signal(SignalKind::user_defined1()).expect("SIGUSR1 handler");
-    tokio::select! {
-        _ = term.recv() => {}
-        _ = int.recv() => {}
-        _ = usr1.recv() => {}
-    }
 }

@@ -2,54 +2,17 @@
 //! Watch report), and the thread that runs it through the ordinary `run` loop on the shared
 //! worker pool, so a served experiment stores, resumes and replays exactly like `modbots run`.
 
-use super::registry::Registry;
-use crate::remote::RemotePool;
-use crate::run::{Evaluators, STORE_FILE, run};
+use crate::run::run;
+use crate::scheduler::Evaluate;
 use crate::stop::{Stop, Stopped};
-use crate::store::{GenerationRow, IndividualRow, Store};
+use crate::store::{
+    ExperimentRow, ExperimentState as State, ExperimentTable, GenerationRow, IndividualRow,
+    RunStore, STORE_FILE,
+};
 use modbots_common::experiment::ExperimentConfig;
 use std::path::PathBuf;
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
-
-/// Where an experiment is in its life.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum State {
-    Queued,
-    Running,
-    Finished,
-    Cancelled,
-    Failed,
-}
-
-impl State {
-    pub(crate) fn as_str(self) -> &'static str {
-        match self {
-            State::Queued => "queued",
-            State::Running => "running",
-            State::Finished => "finished",
-            State::Cancelled => "cancelled",
-            State::Failed => "failed",
-        }
-    }
-
-    pub(crate) fn parse(s: &str) -> Option<State> {
-        [
-            State::Queued,
-            State::Running,
-            State::Finished,
-            State::Cancelled,
-            State::Failed,
-        ]
-        .into_iter()
-        .find(|st| st.as_str() == s)
-    }
-
-    /// No more generations will come.
-    pub(crate) fn is_final(self) -> bool {
-        matches!(self, State::Finished | State::Cancelled | State::Failed)
-    }
-}
 
 /// A read of a stored individual waiting for a running experiment's next commit (the run holds
 /// its store exclusively in between).
@@ -72,19 +35,19 @@ pub(crate) struct Live {
 
 /// Reads `index` (or the best) of `generation` from an open store.
 pub(crate) fn read_row(
-    store: &Store,
+    store: &RunStore,
     generation: u64,
     index: Option<usize>,
 ) -> anyhow::Result<Option<IndividualRow>> {
     Ok(match index {
-        Some(i) => store.individuals(generation)?.into_iter().nth(i),
+        Some(i) => store.individual(generation, i)?,
         None => store.generation_best(generation)?,
     })
 }
 
 /// A snapshot for Get, List and Watch.
 #[derive(Debug, Clone)]
-pub(crate) struct Status {
+pub(crate) struct StatusView {
     pub(crate) id: String,
     pub(crate) name: String,
     pub(crate) request_id: String,
@@ -116,23 +79,19 @@ pub(crate) struct Experiment {
 }
 
 impl Experiment {
+    /// The experiment of a table row, with its run directory `dir` and a `stop` of its own
+    /// (a child of the service's).
     pub(crate) fn new(
-        row: &super::registry::Row,
+        row: &ExperimentRow,
         config: ExperimentConfig,
         dir: PathBuf,
+        stop: Stop,
     ) -> anyhow::Result<Experiment> {
         // A resumed experiment starts with the generations its store already holds.
         let mut history = Vec::new();
         if dir.join(STORE_FILE).exists() {
-            let store = Store::open(&dir.join(STORE_FILE))?;
-            store.check_schema()?;
-            if let Some(last) = store.last_generation()? {
-                for g in 0..=last {
-                    if let Some(row) = store.generation(g)? {
-                        history.push(row);
-                    }
-                }
-            }
+            let store = RunStore::open(&dir.join(STORE_FILE))?;
+            history = store.generations()?;
             store.close()?;
         }
         Ok(Experiment {
@@ -142,7 +101,7 @@ impl Experiment {
             config,
             submitted_unix: row.submitted_unix,
             dir,
-            stop: Stop::new(),
+            stop,
             cancelled: AtomicBool::new(false),
             live: Mutex::new(Live {
                 state: row.state,
@@ -154,17 +113,17 @@ impl Experiment {
         })
     }
 
-    pub(crate) fn status(&self) -> Status {
+    pub(crate) fn status(&self) -> StatusView {
         let live = self.live.lock().expect("experiment lock");
         let last = live.history.last();
-        Status {
+        StatusView {
             id: self.id.clone(),
             name: self.name.clone(),
             request_id: self.request_id.clone(),
             state: live.state,
             config: self.config.clone(),
             generation: last.map(|g| g.generation),
-            best_fitness: last.and_then(|g| g.best_so_far),
+            best_fitness: last.and_then(|g| g.best_so_far).map(|b| b.fitness),
             evaluations: live.history.iter().map(|g| g.evaluations as u64).sum(),
             failures: live.history.iter().map(|g| g.failures as u64).sum(),
             error: live.error.clone(),
@@ -177,7 +136,7 @@ impl Experiment {
         self.changed.subscribe()
     }
 
-    fn set_state(&self, registry: &Mutex<Registry>, state: State, error: &str) {
+    fn set_state(&self, table: &Mutex<ExperimentTable>, state: State, error: &str) {
         {
             let mut live = self.live.lock().expect("experiment lock");
             live.state = state;
@@ -187,18 +146,18 @@ impl Experiment {
                 live.reads.clear();
             }
         }
-        if let Err(e) = registry
+        if let Err(e) = table
             .lock()
-            .expect("registry lock")
+            .expect("experiment table lock")
             .set_state(&self.id, state, error)
         {
-            tracing::error!(id = %self.id, "cannot record the state {}: {e:#}", state.as_str());
+            tracing::error!(id = %self.id, "cannot record the state {}: {e:#}", state.name());
         }
         self.changed.send_modify(|v| *v += 1);
     }
 
     /// Asks a running experiment to stop for good. Returns false if it had already ended.
-    pub(crate) fn cancel(&self, registry: &Mutex<Registry>) -> bool {
+    pub(crate) fn cancel(&self, table: &Mutex<ExperimentTable>) -> bool {
         let state = self.live.lock().expect("experiment lock").state;
         if state.is_final() {
             return state == State::Cancelled;
@@ -206,54 +165,55 @@ impl Experiment {
         self.cancelled.store(true, Ordering::SeqCst);
         self.stop.request();
         if state == State::Queued {
-            self.set_state(registry, State::Cancelled, "");
+            self.set_state(table, State::Cancelled, "");
         }
         true
     }
 
-    /// Stops the experiment because the service is shutting down: its state stays, and the
-    /// next `modbots serve` resumes it.
-    pub(crate) fn pause(&self) {
-        self.stop.request();
-    }
-
     /// Runs the experiment to its end (or until stopped) on `pool`. Called on its own thread.
-    pub(crate) fn run(&self, pool: Arc<RemotePool>, registry: &Mutex<Registry>) {
+    /// A stop that is not a Cancel (the service shutting down) leaves its state as it is, and
+    /// the next `modbots serve` resumes it.
+    pub(crate) fn run(&self, pool: &dyn Evaluate, table: &Mutex<ExperimentTable>) {
         if self.stop.requested() {
             return;
         }
-        self.set_state(registry, State::Running, "");
+        self.set_state(table, State::Running, "");
         tracing::info!(id = %self.id, controller = %self.config.controller, seed = self.config.seed, "experiment started");
-        let evaluators = Evaluators::Shared(pool, self.stop.clone());
-        let result = run(self.config.clone(), &self.dir, &evaluators, |g, store| {
-            let reads = {
-                let mut live = self.live.lock().expect("experiment lock");
-                live.history.push(g.clone());
-                std::mem::take(&mut live.reads)
-            };
-            for r in reads {
-                let _ = r.reply.send(read_row(store, r.generation, r.index));
-            }
-            self.changed.send_modify(|v| *v += 1);
-        });
+        let result = run(
+            self.config.clone(),
+            &self.dir,
+            pool,
+            &self.stop,
+            |g, store| {
+                let reads = {
+                    let mut live = self.live.lock().expect("experiment lock");
+                    live.history.push(g.clone());
+                    std::mem::take(&mut live.reads)
+                };
+                for r in reads {
+                    let _ = r.reply.send(read_row(store, r.generation, r.index));
+                }
+                self.changed.send_modify(|v| *v += 1);
+            },
+        );
         // Stopped for shutdown, the state stays Running: free the readers waiting for a commit.
         self.live.lock().expect("experiment lock").reads.clear();
         match result {
             Ok(_) => {
                 tracing::info!(id = %self.id, "experiment finished");
-                self.set_state(registry, State::Finished, "");
+                self.set_state(table, State::Finished, "");
             }
             Err(e) if e.is::<Stopped>() => {
                 if self.cancelled.load(Ordering::SeqCst) {
                     tracing::info!(id = %self.id, "experiment cancelled");
-                    self.set_state(registry, State::Cancelled, "");
+                    self.set_state(table, State::Cancelled, "");
                 } else {
                     tracing::info!(id = %self.id, "experiment paused for shutdown");
                 }
             }
             Err(e) => {
                 tracing::error!(id = %self.id, "experiment failed: {e:#}");
-                self.set_state(registry, State::Failed, &format!("{e:#}"));
+                self.set_state(table, State::Failed, &format!("{e:#}"));
             }
         }
     }

@@ -2,24 +2,30 @@
 //!
 //! Every experiment runs the ordinary GA loop on its own thread with its own run store
 //! (`<data>/runs/<id>/run.sqlite`), and all of them share one pool of workers, which gives each
-//! experiment the same dispatch slots (see [`RemotePool::evaluate_until`]). The table of
-//! experiments (`<data>/experiments.sqlite`) outlives the process: a restarted `serve` resumes
-//! every experiment that was queued or running, from its last committed generation, with
-//! results identical to an uninterrupted run.
+//! experiment the same dispatch slots (see [`WorkerPool::evaluate_batch`]). The experiment
+//! table (`<data>/experiments.sqlite`) outlives the process: a restarted `serve` resumes every
+//! experiment that was queued or running, from its last committed generation, with results
+//! identical to an uninterrupted run.
+//!
+//! Layers: [`experiment`] (one experiment's life), this module (the set of experiments),
+//! `api` (the `Experiments` gRPC handlers and the server, [`run`]), `workers` (workers joining
+//! and their heartbeats), `convert` (the messages), `client` (the command-line clients' side).
 
 mod api;
+pub(crate) mod client;
+mod convert;
 mod experiment;
-mod registry;
 mod workers;
 
-pub use api::{ServeOptions, serve};
+pub use api::{ServeOptions, run};
 
-use crate::remote::RemotePool;
-use experiment::{Experiment, State, Status};
-
-pub(crate) use experiment::{State as StateView, Status as StatusView};
+use crate::scheduler::WorkerPool;
+use crate::stop::Stop;
+use crate::store::{
+    EXPERIMENT_TABLE_FILE, ExperimentRow, ExperimentState as State, ExperimentTable,
+};
+use experiment::{Experiment, StatusView};
 use modbots_common::experiment::ExperimentConfig;
-use registry::Registry;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -52,9 +58,11 @@ impl From<anyhow::Error> for Refusal {
 /// The service's state, shared by the gRPC handlers and the experiment threads.
 pub(crate) struct Service {
     data: PathBuf,
-    registry: Mutex<Registry>,
+    table: Mutex<ExperimentTable>,
     experiments: Mutex<Vec<Arc<Experiment>>>,
-    pool: Arc<RemotePool>,
+    pool: Arc<WorkerPool>,
+    /// The parent of every experiment's stop: requested when the service shuts down.
+    stop: Stop,
     threads: Mutex<Vec<std::thread::JoinHandle<()>>>,
 }
 
@@ -66,16 +74,17 @@ fn now_unix() -> i64 {
 
 impl Service {
     /// Opens (or creates) the data directory and restarts every unfinished experiment.
-    pub(crate) fn start(data: &Path, pool: RemotePool) -> anyhow::Result<Arc<Service>> {
+    pub(crate) fn start(data: &Path, pool: Arc<WorkerPool>) -> anyhow::Result<Arc<Service>> {
         std::fs::create_dir_all(data.join("runs"))
             .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", data.display()))?;
-        let registry = Registry::open(&data.join("experiments.sqlite"))?;
-        let rows = registry.all()?;
+        let table = ExperimentTable::open(&data.join(EXPERIMENT_TABLE_FILE))?;
+        let rows = table.all()?;
         let service = Arc::new(Service {
             data: data.to_path_buf(),
-            registry: Mutex::new(registry),
+            table: Mutex::new(table),
             experiments: Mutex::new(Vec::new()),
-            pool: Arc::new(pool),
+            pool,
+            stop: Stop::new(),
             threads: Mutex::new(Vec::new()),
         });
         for row in rows {
@@ -85,7 +94,12 @@ impl Service {
                     row.id
                 )
             })?;
-            let experiment = Arc::new(Experiment::new(&row, config, service.run_dir(&row.id))?);
+            let experiment = Arc::new(Experiment::new(
+                &row,
+                config,
+                service.run_dir(&row.id),
+                service.stop.child(),
+            )?);
             let resume = !row.state.is_final();
             service
                 .experiments
@@ -108,7 +122,7 @@ impl Service {
         let service = self.clone();
         let handle = std::thread::Builder::new()
             .name(experiment.id.clone())
-            .spawn(move || experiment.run(service.pool.clone(), &service.registry))
+            .spawn(move || experiment.run(&*service.pool, &service.table))
             .expect("spawn an experiment thread");
         self.threads.lock().expect("threads lock").push(handle);
     }
@@ -156,8 +170,8 @@ impl Service {
             .map_err(|e| Refusal::Invalid(format!("config_toml: {e}")))?;
         let resolved = config.to_toml();
         // One lock over lookup and insert, so two racing retries create one experiment.
-        let mut registry = self.registry.lock().expect("registry lock");
-        if let Some(id) = registry.by_request(request_id)? {
+        let mut table = self.table.lock().expect("experiment table lock");
+        if let Some(id) = table.by_request(request_id)? {
             let existing = self.find(&id)?;
             if existing.config != config || existing.name != name {
                 return Err(Refusal::Conflict(format!(
@@ -166,19 +180,15 @@ impl Service {
             }
             return Ok((id, false));
         }
-        let submitted = now_unix();
-        let id = registry.insert(request_id, name, &resolved, submitted)?;
-        drop(registry);
-        let row = registry::Row {
-            id: id.clone(),
-            request_id: request_id.to_string(),
-            name: name.to_string(),
-            config_toml: resolved,
-            state: State::Queued,
-            error: String::new(),
-            submitted_unix: submitted,
-        };
-        let experiment = Arc::new(Experiment::new(&row, config, self.run_dir(&id))?);
+        let row: ExperimentRow = table.insert(request_id, name, &resolved, now_unix())?;
+        drop(table);
+        let id = row.id.clone();
+        let experiment = Arc::new(Experiment::new(
+            &row,
+            config,
+            self.run_dir(&id),
+            self.stop.child(),
+        )?);
         self.experiments
             .lock()
             .expect("experiments lock")
@@ -188,7 +198,7 @@ impl Service {
         Ok((id, true))
     }
 
-    pub(crate) fn list(&self) -> Vec<Status> {
+    pub(crate) fn list(&self) -> Vec<StatusView> {
         self.experiments
             .lock()
             .expect("experiments lock")
@@ -197,12 +207,12 @@ impl Service {
             .collect()
     }
 
-    pub(crate) fn get(&self, id: &str) -> Result<Status, Refusal> {
+    pub(crate) fn get(&self, id: &str) -> Result<StatusView, Refusal> {
         Ok(self.find(id)?.status())
     }
 
     /// The worker pool the experiments share.
-    pub(crate) fn pool(&self) -> Arc<RemotePool> {
+    pub(crate) fn pool(&self) -> Arc<WorkerPool> {
         self.pool.clone()
     }
 
@@ -210,12 +220,12 @@ impl Service {
         self.find(id)
     }
 
-    pub(crate) fn cancel(&self, id: &str) -> Result<Status, Refusal> {
+    pub(crate) fn cancel(&self, id: &str) -> Result<StatusView, Refusal> {
         let e = self.find(id)?;
-        if !e.cancel(&self.registry) {
+        if !e.cancel(&self.table) {
             return Err(Refusal::NotNow(format!(
                 "experiment {id} has already ended ({})",
-                e.status().state.as_str()
+                e.status().state.name()
             )));
         }
         Ok(e.status())
@@ -224,12 +234,10 @@ impl Service {
     /// Asks every experiment to stop after the episodes in flight, to be resumed by the next
     /// `serve`; returns at once.
     pub(crate) fn pause_all(&self) {
-        for e in self.experiments.lock().expect("experiments lock").iter() {
-            e.pause();
-        }
+        self.stop.request();
     }
 
-    /// Stops every experiment and waits for their threads.
+    /// Stops every experiment and waits for their threads (blocking).
     pub(crate) fn shut_down(&self) {
         self.pause_all();
         let threads: Vec<_> = self

@@ -1,12 +1,14 @@
-//! Workers joining the service (`modbots-worker serve --master ADDR`): the `Workers` gRPC
-//! service that registers them into the shared pool and keeps track of their heartbeats, and
-//! the reaper that drops a worker silent for three heartbeat intervals. Dropping a worker puts
-//! its jobs in flight back in the queue at once, so the experiments' results do not change.
+//! Workers joining the service (`modbots-worker serve --master ADDR`): the membership of the
+//! shared pool. The `Workers` gRPC service registers workers into the pool and records their
+//! heartbeats, and the reaper drops a worker silent for three heartbeat intervals. Dropping a
+//! worker puts its jobs in flight back in the queue at once, so the experiments' results do not
+//! change.
 
-use crate::remote::RemotePool;
+use crate::scheduler::WorkerPool;
+use crate::stop::Stop;
+use modbots_common::{ModelVersion, model};
 use modbots_proto::auth::Token;
 use modbots_proto::pb;
-use modbots_worker::model::engine_fingerprint;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -17,48 +19,51 @@ pub(crate) const HEARTBEAT: Duration = Duration::from_millis(1000);
 /// Heartbeats a worker may miss before it is dropped.
 const MISSES: u32 = 3;
 
-/// Registered workers: id → (address, last heartbeat).
-pub(crate) struct Registrar {
-    pool: Arc<RemotePool>,
+/// The joined workers: pool id → (address, last heartbeat).
+pub(crate) struct Membership {
+    pool: Arc<WorkerPool>,
     /// Presented to the workers when the master dials them.
     token: Option<Token>,
     seen: Mutex<HashMap<u64, (String, Instant)>>,
 }
 
-impl Registrar {
-    pub(crate) fn new(pool: Arc<RemotePool>, token: Option<Token>) -> Arc<Registrar> {
-        Arc::new(Registrar {
+impl Membership {
+    pub(crate) fn new(pool: Arc<WorkerPool>, token: Option<Token>) -> Arc<Membership> {
+        Arc::new(Membership {
             pool,
             token,
             seen: Mutex::new(HashMap::new()),
         })
     }
 
-    /// Drops the workers that missed their heartbeats; runs until the process ends.
-    pub(crate) async fn reap(self: Arc<Self>) {
+    /// Drops the workers that missed their heartbeats, once per heartbeat interval, until
+    /// `stop`.
+    pub(crate) async fn reap(self: Arc<Self>, stop: Stop) {
+        let mut every = tokio::time::interval(HEARTBEAT);
+        every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
-            tokio::time::sleep(HEARTBEAT).await;
+            tokio::select! {
+                _ = every.tick() => {}
+                () = stop.stopped() => return,
+            }
             let silent: Vec<(u64, String)> = {
-                let seen = self.seen.lock().expect("registrar lock");
+                let seen = self.seen.lock().expect("membership lock");
                 seen.iter()
                     .filter(|(_, (_, at))| at.elapsed() > HEARTBEAT * MISSES)
                     .map(|(id, (address, _))| (*id, address.clone()))
                     .collect()
             };
             for (id, address) in silent {
-                self.seen.lock().expect("registrar lock").remove(&id);
+                self.seen.lock().expect("membership lock").remove(&id);
                 self.pool.remove_worker(id);
-                eprintln!(
-                    "modbots: worker {address} stopped heartbeating; dropped, its jobs requeued"
-                );
-                tracing::warn!(%address, id, "worker dropped: no heartbeat");
+                tracing::warn!("worker {address} stopped heartbeating; dropped, its jobs requeued");
             }
         }
     }
 }
 
-/// The gRPC face of a [`Registrar`].
-pub(crate) struct WorkersApi(pub(crate) Arc<Registrar>);
+/// The gRPC face of a [`Membership`].
+pub(crate) struct WorkersApi(pub(crate) Arc<Membership>);
 
 #[tonic::async_trait]
 impl pb::workers_server::Workers for WorkersApi {
@@ -67,11 +72,11 @@ impl pb::workers_server::Workers for WorkersApi {
         request: Request<pb::RegisterRequest>,
     ) -> Result<Response<pb::RegisterResponse>, Status> {
         let r = request.into_inner();
-        let expected = engine_fingerprint();
-        if r.engine_fingerprint != expected {
+        let ours = ModelVersion::CURRENT;
+        if !ours.accepts(&r.engine_fingerprint) {
             return Err(Status::failed_precondition(format!(
-                "this master runs engine `{expected}` but the worker runs `{}`: its results would differ, so it is refused (use the same modbots build for master and workers)",
-                r.engine_fingerprint
+                "this master runs {ours} but the worker runs {}: its results would differ, so it is refused (use the same model version for master and workers)",
+                model::describe(&r.engine_fingerprint)
             )));
         }
         if r.address.is_empty()
@@ -82,45 +87,40 @@ impl pb::workers_server::Workers for WorkersApi {
                 "address must be the host:port the master can dial (1 to 256 characters, no spaces)",
             ));
         }
-        let registrar = self.0.clone();
+        let members = &self.0;
         let address = r.address.clone();
         // The same worker registering again (after a drop, or a master restart) replaces its
         // old entry.
-        let stale: Vec<u64> = registrar
+        let stale: Vec<u64> = members
             .seen
             .lock()
-            .expect("registrar lock")
+            .expect("membership lock")
             .iter()
             .filter(|(_, (a, _))| *a == address)
             .map(|(id, _)| *id)
             .collect();
-        let id = tokio::task::spawn_blocking(move || {
-            for id in stale {
-                registrar.seen.lock().expect("registrar lock").remove(&id);
-                registrar.pool.remove_worker(id);
-            }
-            let id = registrar
-                .pool
-                .add_worker(&address, registrar.token.as_ref())?;
-            registrar
-                .seen
-                .lock()
-                .expect("registrar lock")
-                .insert(id, (address, Instant::now()));
-            Ok::<_, anyhow::Error>(id)
-        })
-        .await
-        .map_err(|e| Status::internal(e.to_string()))?
-        .map_err(|e| {
-            Status::unavailable(format!("cannot use the worker at {}: {e:#}", r.address))
-        })?;
-        eprintln!(
-            "modbots: worker {} joined ({} threads); {} threads in the pool",
+        for id in stale {
+            members.seen.lock().expect("membership lock").remove(&id);
+            members.pool.remove_worker(id);
+        }
+        let id = members
+            .pool
+            .add_worker(&address, members.token.as_ref())
+            .await
+            .map_err(|e| {
+                Status::unavailable(format!("cannot use the worker at {}: {e:#}", r.address))
+            })?;
+        members
+            .seen
+            .lock()
+            .expect("membership lock")
+            .insert(id, (address, Instant::now()));
+        tracing::info!(
+            "worker {} joined ({} threads); {} threads in the pool",
             r.address,
             r.threads,
-            self.0.pool.threads()
+            members.pool.threads()
         );
-        tracing::info!(address = %r.address, threads = r.threads, id, "worker joined");
         Ok(Response::new(pb::RegisterResponse {
             worker_id: id,
             heartbeat_interval_ms: HEARTBEAT.as_millis() as u32,
@@ -132,7 +132,7 @@ impl pb::workers_server::Workers for WorkersApi {
         request: Request<pb::HeartbeatRequest>,
     ) -> Result<Response<pb::HeartbeatResponse>, Status> {
         let id = request.into_inner().worker_id;
-        match self.0.seen.lock().expect("registrar lock").get_mut(&id) {
+        match self.0.seen.lock().expect("membership lock").get_mut(&id) {
             Some(entry) => {
                 entry.1 = Instant::now();
                 Ok(Response::new(pb::HeartbeatResponse {}))

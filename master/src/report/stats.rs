@@ -1,8 +1,14 @@
-//! The two-sided Mann–Whitney U test exactly as `scipy.stats.mannwhitneyu(x, y)` computes it by
-//! default (scipy 1.16), so that a report's p-values are the ones a researcher would get from
-//! the paper's Python tooling: the exact null distribution when a sample has at most 8 values
-//! and nothing is tied, otherwise the normal approximation with the tie correction and the
-//! continuity correction. `tests/golden/scipy_mwu/` holds scipy's own numbers for the tests.
+//! Every statistic a report computes, in one place:
+//!
+//! * the two-sided Mann–Whitney U test exactly as `scipy.stats.mannwhitneyu(x, y)` computes it by
+//!   default (scipy 1.16), so that a report's p-values are the ones a researcher would get from
+//!   the paper's Python tooling: the exact null distribution when a sample has at most 8 values
+//!   and nothing is tied, otherwise the normal approximation with the tie correction and the
+//!   continuity correction (`tests/golden/scipy_mwu/` holds scipy's own numbers);
+//! * percentiles as numpy's default computes them ([`percentile`]);
+//! * the mean with its standard error ([`mean_sem`]), as the paper's Fig. 6 band;
+//! * the Gaussian kernel density of the Fig. 7 violins, with scipy's bandwidth ([`kde`]);
+//! * Pearson's r of Fig. 9 ([`pearson`]).
 
 /// Which null distribution gave the p-value.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -11,6 +17,16 @@ pub enum Method {
     Exact,
     /// The normal approximation (tie and continuity corrected).
     Asymptotic,
+}
+
+impl Method {
+    /// The method's name in `stats.csv`, as scipy's `method` argument spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Exact => "exact",
+            Method::Asymptotic => "asymptotic",
+        }
+    }
 }
 
 /// A test's result.
@@ -105,6 +121,67 @@ pub fn mann_whitney(x: &[f64], y: &[f64]) -> Option<MannWhitney> {
     })
 }
 
+/// The q-th percentile with linear interpolation between order statistics (numpy's default,
+/// R's type 7). `values` must not be empty.
+pub fn percentile(values: &[f64], q: f64) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    let pos = q / 100.0 * (v.len() - 1) as f64;
+    let lo = pos.floor() as usize;
+    let hi = pos.ceil() as usize;
+    v[lo] + (v[hi] - v[lo]) * (pos - lo as f64)
+}
+
+/// Mean and standard error (population sd / √n, as the paper's Fig. 6) of `v`.
+pub fn mean_sem(v: &[f64]) -> Option<(f64, f64)> {
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+    Some((mean, var.sqrt() / n.sqrt()))
+}
+
+/// A Gaussian kernel density estimate with scipy's `gaussian_kde(bw_method=factor)` bandwidth:
+/// the kernel's sd is `factor` times the sample sd (ddof 1). None for fewer than two distinct
+/// values.
+pub fn kde(values: &[f64], factor: f64) -> Option<impl Fn(f64) -> f64 + '_> {
+    let n = values.len() as f64;
+    if values.len() < 2 {
+        return None;
+    }
+    let mean = values.iter().sum::<f64>() / n;
+    let sd = (values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1.0)).sqrt();
+    if sd <= 0.0 {
+        return None;
+    }
+    let h = factor * sd;
+    Some(move |x: f64| {
+        values
+            .iter()
+            .map(|v| libm::exp(-0.5 * ((x - v) / h) * ((x - v) / h)))
+            .sum::<f64>()
+            / (n * h * (2.0 * std::f64::consts::PI).sqrt())
+    })
+}
+
+/// Pearson's r, or None when either variable is constant.
+pub fn pearson(points: &[(f64, f64)]) -> Option<f64> {
+    let n = points.len() as f64;
+    if points.len() < 2 {
+        return None;
+    }
+    let (mx, my) = (
+        points.iter().map(|p| p.0).sum::<f64>() / n,
+        points.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = points.iter().map(|p| (p.0 - mx) * (p.0 - mx)).sum();
+    let syy: f64 = points.iter().map(|p| (p.1 - my) * (p.1 - my)).sum();
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -150,5 +227,42 @@ mod tests {
 
     fn binomial(n: usize, k: usize) -> f64 {
         (1..=k).fold(1.0, |acc, i| acc * (n - k + i) as f64 / i as f64)
+    }
+
+    #[test]
+    fn the_kde_integrates_to_one_and_uses_scipys_bandwidth() {
+        let v = [1.0, 2.0, 2.5, 4.0, 7.0];
+        let f = kde(&v, 0.2).unwrap();
+        let (lo, hi, n) = (-10.0, 20.0, 30_000);
+        let dx = (hi - lo) / n as f64;
+        let area: f64 = (0..n).map(|k| f(lo + (k as f64 + 0.5) * dx) * dx).sum();
+        assert!((area - 1.0).abs() < 1e-9, "{area}");
+        // scipy's definition: a kernel sd of 0.2 × the sample sd (ddof 1, here 2.3345…).
+        let h = 0.2 * 2.334_523_505_985_750_5;
+        let want: f64 = v
+            .iter()
+            .map(|x: &f64| (-0.5 * ((2.0 - x) / h).powi(2)).exp())
+            .sum::<f64>()
+            / (5.0 * h * (2.0 * std::f64::consts::PI).sqrt());
+        assert!((f(2.0) - want).abs() < 1e-12);
+        assert!(kde(&[3.0, 3.0], 0.2).is_none());
+    }
+
+    #[test]
+    fn pearson_is_one_on_a_line_and_undefined_without_spread() {
+        let line = [(1.0, 2.0), (2.0, 4.0), (3.0, 6.0)];
+        assert!((pearson(&line).unwrap() - 1.0).abs() < 1e-12);
+        assert!(pearson(&[(1.0, 2.0), (1.0, 3.0)]).is_none());
+    }
+
+    #[test]
+    fn percentiles_interpolate_as_numpy() {
+        // numpy.percentile([1, 2, 3, 4], [25, 50, 75]) == [1.75, 2.5, 3.25]
+        let v = [4.0, 1.0, 3.0, 2.0];
+        assert_eq!(
+            [25.0, 50.0, 75.0].map(|q| percentile(&v, q)),
+            [1.75, 2.5, 3.25]
+        );
+        assert_eq!(percentile(&[7.0], 75.0), 7.0);
     }
 }

@@ -1,10 +1,12 @@
-//! The generational GA of §5: tournaments with replacement, variation by control then body
+//! The generational GA (`docs/reference.md` §5): tournaments with replacement, variation by control then body
 //! mutation, no crossover, no elitism. Pure functions of the population and the seed.
 
 use modbots_common::Genome;
 use modbots_common::experiment::ExperimentConfig;
 use modbots_common::mutation::{MutationLog, mutate};
 use modbots_common::rng::{Rng, Stream};
+
+use crate::store::FitnessStats;
 
 /// The initial population: genome i from stream (seed, initial, i).
 pub fn initial_population(config: &ExperimentConfig) -> Vec<Genome> {
@@ -90,7 +92,7 @@ pub fn offspring(
 }
 
 /// Max, mean, median and min of the real fitnesses (failed ones left out), or None if none.
-pub fn fitness_stats(fitness: &[Option<f64>]) -> Option<(f64, f64, f64, f64)> {
+pub fn fitness_stats(fitness: &[Option<f64>]) -> Option<FitnessStats> {
     let mut v: Vec<f64> = fitness.iter().flatten().copied().collect();
     if v.is_empty() {
         return None;
@@ -103,7 +105,12 @@ pub fn fitness_stats(fitness: &[Option<f64>]) -> Option<(f64, f64, f64, f64)> {
         (v[n / 2 - 1] + v[n / 2]) / 2.0
     };
     let mean = v.iter().sum::<f64>() / n as f64;
-    Some((v[n - 1], mean, median, v[0]))
+    Some(FitnessStats {
+        max: v[n - 1],
+        mean,
+        median,
+        min: v[0],
+    })
 }
 
 #[cfg(test)]
@@ -138,13 +145,21 @@ mod tests {
 
     #[test]
     fn statistics_leave_failures_out() {
+        let stats = |max, mean, median, min| {
+            Some(FitnessStats {
+                max,
+                mean,
+                median,
+                min,
+            })
+        };
         assert_eq!(
             fitness_stats(&[Some(1.0), None, Some(3.0), Some(2.0)]),
-            Some((3.0, 2.0, 2.0, 1.0))
+            stats(3.0, 2.0, 2.0, 1.0)
         );
         assert_eq!(
             fitness_stats(&[Some(1.0), Some(4.0)]),
-            Some((4.0, 2.5, 2.5, 1.0))
+            stats(4.0, 2.5, 2.5, 1.0)
         );
         assert_eq!(fitness_stats(&[None]), None);
     }

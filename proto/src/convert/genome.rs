@@ -1,36 +1,13 @@
-//! Domain ↔ wire conversion for genomes and evaluation settings.
-//!
-//! A genome arriving on the wire is validated exactly as a JSON genome is: it is converted to
-//! the JSON form and decoded by [`Genome::from_json`], so every rule and every error message
-//! (with its path, e.g. `body.modules[7].angle`) is the same whichever way a genome arrives.
+//! Genomes on the wire. A genome arriving on the wire is converted to the JSON form and decoded
+//! by [`Genome::from_json`], so every rule and every error message (with its path, e.g.
+//! `body.modules[7].angle`) is the same whichever way a genome arrives.
 
+use super::{WireError, err};
 use crate::pb;
-use modbots_common::controller::ctrnn::CtrnnUpdate;
 use modbots_common::controller::neat_genome::{Activation, Aggregation, Network};
 use modbots_common::format::GenomeError;
-use modbots_common::{ControllerKind, EvalSettings, Genome};
+use modbots_common::{ControllerKind, Genome};
 use serde_json::{Value, json};
-
-/// A wire message that does not convert, with the offending field.
-#[derive(Debug, Clone, PartialEq)]
-pub struct WireError {
-    /// Path of the field.
-    pub field: String,
-    /// What is wrong.
-    pub reason: String,
-}
-
-impl std::fmt::Display for WireError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if self.field.is_empty() {
-            write!(f, "{}", self.reason)
-        } else {
-            write!(f, "{}: {}", self.field, self.reason)
-        }
-    }
-}
-
-impl std::error::Error for WireError {}
 
 /// The most modules a genome on the wire may have: twenty times what evolution can grow
 /// (`MAX_MODULES`), so a hand-made body still passes and an absurd one is refused before any
@@ -64,13 +41,6 @@ fn check_size(g: &pb::Genome) -> Result<(), WireError> {
         ));
     }
     Ok(())
-}
-
-fn err(field: impl Into<String>, reason: impl Into<String>) -> WireError {
-    WireError {
-        field: field.into(),
-        reason: reason.into(),
-    }
 }
 
 fn kind_to_proto(k: ControllerKind) -> pb::ControllerType {
@@ -270,52 +240,13 @@ pub fn genome_from_proto(g: &pb::Genome) -> Result<Genome, WireError> {
     })
 }
 
-/// Settings as their wire message.
-pub fn settings_to_proto(s: &EvalSettings) -> pb::EvalSettings {
-    pb::EvalSettings {
-        physics_step: s.physics_step,
-        physics_steps_per_control: s.physics_steps_per_control,
-        settle_steps: s.settle_steps,
-        controller_steps: s.controller_steps,
-        end_at_last_call: s.end_at_last_call,
-        early_stop: s.early_stop,
-        early_stop_first: s.early_stop_first,
-        early_stop_every: s.early_stop_every,
-        early_stop_tolerance: s.early_stop_tolerance,
-        angular_speed_cap: s.angular_speed_cap,
-        max_body_speed: s.max_body_speed,
-        ctrnn_update: s.ctrnn_update.name().into(),
-    }
-}
-
-/// Settings from their wire message, checked as a settings file is.
-pub fn settings_from_proto(s: &pb::EvalSettings) -> Result<EvalSettings, WireError> {
-    let ctrnn_update: CtrnnUpdate = s
-        .ctrnn_update
-        .parse()
-        .map_err(|e: String| err("settings.ctrnn_update", e))?;
-    let settings = EvalSettings {
-        physics_step: s.physics_step,
-        physics_steps_per_control: s.physics_steps_per_control,
-        settle_steps: s.settle_steps,
-        controller_steps: s.controller_steps,
-        end_at_last_call: s.end_at_last_call,
-        early_stop: s.early_stop,
-        early_stop_first: s.early_stop_first,
-        early_stop_every: s.early_stop_every,
-        early_stop_tolerance: s.early_stop_tolerance,
-        angular_speed_cap: s.angular_speed_cap,
-        max_body_speed: s.max_body_speed,
-        ctrnn_update,
-    };
-    settings.check().map_err(|e| err("settings", e))?;
-    Ok(settings)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::convert::{settings_from_proto, settings_to_proto};
+    use modbots_common::EvalSettings;
     use modbots_common::body::InitialBody;
+    use modbots_common::controller::ctrnn::CtrnnUpdate;
     use modbots_common::rng::{Rng, Stream};
 
     #[test]

@@ -1,42 +1,37 @@
-//! In-process evaluation on local threads: the embedded default "local workers".
+//! In-process evaluation on local threads (`modbots run --threads N`), through the worker
+//! library.
 //!
-//! Each genome is simulated by the worker library on one of `threads` threads; results come back
-//! by position, so the order in which threads finish never matters.
+//! Each genome is simulated on one of `threads` threads that take the next genome themselves;
+//! results come back by position, so the order in which threads finish never matters.
 
+use super::Evaluate;
 use crate::stop::{Stop, Stopped};
-use modbots_common::{EvalSettings, Genome};
-use modbots_worker::episode::{Evaluation, evaluate};
+use modbots_common::{EvalSettings, Evaluation, Genome};
+use modbots_worker::episode::evaluate;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Evaluates batches of genomes on local threads.
 #[derive(Debug, Clone)]
-pub struct LocalEvaluator {
+pub struct Threads {
     threads: usize,
-    stop: Stop,
 }
 
-impl LocalEvaluator {
+impl Threads {
     /// An evaluator with `threads` threads (at least 1).
     pub fn new(threads: usize) -> Self {
-        LocalEvaluator {
+        Threads {
             threads: threads.max(1),
-            stop: Stop::new(),
         }
     }
+}
 
-    /// The same evaluator, taking no new genome once `stop` is requested.
-    pub fn with_stop(mut self, stop: Stop) -> Self {
-        self.stop = stop;
-        self
-    }
-
-    /// Evaluates every genome; `results[i]` belongs to `genomes[i]`. A requested stop ends it
-    /// early (the episodes in flight finish) with `Stopped`.
-    pub fn evaluate(
+impl Evaluate for Threads {
+    fn evaluate(
         &self,
         genomes: &[&Genome],
         settings: &EvalSettings,
-    ) -> Result<Vec<Evaluation>, Stopped> {
+        stop: &Stop,
+    ) -> anyhow::Result<Vec<Evaluation>> {
         let next = AtomicUsize::new(0);
         let mut results: Vec<Option<Evaluation>> = vec![None; genomes.len()];
         std::thread::scope(|s| {
@@ -45,7 +40,7 @@ impl LocalEvaluator {
                     s.spawn(|| {
                         let mut done = Vec::new();
                         loop {
-                            if self.stop.requested() {
+                            if stop.requested() {
                                 break done;
                             }
                             let i = next.fetch_add(1, Ordering::Relaxed);
@@ -61,6 +56,13 @@ impl LocalEvaluator {
                 }
             }
         });
-        results.into_iter().map(|r| r.ok_or(Stopped)).collect()
+        results
+            .into_iter()
+            .map(|r| r.ok_or_else(|| Stopped.into()))
+            .collect()
+    }
+
+    fn describe(&self) -> String {
+        format!("{} in-process threads", self.threads)
     }
 }

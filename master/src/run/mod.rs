@@ -1,0 +1,365 @@
+//! A run: the GA loop over a run store, with exact resume and the fitness cache.
+//!
+//! A run is a pure function of its [`ExperimentConfig`] (and the model version): the same
+//! genomes and fitnesses whatever evaluates them, the order evaluations finish in, the cache
+//! setting, or how often it was interrupted and resumed. Resuming reads the last committed
+//! generation from the store and continues with the named RNG streams, so no RNG state is saved.
+
+mod cache;
+pub mod ga;
+
+use crate::scheduler::Evaluate;
+use crate::stop::{Stop, Stopped};
+use crate::store::{
+    Best, GenerationRow, IndividualRow, Outcome, RunStore, SCHEMA_VERSION, STORE_FILE,
+};
+use anyhow::{Context, bail};
+use cache::FitnessCache;
+use modbots_common::experiment::ExperimentConfig;
+use modbots_common::mutation::MutationLog;
+use modbots_common::{Evaluation, Genome, ModelVersion, model};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSummary {
+    /// The store.
+    pub store: PathBuf,
+    /// Generations committed in this invocation.
+    pub generations_run: u64,
+    /// The generation the run resumed after, if it resumed.
+    pub resumed_after: Option<u64>,
+    /// The best individual of the whole run.
+    pub best: Option<Best>,
+    /// The run had already finished: nothing was run or written.
+    pub finished_before: bool,
+}
+
+/// Evaluates a generation's genomes, reusing cached results when enabled. Returns each
+/// result and whether it came from the cache.
+fn evaluate_generation(
+    config: &ExperimentConfig,
+    evaluator: &dyn Evaluate,
+    stop: &Stop,
+    cache: &mut FitnessCache,
+    genomes: &[Genome],
+    json: &[String],
+) -> anyhow::Result<Vec<(Evaluation, bool)>> {
+    let keys: Vec<[u8; 32]> = json.iter().map(|j| cache.key(j)).collect();
+    let mut out: Vec<Option<(Evaluation, bool)>> = vec![None; genomes.len()];
+    let mut todo: Vec<usize> = Vec::new();
+    let mut first_of: HashMap<[u8; 32], usize> = HashMap::new();
+    for (i, k) in keys.iter().enumerate() {
+        if config.reuse_fitness {
+            if let Some(e) = cache.get(k) {
+                out[i] = Some((e.clone(), true));
+                continue;
+            }
+            // A duplicate within the generation is evaluated once.
+            if first_of.contains_key(k) {
+                continue;
+            }
+            first_of.insert(*k, i);
+        }
+        todo.push(i);
+    }
+    let batch: Vec<&Genome> = todo.iter().map(|&i| &genomes[i]).collect();
+    let results = evaluator.evaluate(&batch, &config.eval, stop)?;
+    for (&i, r) in todo.iter().zip(results) {
+        if config.reuse_fitness {
+            cache.insert(keys[i], r.clone());
+        }
+        out[i] = Some((r, false));
+    }
+    for (i, k) in keys.iter().enumerate() {
+        if out[i].is_none() {
+            let e = cache.get(k).expect("a duplicate's first is cached").clone();
+            out[i] = Some((e, true));
+        }
+    }
+    Ok(out
+        .into_iter()
+        .map(|o| o.expect("every genome has a result"))
+        .collect())
+}
+
+/// Statistics of a generation, given the best so far before it.
+fn stats(
+    generation: u64,
+    rows: &[IndividualRow],
+    previous_best: Option<Best>,
+    wall: f64,
+) -> GenerationRow {
+    let fitness: Vec<Option<f64>> = rows.iter().map(IndividualRow::fitness).collect();
+    // The generation's best replaces the best so far only if it strictly exceeds it.
+    let mut best = previous_best;
+    for r in rows {
+        if let Some(f) = r.fitness()
+            && best.is_none_or(|b| f > b.fitness)
+        {
+            best = Some(Best {
+                fitness: f,
+                generation,
+                index: r.index,
+            });
+        }
+    }
+    let n = rows.len() as f64;
+    GenerationRow {
+        generation,
+        fitness: ga::fitness_stats(&fitness),
+        best_so_far: best,
+        mean_genome_modules: rows
+            .iter()
+            .map(|r| r.evaluation.genome_modules as f64)
+            .sum::<f64>()
+            / n,
+        mean_expressed_modules: rows
+            .iter()
+            .map(|r| r.evaluation.expressed.len() as f64)
+            .sum::<f64>()
+            / n,
+        evaluations: rows.len(),
+        cache_hits: rows.iter().filter(|r| r.cached).count(),
+        failures: rows.iter().filter(|r| r.fitness().is_none()).count(),
+        wall_seconds: wall,
+    }
+}
+
+/// The lines in which two configurations differ, as "stored:/given:" pairs.
+pub fn config_diff(stored: &ExperimentConfig, given: &ExperimentConfig) -> String {
+    let (a, b) = (stored.to_toml(), given.to_toml());
+    let (a, b): (Vec<&str>, Vec<&str>) = (a.lines().collect(), b.lines().collect());
+    let mut out = Vec::new();
+    for line in &a {
+        if !b.contains(line) {
+            out.push(format!("  stored: {line}"));
+        }
+    }
+    for line in &b {
+        if !a.contains(line) {
+            out.push(format!("  given:  {line}"));
+        }
+    }
+    out.join("\n")
+}
+
+/// Checks that a stored configuration can be continued with `config`: everything must be
+/// equal except `generations`, which may grow (extending a finished run).
+fn check_resumable(
+    stored: &ExperimentConfig,
+    config: &ExperimentConfig,
+    last: u64,
+) -> anyhow::Result<()> {
+    let same_but_length = ExperimentConfig {
+        generations: config.generations,
+        ..stored.clone()
+    };
+    if &same_but_length != config {
+        bail!(
+            "this run directory holds a run with a different configuration; use another directory, or the stored configuration:\n{}",
+            config_diff(stored, config)
+        );
+    }
+    if config.generations < last {
+        bail!(
+            "the run already has {last} generations; --generations {} would shorten it",
+            config.generations
+        );
+    }
+    Ok(())
+}
+
+/// Refuses to continue or re-simulate a run made under another model version.
+pub fn check_model(store: &RunStore, doing: &str) -> anyhow::Result<()> {
+    let stored = store.meta("engine")?.unwrap_or_default();
+    let ours = ModelVersion::CURRENT;
+    if !ours.accepts(&stored) {
+        bail!(
+            "this run was made with {}, this build is {ours}: its results would differ, so it cannot be {doing} here (use a build of the run's model version)",
+            model::describe(&stored)
+        );
+    }
+    Ok(())
+}
+
+/// Runs (or resumes) the experiment in `dir` with `evaluator`, until it finishes or `stop` is
+/// requested. `progress` is called after each committed generation, with the open store: the
+/// run holds it exclusively, so this is where others may read it (the service answers reads of
+/// a running experiment there). The evaluator is borrowed so that a sweep keeps one worker pool
+/// for all its runs.
+pub fn run(
+    config: ExperimentConfig,
+    dir: &Path,
+    evaluator: &dyn Evaluate,
+    stop: &Stop,
+    mut progress: impl FnMut(&GenerationRow, &RunStore),
+) -> anyhow::Result<RunSummary> {
+    config.check().map_err(anyhow::Error::msg)?;
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create the run directory {}", dir.display()))?;
+    let path = dir.join(STORE_FILE);
+    let mut store = RunStore::open(&path)?;
+    let identity = ModelVersion::CURRENT.identity();
+    let settings_json = serde_json::to_string(&config.eval).expect("settings serialize");
+    let mut cache = FitnessCache::new(identity.clone(), settings_json);
+
+    let last = store.last_generation()?;
+    let (mut genomes, mut fitness, mut best, start) = match last {
+        None => {
+            store.set_meta(&[
+                ("schema_version", SCHEMA_VERSION.to_string()),
+                ("config", config.to_toml()),
+                ("engine", identity),
+                ("code_version", env!("CARGO_PKG_VERSION").to_string()),
+                ("host", hostname()),
+                ("started_unix", now()),
+                ("outcome", Outcome::Running.text()),
+            ])?;
+            (Vec::new(), Vec::new(), None, 0)
+        }
+        Some(last) => {
+            let stored = store.config()?;
+            check_resumable(&stored, &config, last)?;
+            check_model(&store, "resumed")?;
+            if last == config.generations
+                && store.meta("outcome")?.as_deref() == Some(Outcome::Finished.text().as_str())
+            {
+                // Nothing to do, and nothing is rewritten.
+                let best = store.generation(last)?.and_then(|g| g.best_so_far);
+                store.close()?;
+                return Ok(RunSummary {
+                    store: path,
+                    generations_run: 0,
+                    resumed_after: None,
+                    best,
+                    finished_before: true,
+                });
+            }
+            let rows = store.individuals(last)?;
+            if rows.len() != config.population {
+                bail!(
+                    "the store's generation {last} has {} individuals, the configuration {}",
+                    rows.len(),
+                    config.population
+                );
+            }
+            let genomes = rows
+                .iter()
+                .map(|r| {
+                    Genome::from_json(&r.genome).map_err(|e| {
+                        anyhow::anyhow!("stored genome {}/{}: {e}", r.generation, r.index)
+                    })
+                })
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            let fitness = rows.iter().map(IndividualRow::fitness).collect();
+            let stats = store.generation(last)?.context("missing statistics")?;
+            if config.reuse_fitness {
+                for r in store.all_individuals()? {
+                    let key = cache.key(&r.genome);
+                    cache.insert(key, r.evaluation);
+                }
+            }
+            store.set_meta(&[
+                ("config", config.to_toml()),
+                ("outcome", Outcome::Running.text()),
+                ("resumed_unix", now()),
+            ])?;
+            (genomes, fitness, stats.best_so_far, last + 1)
+        }
+    };
+
+    let mut generations_run = 0;
+    for generation in start..=config.generations {
+        let started = Instant::now();
+        let (children, parents, logs): (Vec<Genome>, Vec<Option<usize>>, Vec<Option<MutationLog>>) =
+            if generation == 0 {
+                let g = ga::initial_population(&config);
+                let n = g.len();
+                (g, vec![None; n], vec![None; n])
+            } else {
+                let mut c = Vec::new();
+                let mut p = Vec::new();
+                let mut l = Vec::new();
+                for (parent, child, log) in ga::offspring(&config, generation, &genomes, &fitness) {
+                    c.push(child);
+                    p.push(Some(parent));
+                    l.push(Some(log));
+                }
+                (c, p, l)
+            };
+        let json: Vec<String> = children.iter().map(Genome::to_json).collect();
+        let results = match evaluate_generation(
+            &config, evaluator, stop, &mut cache, &children, &json,
+        ) {
+            Ok(r) => r,
+            Err(e) if e.is::<Stopped>() => {
+                // Asked to stop: the generation in progress is recomputed identically on
+                // resume.
+                let _ = store.set_outcome(&Outcome::Interrupted);
+                let _ = store.close();
+                return Err(e.context(format!(
+                    "generation {generation} was not committed; `modbots resume` continues the run"
+                )));
+            }
+            Err(e) => {
+                // Committed generations stay; the run can be resumed once workers are back.
+                let _ = store.set_outcome(&Outcome::Failed(format!("{e:#}")));
+                let _ = store.close();
+                return Err(e.context(format!("generation {generation} could not be evaluated; `modbots resume` continues the run")));
+            }
+        };
+        let rows: Vec<IndividualRow> = results
+            .into_iter()
+            .zip(json)
+            .enumerate()
+            .map(|(i, ((evaluation, cached), genome))| IndividualRow {
+                generation,
+                index: i,
+                genome,
+                evaluation,
+                parent: parents[i],
+                mutations: logs[i]
+                    .as_ref()
+                    .map(|l| serde_json::to_string(l).expect("logs serialize")),
+                cached,
+            })
+            .collect();
+        let stats_row = stats(generation, &rows, best, started.elapsed().as_secs_f64());
+        if let Err(e) = store.commit_generation(&stats_row, &rows) {
+            let _ = store.set_outcome(&Outcome::Failed(format!("{e:#}")));
+            return Err(e);
+        }
+        progress(&stats_row, &store);
+        best = stats_row.best_so_far;
+        fitness = rows.iter().map(IndividualRow::fitness).collect();
+        genomes = children;
+        generations_run += 1;
+    }
+    store.set_meta(&[("ended_unix", now()), ("outcome", Outcome::Finished.text())])?;
+    store.close()?;
+    Ok(RunSummary {
+        store: path,
+        generations_run,
+        resumed_after: last,
+        best,
+        finished_before: false,
+    })
+}
+
+fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+/// Seconds since the Unix epoch, as text (the `*_unix` meta keys).
+fn now() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    secs.to_string()
+}

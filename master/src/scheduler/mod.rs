@@ -1,0 +1,59 @@
+//! Where evaluations run. One trait, [`Evaluate`] ("evaluate these genomes"), implemented by
+//! in-process threads ([`Threads`]), local worker processes ([`LocalProcesses`]) and pools of
+//! remote workers ([`WorkerPool`]). Either way results come back by position, so a run's
+//! results do not depend on the choice.
+//!
+//! The queue is of domain types ([`Job`]: a genome and its settings); protobuf exists only in
+//! the gRPC link ([`GrpcLink`]), the scheduler's transport.
+
+mod grpc;
+mod link;
+#[cfg(feature = "simulator")]
+mod local_workers;
+mod pool;
+#[cfg(feature = "simulator")]
+mod threads;
+
+pub use grpc::{GrpcLink, dial};
+pub use link::{Job, Link, Lost};
+#[cfg(feature = "simulator")]
+pub use local_workers::{LocalProcesses, LocalWorkers, SUBCOMMAND, serve_child};
+pub use pool::{Member, WorkerPool};
+#[cfg(feature = "simulator")]
+pub use threads::Threads;
+
+use crate::stop::Stop;
+use modbots_common::{EvalSettings, Evaluation, Genome};
+
+/// Evaluates batches of genomes. Called by a run loop on its own thread (never from an async
+/// task); implementations over the network schedule on the process's runtime.
+pub trait Evaluate: Send + Sync {
+    /// Evaluates every genome with `settings`; `results[i]` belongs to `genomes[i]`. Once `stop`
+    /// is requested no new job starts, the episodes in flight end, and the batch fails with
+    /// [`crate::stop::Stopped`].
+    fn evaluate(
+        &self,
+        genomes: &[&Genome],
+        settings: &EvalSettings,
+        stop: &Stop,
+    ) -> anyhow::Result<Vec<Evaluation>>;
+
+    /// What the evaluators are, for the run's first line ("2 local worker processes (2
+    /// threads)").
+    fn describe(&self) -> String;
+}
+
+impl<E: Evaluate + ?Sized> Evaluate for std::sync::Arc<E> {
+    fn evaluate(
+        &self,
+        genomes: &[&Genome],
+        settings: &EvalSettings,
+        stop: &Stop,
+    ) -> anyhow::Result<Vec<Evaluation>> {
+        (**self).evaluate(genomes, settings, stop)
+    }
+
+    fn describe(&self) -> String {
+        (**self).describe()
+    }
+}

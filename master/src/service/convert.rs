@@ -1,0 +1,286 @@
+//! The `Experiments` and `Workers` services' messages: the service's views as protobuf, and, for
+//! the command-line clients, protobuf as the JSON they print. Protobuf stops here (and in the
+//! service's gRPC handlers, `api.rs` and `workers.rs`).
+
+use super::experiment::StatusView;
+use crate::store::{Best, ExperimentState, FitnessStats, GenerationRow, IndividualRow};
+use modbots_proto::pb;
+use serde::Serialize;
+
+/// A state as its wire value.
+pub(crate) fn state_to_proto(s: ExperimentState) -> pb::ExperimentState {
+    match s {
+        ExperimentState::Queued => pb::ExperimentState::Queued,
+        ExperimentState::Running => pb::ExperimentState::Running,
+        ExperimentState::Finished => pb::ExperimentState::Finished,
+        ExperimentState::Cancelled => pb::ExperimentState::Cancelled,
+        ExperimentState::Failed => pb::ExperimentState::Failed,
+    }
+}
+
+/// A wire state as the service's (None for an unknown or unspecified value).
+pub(crate) fn state_from_proto(v: i32) -> Option<ExperimentState> {
+    match pb::ExperimentState::try_from(v).ok()? {
+        pb::ExperimentState::Queued => Some(ExperimentState::Queued),
+        pb::ExperimentState::Running => Some(ExperimentState::Running),
+        pb::ExperimentState::Finished => Some(ExperimentState::Finished),
+        pb::ExperimentState::Cancelled => Some(ExperimentState::Cancelled),
+        pb::ExperimentState::Failed => Some(ExperimentState::Failed),
+        pb::ExperimentState::Unspecified => None,
+    }
+}
+
+/// The name a client prints for a wire state.
+pub(crate) fn state_name(v: i32) -> &'static str {
+    state_from_proto(v).map_or("unknown", ExperimentState::name)
+}
+
+/// The service's status of an experiment as a message.
+pub(crate) fn status_to_proto(s: &StatusView) -> pb::ExperimentStatus {
+    let StatusView {
+        id,
+        name,
+        request_id,
+        state,
+        config,
+        generation,
+        best_fitness,
+        evaluations,
+        failures,
+        error,
+        submitted_unix,
+    } = s;
+    pb::ExperimentStatus {
+        id: id.clone(),
+        name: name.clone(),
+        request_id: request_id.clone(),
+        state: state_to_proto(*state) as i32,
+        controller: config.controller.to_string(),
+        seed: config.seed,
+        population: config.population as u32,
+        generations: config.generations,
+        generation: *generation,
+        best_fitness: *best_fitness,
+        evaluations: *evaluations,
+        failures: *failures,
+        error: error.clone(),
+        config_toml: config.to_toml(),
+        submitted_unix: *submitted_unix,
+    }
+}
+
+/// A committed generation's statistics as a message.
+pub(crate) fn generation_to_proto(g: &GenerationRow) -> pb::GenerationStats {
+    let GenerationRow {
+        generation,
+        fitness,
+        best_so_far,
+        mean_genome_modules,
+        mean_expressed_modules,
+        evaluations,
+        cache_hits,
+        failures,
+        wall_seconds,
+    } = g;
+    let stat = |f: fn(&FitnessStats) -> f64| fitness.as_ref().map(f);
+    pb::GenerationStats {
+        generation: *generation,
+        max: stat(|s| s.max),
+        mean: stat(|s| s.mean),
+        median: stat(|s| s.median),
+        min: stat(|s| s.min),
+        best_so_far: best_so_far.map(|b: Best| b.fitness),
+        mean_genome_modules: *mean_genome_modules,
+        mean_expressed_modules: *mean_expressed_modules,
+        evaluations: *evaluations as u32,
+        cache_hits: *cache_hits as u32,
+        failures: *failures as u32,
+        wall_seconds: *wall_seconds,
+    }
+}
+
+/// A stored individual as a message (the genome in its documented JSON form).
+pub(crate) fn individual_to_proto(r: &IndividualRow) -> pb::StoredIndividual {
+    pb::StoredIndividual {
+        generation: r.generation,
+        index: r.index as u32,
+        genome_json: r.genome.clone(),
+        fitness: r.fitness(),
+        expressed_modules: r.evaluation.expressed.len() as u32,
+        genome_modules: r.evaluation.genome_modules as u32,
+        error: r.evaluation.status.reason().unwrap_or_default().to_string(),
+    }
+}
+
+/// An experiment's status as a client sees it: `modbots list` prints it as a table or, like
+/// `watch` and `cancel`, as JSON. Fields are in alphabetical order, the order this JSON has always
+/// had.
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct ExperimentView {
+    pub(crate) best_fitness: Option<f64>,
+    pub(crate) controller: String,
+    pub(crate) error: String,
+    pub(crate) evaluations: u64,
+    pub(crate) failures: u64,
+    pub(crate) generation: Option<u64>,
+    pub(crate) generations: u64,
+    pub(crate) id: String,
+    pub(crate) name: String,
+    pub(crate) population: u32,
+    pub(crate) request_id: String,
+    pub(crate) seed: u64,
+    /// The state's name (`unknown` for a value this build does not know).
+    pub(crate) state: &'static str,
+    pub(crate) submitted_unix: i64,
+}
+
+impl From<pb::ExperimentStatus> for ExperimentView {
+    fn from(s: pb::ExperimentStatus) -> Self {
+        let pb::ExperimentStatus {
+            id,
+            name,
+            request_id,
+            state,
+            controller,
+            seed,
+            population,
+            generations,
+            generation,
+            best_fitness,
+            evaluations,
+            failures,
+            error,
+            config_toml: _,
+            submitted_unix,
+        } = s;
+        ExperimentView {
+            best_fitness,
+            controller,
+            error,
+            evaluations,
+            failures,
+            generation,
+            generations,
+            id,
+            name,
+            population,
+            request_id,
+            seed,
+            state: state_name(state),
+            submitted_unix,
+        }
+    }
+}
+
+impl ExperimentView {
+    /// Whether no more generations will come.
+    pub(crate) fn is_final(&self) -> bool {
+        ExperimentState::from_name(self.state).is_some_and(ExperimentState::is_final)
+    }
+}
+
+/// A generation's statistics as `modbots watch` and `results` print them (alphabetical order).
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct GenerationView {
+    pub(crate) best_so_far: Option<f64>,
+    pub(crate) cache_hits: u32,
+    pub(crate) evaluations: u32,
+    pub(crate) failures: u32,
+    pub(crate) generation: u64,
+    pub(crate) max: Option<f64>,
+    pub(crate) mean: Option<f64>,
+    pub(crate) mean_expressed_modules: f64,
+    pub(crate) mean_genome_modules: f64,
+    pub(crate) median: Option<f64>,
+    pub(crate) min: Option<f64>,
+    pub(crate) wall_seconds: f64,
+}
+
+impl From<pb::GenerationStats> for GenerationView {
+    fn from(g: pb::GenerationStats) -> Self {
+        let pb::GenerationStats {
+            generation,
+            max,
+            mean,
+            median,
+            min,
+            best_so_far,
+            mean_genome_modules,
+            mean_expressed_modules,
+            evaluations,
+            cache_hits,
+            failures,
+            wall_seconds,
+        } = g;
+        GenerationView {
+            best_so_far,
+            cache_hits,
+            evaluations,
+            failures,
+            generation,
+            max,
+            mean,
+            mean_expressed_modules,
+            mean_genome_modules,
+            median,
+            min,
+            wall_seconds,
+        }
+    }
+}
+
+/// A stored individual as `modbots results --individual` prints it, its genome as the genome
+/// document itself (alphabetical order).
+#[derive(Debug, Clone, Serialize)]
+pub(crate) struct IndividualView {
+    pub(crate) error: String,
+    pub(crate) expressed_modules: u32,
+    pub(crate) fitness: Option<f64>,
+    pub(crate) generation: u64,
+    pub(crate) genome: serde_json::Value,
+    pub(crate) genome_modules: u32,
+    pub(crate) index: u32,
+    /// The genome's JSON text as stored (`--best-genome` prints it unchanged).
+    #[serde(skip)]
+    pub(crate) genome_json: String,
+}
+
+impl From<pb::StoredIndividual> for IndividualView {
+    fn from(i: pb::StoredIndividual) -> Self {
+        let pb::StoredIndividual {
+            generation,
+            index,
+            genome_json,
+            fitness,
+            expressed_modules,
+            genome_modules,
+            error,
+        } = i;
+        IndividualView {
+            error,
+            expressed_modules,
+            fitness,
+            generation,
+            genome: serde_json::from_str(&genome_json)
+                .unwrap_or_else(|_| serde_json::Value::String(genome_json.clone())),
+            genome_modules,
+            index,
+            genome_json,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_state_maps_to_the_wire_and_back() {
+        for s in ExperimentState::ALL {
+            assert_eq!(state_from_proto(state_to_proto(s) as i32), Some(s));
+            assert_eq!(state_name(state_to_proto(s) as i32), s.name());
+        }
+        assert_eq!(state_name(0), "unknown");
+        assert_eq!(state_name(77), "unknown");
+    }
+}
