@@ -83,7 +83,9 @@ impl Evaluator for NullWorker {
 
 /// Serves `count` instances of an `Evaluator` (made by `make`) on loopback ports from a
 /// background thread, and returns their addresses: the harness for null and deliberately faulty
-/// workers (benchmarks here, fault tests in `tests/`).
+/// workers (benchmarks here, fault tests in `tests/`). They stand in for worker processes, so
+/// they get a runtime of their own on their own thread, as a worker process has, rather than
+/// share the scheduler's.
 pub fn serve_on_loopback<S: Evaluator>(
     count: usize,
     make: impl Fn() -> S + Send + 'static,

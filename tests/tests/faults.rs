@@ -124,6 +124,17 @@ fn garbage_and_hanging_workers_do_not_change_results() {
         log.contains(&format!("worker {hang} missed the 1s deadline")),
         "{log}"
     );
+    // The same faults, with the workers' addresses, reach the run's log file.
+    let run_log = std::fs::read_to_string(dir.join("run.log")).unwrap();
+    for fault in [
+        format!("worker {garbage} sent a malformed result"),
+        format!("worker {hang} missed the 1s deadline"),
+    ] {
+        assert!(
+            run_log.contains(&fault),
+            "run.log lacks {fault:?}:\n{run_log}"
+        );
+    }
     assert_eq!(
         modbots_tests::stored_results(&dir),
         modbots_tests::stored_results(&local),

@@ -419,3 +419,32 @@ pub fn coverage(golden: &Golden) -> Vec<String> {
     }
     missing
 }
+
+#[cfg(test)]
+mod tests {
+    /// The physics crates that can move a result are pinned to exact versions in the
+    /// workspace's `Cargo.toml` (a caret range would let `cargo update` move results under an
+    /// unchanged model version).
+    #[test]
+    fn the_physics_dependencies_are_pinned_exactly() {
+        let manifest: toml::Table = include_str!("../../Cargo.toml").parse().unwrap();
+        let deps = manifest["workspace"]["dependencies"].as_table().unwrap();
+        for name in [
+            "rapier3d", "parry3d", "nalgebra", "glamx", "glam", "simba", "wide", "libm",
+        ] {
+            let version = match &deps[name] {
+                toml::Value::String(v) => v.as_str(),
+                v => v["version"].as_str().unwrap(),
+            };
+            assert!(
+                version.starts_with('='),
+                "{name} is {version:?} in the workspace's Cargo.toml; pin it exactly (=x.y.z)"
+            );
+        }
+        let lock = include_str!("../../Cargo.lock");
+        assert!(
+            lock.contains("name = \"rapier3d\"\nversion = \"0.36.1\""),
+            "Cargo.lock's rapier3d is not 0.36.1"
+        );
+    }
+}

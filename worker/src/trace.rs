@@ -1,36 +1,79 @@
-//! The episode trace as CSV, shared by `modbots-worker eval --trace` and `modbots replay`.
+//! The episode trace as CSV, shared by `modbots-worker eval --trace` and `modbots replay`: one
+//! row per module per control step (the format `docs/simulation.md` and the README describe),
+//! floats at full precision.
 
 use crate::episode::TraceRow;
+use modbots_common::float_text::full;
+use serde::Serialize;
 use std::path::Path;
 
-/// The trace's CSV header.
-pub const TRACE_HEADER: &str = "step,t,module,sensor_0,sensor_1,sensor_2,output,action,target_angle,joint_angle,root_x,root_y,root_z";
+/// One row as written.
+#[derive(Serialize)]
+struct TraceCsv {
+    step: i64,
+    #[serde(serialize_with = "full")]
+    t: f64,
+    module: usize,
+    #[serde(serialize_with = "full")]
+    sensor_0: f64,
+    #[serde(serialize_with = "full")]
+    sensor_1: f64,
+    #[serde(serialize_with = "full")]
+    sensor_2: f64,
+    #[serde(serialize_with = "full")]
+    output: f64,
+    #[serde(serialize_with = "full")]
+    action: f64,
+    #[serde(serialize_with = "full")]
+    target_angle: f64,
+    #[serde(serialize_with = "full")]
+    joint_angle: f64,
+    #[serde(serialize_with = "full")]
+    root_x: f64,
+    #[serde(serialize_with = "full")]
+    root_y: f64,
+    #[serde(serialize_with = "full")]
+    root_z: f64,
+}
 
-/// Writes trace rows as CSV (the format `docs/simulation.md` and the README describe): one row
-/// per module per control step, floats at full precision.
-pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<(), String> {
-    let mut text = String::with_capacity(rows.len() * 160);
-    text.push_str(TRACE_HEADER);
-    text.push('\n');
-    use std::fmt::Write as _;
-    for r in rows {
-        let _ = writeln!(
-            text,
-            "{},{:?},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?}",
-            r.step,
-            r.t,
-            r.module,
-            r.sensors[0],
-            r.sensors[1],
-            r.sensors[2],
-            r.output,
-            r.action,
-            r.target_angle,
-            r.joint_angle,
-            r.root[0],
-            r.root[1],
-            r.root[2]
-        );
+impl From<&TraceRow> for TraceCsv {
+    fn from(r: &TraceRow) -> Self {
+        let TraceRow {
+            step,
+            t,
+            module,
+            sensors,
+            output,
+            action,
+            target_angle,
+            joint_angle,
+            root,
+        } = *r;
+        TraceCsv {
+            step,
+            t,
+            module,
+            sensor_0: sensors[0],
+            sensor_1: sensors[1],
+            sensor_2: sensors[2],
+            output,
+            action,
+            target_angle,
+            joint_angle,
+            root_x: root[0],
+            root_y: root[1],
+            root_z: root[2],
+        }
     }
-    std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+/// Writes trace rows as CSV. An episode always has rows (the settle's first step at least).
+pub fn write_csv(path: &Path, rows: &[TraceRow]) -> Result<(), String> {
+    let fail = |e: csv::Error| format!("cannot write {}: {e}", path.display());
+    let mut w = csv::Writer::from_path(path).map_err(fail)?;
+    for r in rows {
+        w.serialize(TraceCsv::from(r)).map_err(fail)?;
+    }
+    w.flush()
+        .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }

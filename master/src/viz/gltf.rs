@@ -1,50 +1,201 @@
 //! An episode as an animated glTF 2.0 binary (`.glb`): every collider box of the robot, the floor,
 //! and one animation that moves each rigid body at every physics step (50 Hz). Opens in any
-//! glTF viewer (Blender, three.js, the Khronos sample viewer). Written by hand against the
-//! glTF 2.0 specification: one buffer, a unit cube mesh scaled per box, LINEAR samplers.
+//! glTF viewer (Blender, three.js, the Khronos sample viewer). Written against the glTF 2.0
+//! specification, the document as serde structs: one buffer, a unit cube mesh scaled per box,
+//! LINEAR samplers.
 
 use modbots_worker::motion::Motion;
 use modbots_worker::prune::FLOOR_Y;
-use serde_json::{Value, json};
+use serde::Serialize;
 
 const ARRAY_BUFFER: u32 = 34962;
 const ELEMENT_ARRAY_BUFFER: u32 = 34963;
 const FLOAT: u32 = 5126;
 const UNSIGNED_SHORT: u32 = 5123;
 
-/// The binary buffer and the JSON views and accessors into it.
+/// The glTF document (the parts of the specification this writer uses).
+#[derive(Serialize)]
+#[serde(rename_all = "camelCase")]
+struct Document {
+    asset: Asset,
+    scene: usize,
+    scenes: Vec<Scene>,
+    nodes: Vec<Node>,
+    meshes: Vec<Mesh>,
+    materials: Vec<Material>,
+    animations: Vec<Animation>,
+    buffers: Vec<BufferInfo>,
+    buffer_views: Vec<BufferView>,
+    accessors: Vec<Accessor>,
+}
+
+#[derive(Serialize)]
+struct Asset {
+    version: &'static str,
+    generator: &'static str,
+}
+
+#[derive(Serialize)]
+struct Scene {
+    name: &'static str,
+    nodes: Vec<usize>,
+}
+
+#[derive(Serialize, Default)]
+struct Node {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    name: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mesh: Option<usize>,
+    translation: [f32; 3],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rotation: Option<[f32; 4]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    scale: Option<[f32; 3]>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    children: Vec<usize>,
+}
+
+#[derive(Serialize)]
+struct Mesh {
+    name: &'static str,
+    primitives: Vec<Primitive>,
+}
+
+#[derive(Serialize)]
+struct Primitive {
+    attributes: Attributes,
+    indices: usize,
+    material: usize,
+}
+
+#[derive(Serialize)]
+#[allow(non_snake_case)]
+struct Attributes {
+    POSITION: usize,
+    NORMAL: usize,
+}
+
+#[derive(Serialize)]
+#[serde(rename_all = "camelCase")]
+struct Material {
+    name: &'static str,
+    pbr_metallic_roughness: Pbr,
+}
+
+#[derive(Serialize)]
+#[serde(rename_all = "camelCase")]
+struct Pbr {
+    base_color_factor: [f32; 4],
+    metallic_factor: f32,
+    roughness_factor: f32,
+}
+
+#[derive(Serialize)]
+struct Animation {
+    name: &'static str,
+    samplers: Vec<Sampler>,
+    channels: Vec<Channel>,
+}
+
+#[derive(Serialize)]
+struct Sampler {
+    input: usize,
+    output: usize,
+    interpolation: &'static str,
+}
+
+#[derive(Serialize)]
+struct Channel {
+    sampler: usize,
+    target: Target,
+}
+
+#[derive(Serialize)]
+struct Target {
+    node: usize,
+    path: &'static str,
+}
+
+#[derive(Serialize)]
+#[serde(rename_all = "camelCase")]
+struct BufferInfo {
+    byte_length: usize,
+}
+
+#[derive(Serialize)]
+#[serde(rename_all = "camelCase")]
+struct BufferView {
+    buffer: usize,
+    byte_offset: usize,
+    byte_length: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    target: Option<u32>,
+}
+
+#[derive(Serialize)]
+#[serde(rename_all = "camelCase")]
+struct Accessor {
+    buffer_view: usize,
+    component_type: u32,
+    count: usize,
+    #[serde(rename = "type")]
+    kind: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    min: Option<Vec<f32>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    max: Option<Vec<f32>>,
+}
+
+/// The shape of an accessor's elements.
+#[derive(Clone, Copy)]
+enum Kind {
+    Scalar,
+    Vec3,
+    Vec4,
+}
+
+impl Kind {
+    fn width(self) -> usize {
+        match self {
+            Kind::Scalar => 1,
+            Kind::Vec3 => 3,
+            Kind::Vec4 => 4,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Scalar => "SCALAR",
+            Kind::Vec3 => "VEC3",
+            Kind::Vec4 => "VEC4",
+        }
+    }
+}
+
+/// The binary buffer and the views and accessors into it.
 #[derive(Default)]
 struct Buffer {
     bytes: Vec<u8>,
-    views: Vec<Value>,
-    accessors: Vec<Value>,
+    views: Vec<BufferView>,
+    accessors: Vec<Accessor>,
 }
 
 impl Buffer {
     /// Appends `data` as a new view and accessor; returns the accessor's index.
-    fn add_f32(&mut self, data: &[f32], kind: &str, target: Option<u32>, bounds: bool) -> usize {
-        let width = match kind {
-            "SCALAR" => 1,
-            "VEC3" => 3,
-            "VEC4" => 4,
-            _ => unreachable!("accessor type {kind}"),
-        };
+    fn add_f32(&mut self, data: &[f32], kind: Kind, target: Option<u32>, bounds: bool) -> usize {
+        let width = kind.width();
         let offset = self.bytes.len();
         for v in data {
             self.bytes.extend_from_slice(&v.to_le_bytes());
         }
-        let mut view = json!({"buffer": 0, "byteOffset": offset, "byteLength": data.len() * 4});
-        if let Some(t) = target {
-            view["target"] = json!(t);
-        }
-        self.views.push(view);
-        let mut accessor = json!({
-            "bufferView": self.views.len() - 1,
-            "componentType": FLOAT,
-            "count": data.len() / width,
-            "type": kind,
+        self.views.push(BufferView {
+            buffer: 0,
+            byte_offset: offset,
+            byte_length: data.len() * 4,
+            target,
         });
-        if bounds {
+        let (min, max) = if bounds {
             let (mut lo, mut hi) = (vec![f32::INFINITY; width], vec![f32::NEG_INFINITY; width]);
             for chunk in data.chunks(width) {
                 for (i, &v) in chunk.iter().enumerate() {
@@ -52,10 +203,18 @@ impl Buffer {
                     hi[i] = hi[i].max(v);
                 }
             }
-            accessor["min"] = json!(lo);
-            accessor["max"] = json!(hi);
-        }
-        self.accessors.push(accessor);
+            (Some(lo), Some(hi))
+        } else {
+            (None, None)
+        };
+        self.accessors.push(Accessor {
+            buffer_view: self.views.len() - 1,
+            component_type: FLOAT,
+            count: data.len() / width,
+            kind: kind.name(),
+            min,
+            max,
+        });
         self.accessors.len() - 1
     }
 
@@ -67,13 +226,20 @@ impl Buffer {
         while !self.bytes.len().is_multiple_of(4) {
             self.bytes.push(0);
         }
-        self.views.push(json!({"buffer": 0, "byteOffset": offset, "byteLength": data.len() * 2, "target": ELEMENT_ARRAY_BUFFER}));
-        self.accessors.push(json!({
-            "bufferView": self.views.len() - 1,
-            "componentType": UNSIGNED_SHORT,
-            "count": data.len(),
-            "type": "SCALAR",
-        }));
+        self.views.push(BufferView {
+            buffer: 0,
+            byte_offset: offset,
+            byte_length: data.len() * 2,
+            target: Some(ELEMENT_ARRAY_BUFFER),
+        });
+        self.accessors.push(Accessor {
+            buffer_view: self.views.len() - 1,
+            component_type: UNSIGNED_SHORT,
+            count: data.len(),
+            kind: Kind::Scalar.name(),
+            min: None,
+            max: None,
+        });
         self.accessors.len() - 1
     }
 }
@@ -106,24 +272,32 @@ fn unit_cube() -> (Vec<f32>, Vec<f32>, Vec<u16>) {
 pub fn glb(motion: &Motion) -> Vec<u8> {
     let mut buffer = Buffer::default();
     let (pos, nor, idx) = unit_cube();
-    let positions = buffer.add_f32(&pos, "VEC3", Some(ARRAY_BUFFER), true);
-    let normals = buffer.add_f32(&nor, "VEC3", Some(ARRAY_BUFFER), false);
+    let positions = buffer.add_f32(&pos, Kind::Vec3, Some(ARRAY_BUFFER), true);
+    let normals = buffer.add_f32(&nor, Kind::Vec3, Some(ARRAY_BUFFER), false);
     let indices = buffer.add_indices(&idx);
-    let times = buffer.add_f32(&motion.times, "SCALAR", None, true);
+    let times = buffer.add_f32(&motion.times, Kind::Scalar, None, true);
 
-    let primitive = |material: usize| json!({"attributes": {"POSITION": positions, "NORMAL": normals}, "indices": indices, "material": material});
-    let meshes = json!([
-        {"name": "module box", "primitives": [primitive(0)]},
-        {"name": "floor", "primitives": [primitive(1)]},
-    ]);
+    let mesh = |name, material| Mesh {
+        name,
+        primitives: vec![Primitive {
+            attributes: Attributes {
+                POSITION: positions,
+                NORMAL: normals,
+            },
+            indices,
+            material,
+        }],
+    };
+    let meshes = vec![mesh("module box", 0), mesh("floor", 1)];
 
     // Node 0: the floor, a thin slab whose top is the floor plane.
-    let mut nodes = vec![json!({
-        "name": "floor",
-        "mesh": 1,
-        "translation": [0.0, FLOOR_Y as f32 - 0.05, 0.0],
-        "scale": [60.0, 0.1, 60.0],
-    })];
+    let mut nodes = vec![Node {
+        name: Some("floor".into()),
+        mesh: Some(1),
+        translation: [0.0, FLOOR_Y as f32 - 0.05, 0.0],
+        scale: Some([60.0, 0.1, 60.0]),
+        ..Node::default()
+    }];
     let mut roots = vec![0];
     let mut samplers = Vec::new();
     let mut channels = Vec::new();
@@ -134,19 +308,25 @@ pub fn glb(motion: &Motion) -> Vec<u8> {
             .frames
             .first()
             .map_or(([0.0; 3], [0.0, 0.0, 0.0, 1.0]), |f| f[b]);
-        nodes.push(json!({
-            "name": if b == 0 { "root proximal".to_string() } else { format!("body {b}") },
-            "translation": t0,
-            "rotation": r0,
-            "children": (first_box..first_box + boxes.len()).collect::<Vec<_>>(),
-        }));
+        nodes.push(Node {
+            name: Some(if b == 0 {
+                "root proximal".to_string()
+            } else {
+                format!("body {b}")
+            }),
+            translation: t0,
+            rotation: Some(r0),
+            children: (first_box..first_box + boxes.len()).collect(),
+            ..Node::default()
+        });
         for bx in boxes {
-            nodes.push(json!({
-                "mesh": 0,
-                "translation": bx.translation,
-                "rotation": bx.rotation,
-                "scale": bx.half.map(|h| 2.0 * h),
-            }));
+            nodes.push(Node {
+                mesh: Some(0),
+                translation: bx.translation,
+                rotation: Some(bx.rotation),
+                scale: Some(bx.half.map(|h| 2.0 * h)),
+                ..Node::default()
+            });
         }
         roots.push(body_node);
 
@@ -164,31 +344,59 @@ pub fn glb(motion: &Motion) -> Vec<u8> {
             translations.extend_from_slice(&t);
             rotations.extend_from_slice(&r);
         }
-        let tr = buffer.add_f32(&translations, "VEC3", None, false);
-        let rot = buffer.add_f32(&rotations, "VEC4", None, false);
+        let tr = buffer.add_f32(&translations, Kind::Vec3, None, false);
+        let rot = buffer.add_f32(&rotations, Kind::Vec4, None, false);
         for (output, path) in [(tr, "translation"), (rot, "rotation")] {
-            samplers.push(json!({"input": times, "output": output, "interpolation": "LINEAR"}));
-            channels.push(
-                json!({"sampler": samplers.len() - 1, "target": {"node": body_node, "path": path}}),
-            );
+            samplers.push(Sampler {
+                input: times,
+                output,
+                interpolation: "LINEAR",
+            });
+            channels.push(Channel {
+                sampler: samplers.len() - 1,
+                target: Target {
+                    node: body_node,
+                    path,
+                },
+            });
         }
     }
 
-    let document = json!({
-        "asset": {"version": "2.0", "generator": concat!("modbots ", env!("CARGO_PKG_VERSION"))},
-        "scene": 0,
-        "scenes": [{"name": "episode", "nodes": roots}],
-        "nodes": nodes,
-        "meshes": meshes,
-        "materials": [
-            {"name": "module", "pbrMetallicRoughness": {"baseColorFactor": [0.93, 0.55, 0.16, 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.7}},
-            {"name": "floor", "pbrMetallicRoughness": {"baseColorFactor": [0.55, 0.57, 0.6, 1.0], "metallicFactor": 0.0, "roughnessFactor": 1.0}},
+    let material = |name, base_color_factor, roughness_factor| Material {
+        name,
+        pbr_metallic_roughness: Pbr {
+            base_color_factor,
+            metallic_factor: 0.0,
+            roughness_factor,
+        },
+    };
+    let document = Document {
+        asset: Asset {
+            version: "2.0",
+            generator: concat!("modbots ", env!("CARGO_PKG_VERSION")),
+        },
+        scene: 0,
+        scenes: vec![Scene {
+            name: "episode",
+            nodes: roots,
+        }],
+        nodes,
+        meshes,
+        materials: vec![
+            material("module", [0.93, 0.55, 0.16, 1.0], 0.7),
+            material("floor", [0.55, 0.57, 0.6, 1.0], 1.0),
         ],
-        "animations": [{"name": "episode", "samplers": samplers, "channels": channels}],
-        "buffers": [{"byteLength": buffer.bytes.len()}],
-        "bufferViews": buffer.views,
-        "accessors": buffer.accessors,
-    });
+        animations: vec![Animation {
+            name: "episode",
+            samplers,
+            channels,
+        }],
+        buffers: vec![BufferInfo {
+            byte_length: buffer.bytes.len(),
+        }],
+        buffer_views: buffer.views,
+        accessors: buffer.accessors,
+    };
 
     let mut text = serde_json::to_vec(&document).expect("glTF JSON serializes");
     while !text.len().is_multiple_of(4) {
