@@ -44,7 +44,8 @@ pub struct Evaluation {
     /// Planar (x–z) distance of the tracked point, in the original's unit; `None` exactly when
     /// failed.
     pub fitness: Option<f64>,
-    /// DFS indices of the expressed modules, ascending, the root (0) first.
+    /// DFS indices of the expressed modules, ascending, the root (0) first; empty only for a
+    /// failed evaluation that ended before pruning (an engine panic).
     pub expressed: Vec<usize>,
     /// The genome's module count (expressed or not).
     pub genome_modules: usize,
@@ -120,7 +121,13 @@ impl Evaluation {
             });
         }
         let ascending = expressed.windows(2).all(|w| w[0] < w[1]);
-        if expressed.first() != Some(&0) || !ascending || expressed.iter().any(|&i| i >= modules) {
+        // A failed evaluation may list none: an engine panic ends it before pruning is known.
+        let none_of_a_failure = expressed.is_empty() && matches!(status, Status::Failed { .. });
+        if !none_of_a_failure
+            && (expressed.first() != Some(&0)
+                || !ascending
+                || expressed.iter().any(|&i| i >= modules))
+        {
             return Err(Malformed::Expressed {
                 expressed: expressed.clone(),
                 modules,
@@ -160,6 +167,13 @@ mod tests {
             ..ok()
         };
         assert_eq!(failed.check(3), Ok(()));
+        // An engine panic is a failure with no pruning recorded: still a result.
+        let panicked = Evaluation {
+            expressed: Vec::new(),
+            stop_time: 0.0,
+            ..failed.clone()
+        };
+        assert_eq!(panicked.check(3), Ok(()));
         let cases = [
             (
                 Evaluation {
@@ -185,6 +199,13 @@ mod tests {
             (
                 Evaluation {
                     expressed: vec![1, 2],
+                    ..ok()
+                },
+                "do not fit",
+            ),
+            (
+                Evaluation {
+                    expressed: Vec::new(),
                     ..ok()
                 },
                 "do not fit",

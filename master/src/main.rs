@@ -10,30 +10,41 @@ use std::process::ExitCode;
 /// Exit status when a second signal ends the process at once (128 + SIGINT).
 const EXIT_SIGNALLED: i32 = 130;
 
-/// Requests `stop` at the first SIGUSR1 (Slurm's pre-walltime signal), SIGTERM or SIGINT; a
-/// second SIGTERM or SIGINT while stopping ends the process at once, for a user who does not
-/// want to wait for the episodes in flight (nothing committed is lost either way).
-async fn stop_on_signals(stop: Stop) {
-    use tokio::signal::unix::{SignalKind, signal};
-    let (Ok(mut term), Ok(mut int), Ok(mut usr1)) = (
-        signal(SignalKind::terminate()),
-        signal(SignalKind::interrupt()),
-        signal(SignalKind::user_defined1()),
-    ) else {
-        tracing::error!("cannot install the signal handlers; signals will kill this process");
-        return;
-    };
-    tokio::select! {
-        _ = term.recv() => {}
-        _ = int.recv() => {}
-        _ = usr1.recv() => {}
+/// The signals that stop a command cleanly, registered at once (so that none arriving from
+/// here on takes its default action).
+struct Signals {
+    term: tokio::signal::unix::Signal,
+    int: tokio::signal::unix::Signal,
+    usr1: tokio::signal::unix::Signal,
+}
+
+impl Signals {
+    /// Registers SIGTERM, SIGINT and SIGUSR1; must run inside the runtime.
+    fn register() -> std::io::Result<Signals> {
+        use tokio::signal::unix::{SignalKind, signal};
+        Ok(Signals {
+            term: signal(SignalKind::terminate())?,
+            int: signal(SignalKind::interrupt())?,
+            usr1: signal(SignalKind::user_defined1())?,
+        })
     }
-    stop.request();
-    tokio::select! {
-        _ = term.recv() => {}
-        _ = int.recv() => {}
+
+    /// Requests `stop` at the first SIGUSR1 (Slurm's pre-walltime signal), SIGTERM or SIGINT; a
+    /// second SIGTERM or SIGINT while stopping ends the process at once, for a user who does
+    /// not want to wait for the episodes in flight (nothing committed is lost either way).
+    async fn stop_on_first(mut self, stop: Stop) {
+        tokio::select! {
+            _ = self.term.recv() => {}
+            _ = self.int.recv() => {}
+            _ = self.usr1.recv() => {}
+        }
+        stop.request();
+        tokio::select! {
+            _ = self.term.recv() => {}
+            _ = self.int.recv() => {}
+        }
+        std::process::exit(EXIT_SIGNALLED);
     }
-    std::process::exit(EXIT_SIGNALLED);
 }
 
 fn main() -> ExitCode {
@@ -53,17 +64,25 @@ fn main() -> ExitCode {
         }
     };
     let stop = Stop::new();
-    if cli.stops_cleanly() {
-        runtime.spawn(stop_on_signals(stop.clone()));
-    }
     let cx = Context {
         runtime: runtime.handle().clone(),
-        stop,
+        stop: stop.clone(),
         log,
     };
     let code = {
         // Async parts of the command (the scheduler, clients) find the runtime from here.
         let _entered = runtime.enter();
+        if cli.stops_cleanly() {
+            match Signals::register() {
+                Ok(signals) => {
+                    runtime.spawn(signals.stop_on_first(stop));
+                }
+                Err(e) => {
+                    eprintln!("modbots: cannot install the signal handlers: {e}");
+                    return ExitCode::FAILURE;
+                }
+            }
+        }
         run(cli, &cx)
     };
     // Tasks still running (local workers' supervisors) end here; their children are killed.

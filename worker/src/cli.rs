@@ -20,6 +20,14 @@ pub struct Cli {
     command: Command,
 }
 
+impl Cli {
+    /// Whether the command serves until told to stop (then SIGTERM and Ctrl-C end it cleanly
+    /// rather than kill it): only `serve`.
+    pub fn serves(&self) -> bool {
+        matches!(self.command, Command::Serve { .. })
+    }
+}
+
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Simulate genomes (a JSON document, several, or JSON lines) and print one JSON result per
@@ -97,11 +105,12 @@ enum Command {
     },
 }
 
-/// Runs a parsed command line. `shutdown` completes when the process is asked to stop (the
-/// binary turns SIGTERM and Ctrl-C into it); only `serve` waits on it. The error is the message
-/// for the user (exit status 2).
+/// Runs a parsed command line on the process's `runtime`. `shutdown` completes when the process
+/// is asked to stop (the binary turns SIGTERM and Ctrl-C into it); only `serve` waits on it. The
+/// error is the message for the user (exit status 2).
 pub fn run(
     cli: Cli,
+    runtime: &tokio::runtime::Handle,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<ExitCode, String> {
     match cli.command {
@@ -145,6 +154,7 @@ pub fn run(
             token_file.as_deref(),
             protect_health,
             master.map(|m| (m, advertise)),
+            runtime,
             shutdown,
         ),
         Command::Settings { settings } => settings.resolve().map(|s| {
@@ -293,6 +303,7 @@ fn serve(
     token_file: Option<&Path>,
     protect_health: bool,
     master: Option<(String, Option<String>)>,
+    runtime: &tokio::runtime::Handle,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<ExitCode, String> {
     let threads =
@@ -301,8 +312,6 @@ fn serve(
         token: modbots_proto::auth::Token::load(token_file)?,
         protect_health,
     };
-    let runtime =
-        tokio::runtime::Runtime::new().map_err(|e| format!("cannot start the runtime: {e}"))?;
     runtime.block_on(async {
         let listener = tokio::net::TcpListener::bind(listen)
             .await

@@ -221,9 +221,15 @@ pub fn run(
             (Vec::new(), Vec::new(), None, 0)
         }
         Some(last) => {
-            let stored = store.config()?;
-            check_resumable(&stored, &config, last)?;
-            check_model(&store, "resumed")?;
+            let refusal = store.config().and_then(|stored| {
+                check_resumable(&stored, &config, last)?;
+                check_model(&store, "resumed")
+            });
+            if let Err(e) = refusal {
+                // Left as it was found: closed, so readers can open it alone.
+                let _ = store.close();
+                return Err(e);
+            }
             if last == config.generations
                 && store.meta("outcome")?.as_deref() == Some(Outcome::Finished.text().as_str())
             {

@@ -119,25 +119,25 @@ impl LocalWorkers {
         threads: usize,
         token: Option<&Token>,
     ) -> anyhow::Result<LocalWorkers> {
-        let stop = Stop::new();
-        let mut addresses = Vec::new();
-        let mut supervisors = Vec::new();
+        // Built as the children start, so that a failure part way drops (and so stops) the
+        // ones already started.
+        let mut workers = LocalWorkers {
+            addresses: Vec::new(),
+            stop: Stop::new(),
+            supervisors: Vec::new(),
+        };
         for _ in 0..count {
             let (child, address) = spawn("127.0.0.1:0", threads, token).await?;
-            addresses.push(address.clone());
-            supervisors.push(tokio::spawn(supervise(
+            workers.addresses.push(address.clone());
+            workers.supervisors.push(tokio::spawn(supervise(
                 child,
                 address,
                 threads,
                 token.cloned(),
-                stop.clone(),
+                workers.stop.clone(),
             )));
         }
-        Ok(LocalWorkers {
-            addresses,
-            stop,
-            supervisors,
-        })
+        Ok(workers)
     }
 
     /// The workers' addresses (host:port).

@@ -90,6 +90,9 @@ struct Batch {
     state: Mutex<State>,
     /// Woken when a job goes back to the queue or the batch completes.
     wake: Notify,
+    /// Requested when every job is done, so that a slot backing off a failing worker does not
+    /// hold the batch up.
+    done: Stop,
 }
 
 impl WorkerPool {
@@ -233,6 +236,7 @@ impl<L: Link> WorkerPool<L> {
                 quarantined: HashSet::new(),
             }),
             wake: Notify::new(),
+            done: Stop::new(),
         });
         let deadline = self.deadline;
         let mut tasks = tokio::task::JoinSet::new();
@@ -415,6 +419,7 @@ async fn slot<L: Link>(
                         s.results[i] = Some(e);
                         s.remaining -= 1;
                         if s.remaining == 0 {
+                            batch.done.request();
                             batch.wake.notify_waiters();
                         }
                     }
@@ -459,6 +464,7 @@ async fn slot<L: Link>(
         tokio::select! {
             () = tokio::time::sleep(backoff) => {}
             () = stop.stopped() => return,
+            () = batch.done.stopped() => return,
             _ = gone.wait_for(|g| *g) => return,
         }
         backoff = (backoff * 2).min(Duration::from_secs(30));

@@ -286,7 +286,10 @@ pub async fn run(
     let api =
         ExperimentsServer::new(Api(service.clone())).max_decoding_message_size(4 * MAX_SPEC_BYTES);
     let membership = super::workers::Membership::new(service.pool(), options.token.clone());
-    let reaper = tokio::spawn(membership.clone().reap(service.stop.clone()));
+    // The reaper outlives the experiments: a worker that falls silent while they wind down is
+    // still dropped (and its jobs requeued) in seconds, not at the job timeout.
+    let reaping = crate::stop::Stop::new();
+    let reaper = tokio::spawn(membership.clone().reap(reaping.clone()));
     let workers = pb::workers_server::WorkersServer::new(super::workers::WorkersApi(membership))
         .max_decoding_message_size(64 * 1024);
     let (stop_serving, stopped) = tokio::sync::oneshot::channel::<()>();
@@ -321,13 +324,19 @@ pub async fn run(
         None => {
             let _ = stop_serving.send(());
             // Open Watch streams and idle clients keep connections alive; give them a moment
-            // to finish, then stop regardless.
-            let _ = tokio::time::timeout(std::time::Duration::from_secs(5), server).await;
+            // to finish, then stop regardless: no request is served after this.
+            if tokio::time::timeout(std::time::Duration::from_secs(5), &mut server)
+                .await
+                .is_err()
+            {
+                server.abort();
+            }
             Ok(())
         }
     };
     tracing::info!("stopping; experiments in progress resume on the next `modbots serve`");
-    let _ = reaper.await;
     tokio::task::spawn_blocking(move || service.shut_down()).await?;
+    reaping.request();
+    let _ = reaper.await;
     result
 }

@@ -107,7 +107,7 @@ impl Service {
                 .expect("experiments lock")
                 .push(experiment.clone());
             if resume {
-                tracing::info!(id = %row.id, "resuming");
+                tracing::info!(id = %row.id, "resuming experiment {}", row.id);
                 service.launch(experiment);
             }
         }
@@ -193,7 +193,7 @@ impl Service {
             .lock()
             .expect("experiments lock")
             .push(experiment.clone());
-        tracing::info!(%id, request_id, "experiment submitted");
+        tracing::info!(%id, request_id, "experiment {id} submitted (request {request_id})");
         self.launch(experiment);
         Ok((id, true))
     }

@@ -63,20 +63,34 @@ fn check_known(version: u32, schema: &Schema) -> anyhow::Result<()> {
 }
 
 /// Brings a file opened for writing to the latest version: each missing migration in its own
-/// transaction, with `user_version` set in it. A file already at the latest version (today's
-/// files included) is not written. Returns the version.
+/// immediate transaction, which re-reads the version under the write lock (so two writers of a
+/// shared file never both apply one) and sets `user_version` with it. A file already at the
+/// latest version (today's files included) is not written. Returns the version.
 pub(crate) fn migrate(conn: &mut Connection, schema: &Schema) -> anyhow::Result<u32> {
-    let mut at = version(conn, schema)?;
+    let at = version(conn, schema)?;
     check_known(at, schema)?;
-    while at < schema.latest() {
-        let tx = conn.transaction()?;
+    if at == schema.latest() {
+        return Ok(at);
+    }
+    loop {
+        let tx = conn.transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)?;
+        let at = version(&tx, schema)?;
+        check_known(at, schema)?;
+        if at == schema.latest() {
+            tx.commit()?;
+            return Ok(at);
+        }
         tx.execute_batch(schema.migrations[at as usize])
             .with_context(|| format!("cannot migrate the {} to version {}", schema.kind, at + 1))?;
         tx.pragma_update(None, "user_version", at + 1)?;
         tx.commit()?;
-        at += 1;
     }
-    Ok(at)
+}
+
+/// Refuses, before anything is written, a file opened for writing whose version is newer than
+/// this build knows.
+pub(crate) fn check_writable(conn: &Connection, schema: &Schema) -> anyhow::Result<()> {
+    check_known(version(conn, schema)?, schema)
 }
 
 /// Checks that a file opened for reading is a version this build reads (and not empty).

@@ -260,6 +260,13 @@ impl RunStore {
                     .context(format!("cannot configure the store {}", path.display()))
             }
         };
+        // A file of a newer schema is refused before its journal mode is touched.
+        if let Err(e) = migrate::check_writable(&conn, &SCHEMA) {
+            return Err(match e.downcast::<rusqlite::Error>() {
+                Ok(e) => in_use(e),
+                Err(e) => e.context(format!("the store {}", path.display())),
+            });
+        }
         conn.execute_batch(
             "PRAGMA locking_mode = EXCLUSIVE;
              PRAGMA journal_mode = WAL;

@@ -50,10 +50,11 @@ struct Node {
     translation: [f32; 3],
     #[serde(skip_serializing_if = "Option::is_none")]
     rotation: Option<[f32; 4]>,
+    /// f64: the floor's scale is exact decimal text; the boxes' come from f32 (widened).
     #[serde(skip_serializing_if = "Option::is_none")]
-    scale: Option<[f32; 3]>,
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    children: Vec<usize>,
+    scale: Option<[f64; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    children: Option<Vec<usize>>,
 }
 
 #[derive(Serialize)]
@@ -86,9 +87,9 @@ struct Material {
 #[derive(Serialize)]
 #[serde(rename_all = "camelCase")]
 struct Pbr {
-    base_color_factor: [f32; 4],
-    metallic_factor: f32,
-    roughness_factor: f32,
+    base_color_factor: [f64; 4],
+    metallic_factor: f64,
+    roughness_factor: f64,
 }
 
 #[derive(Serialize)]
@@ -316,7 +317,7 @@ pub fn glb(motion: &Motion) -> Vec<u8> {
             }),
             translation: t0,
             rotation: Some(r0),
-            children: (first_box..first_box + boxes.len()).collect(),
+            children: Some((first_box..first_box + boxes.len()).collect()),
             ..Node::default()
         });
         for bx in boxes {
@@ -324,7 +325,7 @@ pub fn glb(motion: &Motion) -> Vec<u8> {
                 mesh: Some(0),
                 translation: bx.translation,
                 rotation: Some(bx.rotation),
-                scale: Some(bx.half.map(|h| 2.0 * h)),
+                scale: Some(bx.half.map(|h| f64::from(2.0 * h))),
                 ..Node::default()
             });
         }
@@ -398,7 +399,10 @@ pub fn glb(motion: &Motion) -> Vec<u8> {
         accessors: buffer.accessors,
     };
 
-    let mut text = serde_json::to_vec(&document).expect("glTF JSON serializes");
+    // Through a JSON value: its keys come out sorted, and its numbers as f64, as this file has
+    // always been written.
+    let value = serde_json::to_value(&document).expect("glTF JSON serializes");
+    let mut text = serde_json::to_vec(&value).expect("glTF JSON serializes");
     while !text.len().is_multiple_of(4) {
         text.push(b' ');
     }
