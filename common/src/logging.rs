@@ -1,8 +1,9 @@
 //! The binaries' one logging story (`cli` feature): every library module reports through
 //! `tracing`, and the binaries install this subscriber once, at start.
 //!
-//! * **stderr** gets `<program>: <message>` for events at INFO and above, the lines a user of
-//!   the command line reads (a worker that left the pool, a requeued job). Events whose target is
+//! * **stderr** gets `<program>: <message>` (then the event's fields, if any, as `name=value`)
+//!   for events at INFO and above, the lines a user of the command line reads (a worker that
+//!   left the pool, a requeued job, an experiment that started). Events whose target is
 //!   [`RECORD`] (one per committed generation, say) are for the log file only.
 //! * **a log file** (a run's `run.log`, a sweep's `sweep.log`, the service's `serve.log`), once
 //!   [`LogFile::open`] names it: every event at INFO and above, with its time, level and fields.
@@ -68,25 +69,32 @@ impl<'a> MakeWriter<'a> for LogFile {
     }
 }
 
-/// Formats an event for stderr as `<program>: <message>`, without fields, time or level.
+/// Formats an event for stderr as `<program>: <message> name=value ...`, without time or level.
 struct Terse {
     program: &'static str,
 }
 
-/// Collects an event's message.
+/// Collects an event's message and its other fields.
 #[derive(Default)]
-struct Message(String);
+struct Message {
+    text: String,
+    fields: String,
+}
 
 impl Visit for Message {
     fn record_str(&mut self, field: &Field, value: &str) {
         if field.name() == "message" {
-            self.0.push_str(value);
+            self.text.push_str(value);
+        } else {
+            let _ = write!(self.fields, " {}={value:?}", field.name());
         }
     }
 
     fn record_debug(&mut self, field: &Field, value: &dyn std::fmt::Debug) {
         if field.name() == "message" {
-            let _ = write!(self.0, "{value:?}");
+            let _ = write!(self.text, "{value:?}");
+        } else {
+            let _ = write!(self.fields, " {}={value:?}", field.name());
         }
     }
 }
@@ -104,7 +112,11 @@ where
     ) -> std::fmt::Result {
         let mut message = Message::default();
         event.record(&mut message);
-        writeln!(writer, "{}: {}", self.program, message.0)
+        writeln!(
+            writer,
+            "{}: {}{}",
+            self.program, message.text, message.fields
+        )
     }
 }
 

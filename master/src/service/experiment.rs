@@ -151,7 +151,7 @@ impl Experiment {
             .expect("experiment table lock")
             .set_state(&self.id, state, error)
         {
-            tracing::error!(id = %self.id, "experiment {}: cannot record the state {}: {e:#}", self.id, state.name());
+            tracing::error!(id = %self.id, "cannot record the state {}: {e:#}", state.name());
         }
         self.changed.send_modify(|v| *v += 1);
     }
@@ -178,13 +178,7 @@ impl Experiment {
             return;
         }
         self.set_state(table, State::Running, "");
-        tracing::info!(
-            id = %self.id,
-            "experiment {} started ({}, seed {})",
-            self.id,
-            self.config.controller,
-            self.config.seed
-        );
+        tracing::info!(id = %self.id, controller = %self.config.controller, seed = self.config.seed, "experiment started");
         let result = run(
             self.config.clone(),
             &self.dir,
@@ -206,19 +200,19 @@ impl Experiment {
         self.live.lock().expect("experiment lock").reads.clear();
         match result {
             Ok(_) => {
-                tracing::info!(id = %self.id, "experiment {} finished", self.id);
+                tracing::info!(id = %self.id, "experiment finished");
                 self.set_state(table, State::Finished, "");
             }
             Err(e) if e.is::<Stopped>() => {
                 if self.cancelled.load(Ordering::SeqCst) {
-                    tracing::info!(id = %self.id, "experiment {} cancelled", self.id);
+                    tracing::info!(id = %self.id, "experiment cancelled");
                     self.set_state(table, State::Cancelled, "");
                 } else {
-                    tracing::info!(id = %self.id, "experiment {} paused for shutdown", self.id);
+                    tracing::info!(id = %self.id, "experiment paused for shutdown");
                 }
             }
             Err(e) => {
-                tracing::error!(id = %self.id, "experiment {} failed: {e:#}", self.id);
+                tracing::error!(id = %self.id, "experiment failed: {e:#}");
                 self.set_state(table, State::Failed, &format!("{e:#}"));
             }
         }

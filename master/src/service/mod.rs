@@ -107,7 +107,7 @@ impl Service {
                 .expect("experiments lock")
                 .push(experiment.clone());
             if resume {
-                tracing::info!(id = %row.id, "resuming experiment {}", row.id);
+                tracing::info!(id = %row.id, "resuming");
                 service.launch(experiment);
             }
         }
@@ -193,7 +193,7 @@ impl Service {
             .lock()
             .expect("experiments lock")
             .push(experiment.clone());
-        tracing::info!(%id, request_id, "experiment {id} submitted (request {request_id})");
+        tracing::info!(%id, request_id, "experiment submitted");
         self.launch(experiment);
         Ok((id, true))
     }
