@@ -158,7 +158,7 @@ async fn dispatch<L: Link>(pool: &WorkerPool<L>, genomes: Vec<Genome>) -> anyhow
     let n = genomes.len();
     let started = Instant::now();
     let results = pool
-        .evaluate_batch(genomes, EvalSettings::default(), &Stop::new())
+        .evaluate_batch(genomes, EvalSettings::default(), &Stop::new(), 1)
         .await?;
     let seconds = started.elapsed().as_secs_f64();
     anyhow::ensure!(results.len() == n, "lost results");

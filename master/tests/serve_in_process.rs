@@ -30,6 +30,7 @@ fn the_service_stops_when_its_shutdown_completes_and_keeps_its_experiments() {
             data: data.clone(),
             token: None,
             protect_health: false,
+            max_running: None,
         };
         let server = tokio::spawn(run(listener, options, pool, shutdown));
         let mut client = ExperimentsClient::connect(format!("http://{address}"))
@@ -40,6 +41,7 @@ fn the_service_stops_when_its_shutdown_completes_and_keeps_its_experiments() {
                 request_id: "in-process".into(),
                 config_toml: "controller = \"sine\"\npopulation = 4\ngenerations = 2\n".into(),
                 name: String::new(),
+                weight: 1,
             })
             .await
             .unwrap()

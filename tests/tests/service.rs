@@ -101,6 +101,7 @@ fn eight_experiments_share_two_workers_fairly_and_match_runs_alone() {
                     request_id: format!("eight-{k}"),
                     config_toml: s.clone(),
                     name: format!("experiment {k}"),
+                    weight: 0,
                 })
                 .await
                 .unwrap()
@@ -135,6 +136,7 @@ fn eight_experiments_share_two_workers_fairly_and_match_runs_alone() {
                 request_id: "eight-3".into(),
                 config_toml: specs[3].clone(),
                 name: "experiment 3".into(),
+                weight: 0,
             })
             .await
             .unwrap()
@@ -409,6 +411,7 @@ fn a_thousand_bad_requests_get_the_right_status_and_change_nothing() {
                 request_id: "keep".into(),
                 config_toml: spec("sine", 2, 4, 1),
                 name: String::new(),
+                weight: 0,
             })
             .await
             .unwrap()
@@ -461,6 +464,7 @@ fn a_thousand_bad_requests_get_the_right_status_and_change_nothing() {
                             request_id: format!("x{k}"),
                             config_toml: spec("sine", 1, 4, 1),
                             name: String::new(),
+                            weight: 0,
                         })
                         .await
                         .err()
@@ -474,6 +478,7 @@ fn a_thousand_bad_requests_get_the_right_status_and_change_nothing() {
                             request_id: format!("bad-{k}"),
                             config_toml: text.clone(),
                             name: String::new(),
+                            weight: 0,
                         })
                         .await;
                     let status = r.expect_err("a bad spec is refused");
@@ -489,6 +494,7 @@ fn a_thousand_bad_requests_get_the_right_status_and_change_nothing() {
                         request_id: String::new(),
                         config_toml: spec("sine", 1, 4, 1),
                         name: String::new(),
+                        weight: 0,
                     })
                     .await
                     .err()
@@ -500,6 +506,7 @@ fn a_thousand_bad_requests_get_the_right_status_and_change_nothing() {
                         request_id: "keep".into(),
                         config_toml: spec("copy", 9, 4, 1),
                         name: String::new(),
+                        weight: 0,
                     })
                     .await
                     .err()
@@ -533,6 +540,7 @@ fn a_thousand_bad_requests_get_the_right_status_and_change_nothing() {
                             request_id: "huge".into(),
                             config_toml: huge.clone(),
                             name: String::new(),
+                            weight: 0,
                         })
                         .await
                         .err()
@@ -607,6 +615,7 @@ fn workers_that_join_and_die_during_an_experiment_do_not_change_its_results() {
                 request_id: "churn".into(),
                 config_toml: churn.clone(),
                 name: String::new(),
+                weight: 0,
             })
             .await
             .unwrap()
@@ -739,4 +748,89 @@ fn submit_paper_sends_the_four_controllers_once_however_often_it_runs() {
         }
     });
     assert!(service.terminate().success());
+}
+
+/// `--max-running 1`: three experiments run one at a time, in submission order, and each one's
+/// result equals the same experiment run alone; weights are kept with the experiment.
+#[test]
+fn admission_runs_experiments_one_at_a_time_in_submission_order() {
+    let root = scratch_dir("service-admission");
+    let service = ServiceProcess::start(&root.join("data"), &["--max-running", "1"], None);
+    let specs: Vec<String> = (1..=3).map(|seed| spec("sine", seed, 4, 3)).collect();
+    runtime().block_on(async {
+        let mut c = connect(&service.address).await;
+        let mut ids = Vec::new();
+        for (k, s) in specs.iter().enumerate() {
+            let r = c
+                .submit(pb::SubmitRequest {
+                    request_id: format!("admission-{k}"),
+                    config_toml: s.clone(),
+                    name: String::new(),
+                    weight: k as u32 + 1,
+                })
+                .await
+                .unwrap()
+                .into_inner();
+            ids.push(r.id);
+        }
+        // The weight is part of the spec, and bounded.
+        for (request_id, weight, code) in [
+            ("admission-0", 5, tonic::Code::AlreadyExists),
+            ("admission-heavy", 65, tonic::Code::InvalidArgument),
+        ] {
+            let refused = c
+                .submit(pb::SubmitRequest {
+                    request_id: request_id.into(),
+                    config_toml: specs[0].clone(),
+                    name: String::new(),
+                    weight,
+                })
+                .await
+                .expect_err("refused");
+            assert_eq!(refused.code(), code, "{}", refused.message());
+        }
+        let deadline = Instant::now() + Duration::from_secs(600);
+        loop {
+            let list = c.list(pb::ListRequest {}).await.unwrap().into_inner();
+            let states: Vec<i32> = list.experiments.iter().map(|s| s.state).collect();
+            let running = states
+                .iter()
+                .filter(|&&s| s == pb::ExperimentState::Running as i32)
+                .count();
+            assert!(running <= 1, "more than one running: {states:?}");
+            // An experiment has started only once every earlier one has finished.
+            let started = |s: i32| s != pb::ExperimentState::Queued as i32;
+            for k in 1..states.len() {
+                if started(states[k]) {
+                    assert!(
+                        states[..k]
+                            .iter()
+                            .all(|&s| s == pb::ExperimentState::Finished as i32),
+                        "out of submission order: {states:?}"
+                    );
+                }
+            }
+            if states
+                .iter()
+                .all(|&s| s == pb::ExperimentState::Finished as i32)
+            {
+                let weights: Vec<u32> = list.experiments.iter().map(|s| s.weight).collect();
+                assert_eq!(weights, [1, 2, 3]);
+                break;
+            }
+            assert!(Instant::now() < deadline, "not finished: {states:?}");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        for (k, id) in ids.iter().enumerate() {
+            let alone = root.join(format!("alone-{k}"));
+            standalone(&specs[k], &alone);
+            assert_eq!(
+                stored_results(&root.join("data/runs").join(id)),
+                stored_results(&alone),
+                "{id} differs from the same experiment run alone"
+            );
+        }
+    });
+    assert!(service.terminate().success());
+    std::fs::remove_dir_all(root).unwrap();
 }

@@ -41,6 +41,10 @@ pub(crate) struct ServeArgs {
     /// Seconds a worker may take for one evaluation before its job is re-dispatched.
     #[arg(long, default_value_t = 300)]
     job_timeout: u64,
+    /// At most this many experiments run at once; the others wait, queued, and start in
+    /// submission order (default: no limit).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    max_running: Option<u64>,
 }
 
 pub(crate) fn serve_main(args: ServeArgs, cx: &Context) -> anyhow::Result<ExitCode> {
@@ -79,6 +83,7 @@ pub(crate) fn serve_main(args: ServeArgs, cx: &Context) -> anyhow::Result<ExitCo
             data: args.data.clone(),
             token,
             protect_health: args.protect_health,
+            max_running: args.max_running.map(|m| m as usize),
         };
         run(listener, options, pool, cx.stop.stopped()).await?;
         shut_down(local).await;
@@ -196,6 +201,10 @@ pub(crate) struct SubmitArgs {
     /// A label for the experiment.
     #[arg(long, default_value = "")]
     name: String,
+    /// Its share of the workers against the other running experiments (1 to 64): dispatch
+    /// slots per worker thread. Results never depend on it.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=64))]
+    weight: u32,
     #[command(flatten)]
     connection: Connection,
 }
@@ -218,7 +227,9 @@ pub(crate) fn submit_main(args: SubmitArgs, cx: &Context) -> anyhow::Result<Exit
     });
     client(cx, || async {
         let mut c = args.connection.connect().await?;
-        let (id, created) = c.submit(request_id, args.name.clone(), spec).await?;
+        let (id, created) = c
+            .submit(request_id, args.name.clone(), spec, args.weight)
+            .await?;
         if !created {
             eprintln!("modbots: already submitted as {id}");
         }

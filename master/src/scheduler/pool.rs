@@ -215,15 +215,18 @@ impl<L: Link> WorkerPool<L> {
     /// once `stop` is requested (the episodes in flight end first).
     ///
     /// Several experiments may call this at once on one pool; this is how `modbots serve` shares
-    /// workers. Every call gets the same slots on every worker thread (one running, one queued),
-    /// and a worker takes queued jobs in arrival order, so experiments take turns job by job
-    /// whatever their population sizes: a large experiment cannot starve a small one.
+    /// workers. Every call gets `weight` slots on every worker thread (each one running and one
+    /// queued job), and a worker takes queued jobs in arrival order, so experiments take turns
+    /// job by job in proportion to their weights, whatever their population sizes: a large
+    /// experiment cannot starve a small one. The weight never changes a result.
     pub async fn evaluate_batch(
         &self,
         genomes: Vec<Genome>,
         settings: EvalSettings,
         stop: &Stop,
+        weight: u32,
     ) -> anyhow::Result<Vec<Evaluation>> {
+        let weight = weight.max(1) as usize;
         let n = genomes.len();
         let batch = Arc::new(Batch {
             genomes,
@@ -248,13 +251,13 @@ impl<L: Link> WorkerPool<L> {
             // Slots for every worker that is new to this batch.
             let workers: Vec<Worker<L>> =
                 self.members.lock().expect("members lock").workers.clone();
-            let primaries: usize = workers.iter().map(|w| w.threads).sum();
+            let primaries: usize = weight * workers.iter().map(|w| w.threads).sum::<usize>();
             for worker in workers {
                 if !started.insert(worker.id) {
                     continue;
                 }
                 for kind in [Slot::Primary, Slot::Queued { primaries }] {
-                    for _ in 0..worker.threads {
+                    for _ in 0..weight * worker.threads {
                         tasks.spawn(slot(
                             kind,
                             worker.clone(),
@@ -318,9 +321,7 @@ impl<L: Link> Evaluate for WorkerPool<L> {
         settings: &EvalSettings,
         stop: &Stop,
     ) -> anyhow::Result<Vec<Evaluation>> {
-        let owned: Vec<Genome> = genomes.iter().map(|&g| g.clone()).collect();
-        self.runtime
-            .block_on(self.evaluate_batch(owned, settings.clone(), stop))
+        Weighted(self, 1).evaluate(genomes, settings, stop)
     }
 
     fn describe(&self) -> String {
@@ -330,6 +331,27 @@ impl<L: Link> Evaluate for WorkerPool<L> {
             members.len(),
             members.iter().map(|m| m.threads).sum::<usize>()
         )
+    }
+}
+
+/// A pool as one experiment of a given weight uses it (see [`WorkerPool::evaluate_batch`]).
+pub struct Weighted<'a, L: Link>(pub &'a WorkerPool<L>, pub u32);
+
+impl<L: Link> Evaluate for Weighted<'_, L> {
+    fn evaluate(
+        &self,
+        genomes: &[&Genome],
+        settings: &EvalSettings,
+        stop: &Stop,
+    ) -> anyhow::Result<Vec<Evaluation>> {
+        let Weighted(pool, weight) = *self;
+        let owned: Vec<Genome> = genomes.iter().map(|&g| g.clone()).collect();
+        pool.runtime
+            .block_on(pool.evaluate_batch(owned, settings.clone(), stop, weight))
+    }
+
+    fn describe(&self) -> String {
+        format!("{} at weight {}", self.0.describe(), self.1)
     }
 }
 
@@ -468,5 +490,102 @@ async fn slot<L: Link>(
             _ = gone.wait_for(|g| *g) => return,
         }
         backoff = (backoff * 2).min(Duration::from_secs(30));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use modbots_common::ControllerKind;
+    use modbots_common::body::InitialBody;
+    use modbots_common::rng::{Rng, Stream};
+    use std::collections::HashMap;
+
+    /// A link whose calls wait at a gate, counting the calls in flight per batch (a batch is
+    /// told by its settings' `controller_steps`).
+    #[derive(Clone)]
+    struct GateLink {
+        gate: Arc<tokio::sync::Semaphore>,
+        in_flight: Arc<Mutex<HashMap<u32, usize>>>,
+    }
+
+    impl Link for GateLink {
+        async fn call(&mut self, job: Job<'_>) -> Result<Evaluation, Lost> {
+            *self
+                .in_flight
+                .lock()
+                .unwrap()
+                .entry(job.settings.controller_steps)
+                .or_default() += 1;
+            let _permit = self.gate.acquire().await.expect("the gate stays open");
+            let n = job.genome.module_count();
+            Ok(Evaluation {
+                status: modbots_common::Status::Ok,
+                fitness: Some(0.0),
+                expressed: (0..n).collect(),
+                genome_modules: n,
+                early_stopped: false,
+                stop_time: 22.0,
+                sim_steps: Some(0),
+            })
+        }
+    }
+
+    fn genomes(count: u64) -> Vec<Genome> {
+        (0..count)
+            .map(|i| {
+                Genome::random(
+                    ControllerKind::Sine,
+                    &InitialBody::default(),
+                    &mut Rng::new(1, Stream::Initial { individual: i }),
+                )
+            })
+            .collect()
+    }
+
+    /// Two experiments share one single-threaded worker: the one of weight 3 keeps three times
+    /// the jobs in flight (3 running and 3 queued against 1 and 1), and both still get every
+    /// result.
+    #[test]
+    fn a_batch_of_weight_w_keeps_w_times_the_jobs_in_flight() {
+        let runtime = tokio::runtime::Runtime::new().unwrap();
+        runtime.block_on(async {
+            let link = GateLink {
+                gate: Arc::new(tokio::sync::Semaphore::new(0)),
+                in_flight: Arc::default(),
+            };
+            let pool = Arc::new(
+                WorkerPool::with_links(
+                    vec![("gate".into(), link.clone(), 1)],
+                    Duration::from_secs(30),
+                )
+                .unwrap(),
+            );
+            let batch = |steps: u32, weight: u32| {
+                let pool = pool.clone();
+                tokio::spawn(async move {
+                    let settings = EvalSettings {
+                        controller_steps: steps,
+                        ..EvalSettings::default()
+                    };
+                    pool.evaluate_batch(genomes(20), settings, &Stop::new(), weight)
+                        .await
+                })
+            };
+            let (heavy, light) = (batch(100, 3), batch(90, 1));
+            let counts = || link.in_flight.lock().unwrap().clone();
+            for _ in 0..500 {
+                if counts().values().sum::<usize>() >= 8 {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+            // Nothing more arrives while the gate is shut.
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            assert_eq!(counts(), HashMap::from([(100, 6), (90, 2)]));
+            link.gate.add_permits(1_000);
+            assert_eq!(heavy.await.unwrap().unwrap().len(), 20);
+            assert_eq!(light.await.unwrap().unwrap().len(), 20);
+        });
     }
 }

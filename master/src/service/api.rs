@@ -45,7 +45,7 @@ impl Experiments for Api {
         let service = self.0.clone();
         // Creating the store and the thread touches the disk: off the async threads.
         let (id, created) = tokio::task::spawn_blocking(move || {
-            service.submit(&r.request_id, &r.name, &r.config_toml)
+            service.submit(&r.request_id, &r.name, &r.config_toml, r.weight)
         })
         .await
         .map_err(|e| Status::internal(e.to_string()))??;
@@ -250,6 +250,9 @@ pub struct ServeOptions {
     pub token: Option<Token>,
     /// Whether the health service requires the token too (by default probes need none).
     pub protect_health: bool,
+    /// At most this many experiments run at once; the others wait, queued, in submission
+    /// order (None: no limit).
+    pub max_running: Option<usize>,
 }
 
 /// Serves the `Experiments` and `Workers` services on `listener`, with every experiment of the
@@ -267,8 +270,10 @@ pub async fn run(
     modbots_proto::auth::check_exposure(local, options.token.as_ref())
         .map_err(anyhow::Error::msg)?;
     let data = options.data.clone();
+    let max_running = options.max_running;
     let service =
-        tokio::task::spawn_blocking(move || Service::start(&data, Arc::new(pool))).await??;
+        tokio::task::spawn_blocking(move || Service::start(&data, Arc::new(pool), max_running))
+            .await??;
     // Tests and scripts read the address from here (the port may have been 0).
     tracing::info!(
         "serving experiments on {local}, data in {}",

@@ -61,12 +61,14 @@ impl ServiceClient {
         )))
     }
 
-    /// Submits a spec; returns the experiment's id and whether this call created it.
+    /// Submits a spec with its weight; returns the experiment's id and whether this call
+    /// created it.
     pub(crate) async fn submit(
         &mut self,
         request_id: String,
         name: String,
         config_toml: String,
+        weight: u32,
     ) -> Result<(String, bool), tonic::Status> {
         let r = self
             .0
@@ -74,6 +76,7 @@ impl ServiceClient {
                 request_id,
                 config_toml,
                 name,
+                weight,
             })
             .await?
             .into_inner();

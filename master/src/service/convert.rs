@@ -49,6 +49,7 @@ pub(crate) fn status_to_proto(s: &StatusView) -> pb::ExperimentStatus {
         failures,
         error,
         submitted_unix,
+        weight,
     } = s;
     pb::ExperimentStatus {
         id: id.clone(),
@@ -66,6 +67,7 @@ pub(crate) fn status_to_proto(s: &StatusView) -> pb::ExperimentStatus {
         error: error.clone(),
         config_toml: config.to_toml(),
         submitted_unix: *submitted_unix,
+        weight: *weight,
     }
 }
 
@@ -132,6 +134,7 @@ pub(crate) struct ExperimentView {
     /// The state's name (`unknown` for a value this build does not know).
     pub(crate) state: &'static str,
     pub(crate) submitted_unix: i64,
+    pub(crate) weight: u32,
 }
 
 impl From<pb::ExperimentStatus> for ExperimentView {
@@ -152,6 +155,7 @@ impl From<pb::ExperimentStatus> for ExperimentView {
             error,
             config_toml: _,
             submitted_unix,
+            weight,
         } = s;
         ExperimentView {
             best_fitness,
@@ -168,6 +172,7 @@ impl From<pb::ExperimentStatus> for ExperimentView {
             seed,
             state: state_name(state),
             submitted_unix,
+            weight,
         }
     }
 }

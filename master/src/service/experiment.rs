@@ -59,6 +59,7 @@ pub(crate) struct StatusView {
     pub(crate) failures: u64,
     pub(crate) error: String,
     pub(crate) submitted_unix: i64,
+    pub(crate) weight: u32,
 }
 
 pub(crate) struct Experiment {
@@ -67,9 +68,13 @@ pub(crate) struct Experiment {
     pub(crate) request_id: String,
     pub(crate) config: ExperimentConfig,
     pub(crate) submitted_unix: i64,
+    /// Its share of the workers: dispatch slots per worker thread.
+    pub(crate) weight: u32,
     /// Its run directory.
     pub(crate) dir: PathBuf,
     stop: Stop,
+    /// Whether the service has started its thread (admission).
+    launched: AtomicBool,
     /// Set by Cancel, so a stop is told apart from the service shutting down (after which the
     /// experiment resumes on restart).
     cancelled: AtomicBool,
@@ -100,8 +105,10 @@ impl Experiment {
             request_id: row.request_id.clone(),
             config,
             submitted_unix: row.submitted_unix,
+            weight: row.weight,
             dir,
             stop,
+            launched: AtomicBool::new(false),
             cancelled: AtomicBool::new(false),
             live: Mutex::new(Live {
                 state: row.state,
@@ -128,7 +135,18 @@ impl Experiment {
             failures: live.history.iter().map(|g| g.failures as u64).sum(),
             error: live.error.clone(),
             submitted_unix: self.submitted_unix,
+            weight: self.weight,
         }
+    }
+
+    /// Marks the experiment admitted; false if it already was.
+    pub(crate) fn admit(&self) -> bool {
+        !self.launched.swap(true, Ordering::SeqCst)
+    }
+
+    /// Whether it was admitted (its thread started).
+    pub(crate) fn admitted(&self) -> bool {
+        self.launched.load(Ordering::SeqCst)
     }
 
     /// A receiver that sees every later change.
@@ -136,7 +154,7 @@ impl Experiment {
         self.changed.subscribe()
     }
 
-    fn set_state(&self, table: &Mutex<ExperimentTable>, state: State, error: &str) {
+    pub(crate) fn set_state(&self, table: &Mutex<ExperimentTable>, state: State, error: &str) {
         {
             let mut live = self.live.lock().expect("experiment lock");
             live.state = state;

@@ -19,7 +19,7 @@ mod workers;
 
 pub use api::{ServeOptions, run};
 
-use crate::scheduler::WorkerPool;
+use crate::scheduler::{Weighted, WorkerPool};
 use crate::stop::Stop;
 use crate::store::{
     EXPERIMENT_TABLE_FILE, ExperimentRow, ExperimentState as State, ExperimentTable,
@@ -31,6 +31,8 @@ use std::sync::{Arc, Mutex};
 
 /// The most TOML a spec may have.
 pub(crate) const MAX_SPEC_BYTES: usize = 64 * 1024;
+/// The largest weight an experiment may have.
+pub(crate) const MAX_WEIGHT: u32 = 64;
 const MAX_REQUEST_ID: usize = 128;
 const MAX_NAME: usize = 200;
 
@@ -63,6 +65,10 @@ pub(crate) struct Service {
     pool: Arc<WorkerPool>,
     /// The parent of every experiment's stop: requested when the service shuts down.
     stop: Stop,
+    /// At most this many experiments run at once (None: no limit).
+    max_running: Option<usize>,
+    /// Experiments whose threads run now.
+    running: Mutex<usize>,
     threads: Mutex<Vec<std::thread::JoinHandle<()>>>,
 }
 
@@ -73,8 +79,14 @@ fn now_unix() -> i64 {
 }
 
 impl Service {
-    /// Opens (or creates) the data directory and restarts every unfinished experiment.
-    pub(crate) fn start(data: &Path, pool: Arc<WorkerPool>) -> anyhow::Result<Arc<Service>> {
+    /// Opens (or creates) the data directory and restarts every unfinished experiment, at most
+    /// `max_running` at once: the ones that were running first, then the queued ones, each in
+    /// submission order.
+    pub(crate) fn start(
+        data: &Path,
+        pool: Arc<WorkerPool>,
+        max_running: Option<usize>,
+    ) -> anyhow::Result<Arc<Service>> {
         std::fs::create_dir_all(data.join("runs"))
             .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", data.display()))?;
         let table = ExperimentTable::open(&data.join(EXPERIMENT_TABLE_FILE))?;
@@ -85,6 +97,8 @@ impl Service {
             experiments: Mutex::new(Vec::new()),
             pool,
             stop: Stop::new(),
+            max_running,
+            running: Mutex::new(0),
             threads: Mutex::new(Vec::new()),
         });
         for row in rows {
@@ -100,15 +114,20 @@ impl Service {
                 service.run_dir(&row.id),
                 service.stop.child(),
             )?);
-            let resume = !row.state.is_final();
+            if !row.state.is_final() {
+                tracing::info!(id = %row.id, "resuming");
+            }
             service
                 .experiments
                 .lock()
                 .expect("experiments lock")
-                .push(experiment.clone());
-            if resume {
-                tracing::info!(id = %row.id, "resuming");
-                service.launch(experiment);
+                .push(experiment);
+        }
+        service.admit();
+        // Experiments that were running but found no room under a lower limit wait as queued.
+        for e in service.experiments.lock().expect("experiments lock").iter() {
+            if !e.admitted() && e.status().state == State::Running {
+                e.set_state(&service.table, State::Queued, "");
             }
         }
         Ok(service)
@@ -118,13 +137,45 @@ impl Service {
         self.data.join("runs").join(id)
     }
 
-    fn launch(self: &Arc<Self>, experiment: Arc<Experiment>) {
-        let service = self.clone();
-        let handle = std::thread::Builder::new()
-            .name(experiment.id.clone())
-            .spawn(move || experiment.run(&*service.pool, &service.table))
-            .expect("spawn an experiment thread");
-        self.threads.lock().expect("threads lock").push(handle);
+    /// Starts waiting experiments while the limit allows: those that were running when the
+    /// service last stopped first, then the queued ones, each in submission order. Called at
+    /// start, on every submit, and whenever an experiment's thread ends.
+    fn admit(self: &Arc<Self>) {
+        if self.stop.requested() {
+            return;
+        }
+        let mut running = self.running.lock().expect("admission lock");
+        let waiting: Vec<Arc<Experiment>> = self
+            .experiments
+            .lock()
+            .expect("experiments lock")
+            .iter()
+            .filter(|e| !e.admitted() && !e.status().state.is_final())
+            .cloned()
+            .collect();
+        let (resumed, queued): (Vec<_>, Vec<_>) = waiting
+            .into_iter()
+            .partition(|e| e.status().state == State::Running);
+        for experiment in resumed.into_iter().chain(queued) {
+            if self.max_running.is_some_and(|m| *running >= m) {
+                break;
+            }
+            if !experiment.admit() {
+                continue;
+            }
+            *running += 1;
+            let service = self.clone();
+            let handle = std::thread::Builder::new()
+                .name(experiment.id.clone())
+                .spawn(move || {
+                    let pool = Weighted(&*service.pool, experiment.weight);
+                    experiment.run(&pool, &service.table);
+                    *service.running.lock().expect("admission lock") -= 1;
+                    service.admit();
+                })
+                .expect("spawn an experiment thread");
+            self.threads.lock().expect("threads lock").push(handle);
+        }
     }
 
     fn find(&self, id: &str) -> Result<Arc<Experiment>, Refusal> {
@@ -137,13 +188,21 @@ impl Service {
             .ok_or_else(|| Refusal::NotFound(format!("no experiment {id:?}")))
     }
 
-    /// Accepts a spec; returns the experiment's id and whether this call created it.
+    /// Accepts a spec; returns the experiment's id and whether this call created it. A weight
+    /// of 0 means 1.
     pub(crate) fn submit(
         self: &Arc<Self>,
         request_id: &str,
         name: &str,
         spec: &str,
+        weight: u32,
     ) -> Result<(String, bool), Refusal> {
+        let weight = weight.max(1);
+        if weight > MAX_WEIGHT {
+            return Err(Refusal::Invalid(format!(
+                "weight must be 1 to {MAX_WEIGHT}, got {weight}"
+            )));
+        }
         if request_id.is_empty()
             || request_id.len() > MAX_REQUEST_ID
             || !request_id.bytes().all(|b| b.is_ascii_graphic())
@@ -173,14 +232,14 @@ impl Service {
         let mut table = self.table.lock().expect("experiment table lock");
         if let Some(id) = table.by_request(request_id)? {
             let existing = self.find(&id)?;
-            if existing.config != config || existing.name != name {
+            if existing.config != config || existing.name != name || existing.weight != weight {
                 return Err(Refusal::Conflict(format!(
                     "request_id {request_id:?} already created experiment {id} with a different spec"
                 )));
             }
             return Ok((id, false));
         }
-        let row: ExperimentRow = table.insert(request_id, name, &resolved, now_unix())?;
+        let row: ExperimentRow = table.insert(request_id, name, &resolved, weight, now_unix())?;
         drop(table);
         let id = row.id.clone();
         let experiment = Arc::new(Experiment::new(
@@ -194,7 +253,8 @@ impl Service {
             .expect("experiments lock")
             .push(experiment.clone());
         tracing::info!(%id, request_id, "experiment submitted");
-        self.launch(experiment);
+        drop(experiment);
+        self.admit();
         Ok((id, true))
     }
 

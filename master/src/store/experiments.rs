@@ -13,7 +13,8 @@ pub const EXPERIMENT_TABLE_FILE: &str = "experiments.sqlite";
 
 const SCHEMA: Schema = Schema {
     kind: "experiment table",
-    migrations: &["CREATE TABLE IF NOT EXISTS experiments (
+    migrations: &[
+        "CREATE TABLE IF NOT EXISTS experiments (
              seq INTEGER PRIMARY KEY AUTOINCREMENT,
              id TEXT NOT NULL UNIQUE,
              request_id TEXT NOT NULL UNIQUE,
@@ -22,7 +23,10 @@ const SCHEMA: Schema = Schema {
              state TEXT NOT NULL,
              error TEXT NOT NULL DEFAULT '',
              submitted_unix INTEGER NOT NULL
-         );"],
+         );",
+        // Version 2: each experiment's share of the workers.
+        "ALTER TABLE experiments ADD COLUMN weight INTEGER NOT NULL DEFAULT 1;",
+    ],
     legacy: |c| Ok(has_table(c, "experiments")?.then_some(1)),
 };
 
@@ -96,6 +100,9 @@ pub struct ExperimentRow {
     pub error: String,
     /// When it was submitted, s since the Unix epoch.
     pub submitted_unix: i64,
+    /// Its share of the workers: dispatch slots per worker thread (1 for experiments of
+    /// schema version 1).
+    pub weight: u32,
 }
 
 /// The open experiment table.
@@ -119,7 +126,7 @@ impl ExperimentTable {
     /// a silently dropped experiment.
     pub fn all(&self) -> anyhow::Result<Vec<ExperimentRow>> {
         let mut q = self.conn.prepare(
-            "SELECT id, request_id, name, config, state, error, submitted_unix FROM experiments ORDER BY seq",
+            "SELECT id, request_id, name, config, state, error, submitted_unix, weight FROM experiments ORDER BY seq",
         )?;
         let rows = q.query_map([], |r| {
             Ok((
@@ -130,11 +137,12 @@ impl ExperimentTable {
                 r.get::<_, String>(4)?,
                 r.get::<_, String>(5)?,
                 r.get::<_, i64>(6)?,
+                r.get::<_, u32>(7)?,
             ))
         })?;
         let mut out = Vec::new();
         for row in rows {
-            let (id, request_id, name, config_toml, state, error, submitted_unix) = row?;
+            let (id, request_id, name, config_toml, state, error, submitted_unix, weight) = row?;
             let state = ExperimentState::from_name(&state)
                 .with_context(|| format!("experiment {id} has an unknown state {state:?}"))?;
             out.push(ExperimentRow {
@@ -145,6 +153,7 @@ impl ExperimentTable {
                 state,
                 error,
                 submitted_unix,
+                weight,
             });
         }
         Ok(out)
@@ -169,6 +178,7 @@ impl ExperimentTable {
         request_id: &str,
         name: &str,
         config_toml: &str,
+        weight: u32,
         submitted_unix: i64,
     ) -> anyhow::Result<ExperimentRow> {
         let tx = self.conn.transaction()?;
@@ -179,8 +189,8 @@ impl ExperimentTable {
         )?;
         let id = format!("exp-{next:04}");
         tx.execute(
-            "INSERT INTO experiments (seq, id, request_id, name, config, state, submitted_unix)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+            "INSERT INTO experiments (seq, id, request_id, name, config, state, submitted_unix, weight)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
             params![
                 next,
                 id,
@@ -188,7 +198,8 @@ impl ExperimentTable {
                 name,
                 config_toml,
                 ExperimentState::Queued.name(),
-                submitted_unix
+                submitted_unix,
+                weight
             ],
         )?;
         tx.commit()?;
@@ -200,6 +211,7 @@ impl ExperimentTable {
             state: ExperimentState::Queued,
             error: String::new(),
             submitted_unix,
+            weight,
         })
     }
 
@@ -210,5 +222,48 @@ impl ExperimentTable {
             params![id, state.name(), error],
         )?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A table of schema version 1, as `modbots serve` wrote it before weights, becomes version
+    /// 2 when a service opens it: every experiment kept, each of weight 1.
+    #[test]
+    fn a_version_1_table_is_migrated_with_its_experiments_kept() {
+        let dir = std::env::temp_dir().join(format!("modbots-exp-table-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(EXPERIMENT_TABLE_FILE);
+        let _ = std::fs::remove_file(&path);
+        {
+            let c = Connection::open(&path).unwrap();
+            c.execute_batch(SCHEMA.migrations[0]).unwrap();
+            c.execute(
+                "INSERT INTO experiments (seq, id, request_id, name, config, state, submitted_unix)
+                 VALUES (1, 'exp-0001', 'r1', 'first', 'controller = \"sine\"', 'running', 7)",
+                [],
+            )
+            .unwrap();
+        }
+        let mut table = ExperimentTable::open(&path).unwrap();
+        let rows = table.all().unwrap();
+        assert_eq!(rows.len(), 1);
+        assert_eq!(
+            (rows[0].id.as_str(), rows[0].state, rows[0].weight),
+            ("exp-0001", ExperimentState::Running, 1)
+        );
+        let second = table
+            .insert("r2", "", "controller = \"copy\"", 3, 8)
+            .unwrap();
+        assert_eq!((second.id.as_str(), second.weight), ("exp-0002", 3));
+        let version: u32 = table
+            .conn
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .unwrap();
+        assert_eq!(version, 2);
+        drop(table);
+        std::fs::remove_dir_all(dir).unwrap();
     }
 }
