@@ -24,8 +24,8 @@ struct NullWorker {
     threads: u32,
 }
 
-/// The null answer for a genome of `modules` modules.
-fn null_evaluation(modules: usize) -> Evaluation {
+/// The null answer for a genome of `modules` modules (also the scheduler's tests' answer).
+pub(crate) fn null_evaluation(modules: usize) -> Evaluation {
     Evaluation {
         status: Status::Ok,
         fitness: Some(0.0),

@@ -13,6 +13,23 @@ pub mod pb {
 pub const FILE_DESCRIPTOR_SET: &[u8] =
     include_bytes!(concat!(env!("OUT_DIR"), "/modbots_descriptor.bin"));
 
+/// The reflection service's builder, knowing `modbots.v1` and the standard health service: both
+/// servers (the worker's and the master's) serve it, as `v1` and `v1alpha`.
+pub fn reflection() -> tonic_reflection::server::Builder<'static> {
+    tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+}
+
+/// The URI to dial for an address: `host:port` becomes `http://host:port`; a full URI is kept.
+pub fn uri(address: &str) -> String {
+    if address.contains("://") {
+        address.to_string()
+    } else {
+        format!("http://{address}")
+    }
+}
+
 pub mod auth;
 mod convert;
 

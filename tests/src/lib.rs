@@ -77,7 +77,21 @@ pub fn binary_in(dir: &Path, name: &str) -> PathBuf {
                 path.display()
             )
         });
-    if let Some((changed, source)) = newest_source(name) {
+    // The sources are walked once per binary and test process.
+    type Newest = Option<(SystemTime, PathBuf)>;
+    static NEWEST: std::sync::Mutex<Vec<(String, Newest)>> = std::sync::Mutex::new(Vec::new());
+    let newest = {
+        let mut known = NEWEST.lock().unwrap_or_else(|e| e.into_inner());
+        match known.iter().find(|(n, _)| n == name) {
+            Some((_, newest)) => newest.clone(),
+            None => {
+                let newest = newest_source(name);
+                known.push((name.to_string(), newest.clone()));
+                newest
+            }
+        }
+    };
+    if let Some((changed, source)) = newest {
         assert!(
             changed <= built,
             "{} is stale: {} changed after it was built; rebuild it (`cargo test --workspace` builds every binary) and run the tests again",

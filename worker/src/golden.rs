@@ -180,21 +180,25 @@ pub fn genomes(kind: ControllerKind) -> Vec<(String, Genome)> {
     out
 }
 
-/// Every settings variant of the record, each with its name: the presets, and the paper's with a
-/// health limit that a falling robot breaks (so failed evaluations are covered).
-pub fn settings() -> Vec<(String, EvalSettings)> {
-    let mut out: Vec<(String, EvalSettings)> = EvalPreset::ALL
+/// The evaluation presets, each with its name: every genome of the record is evaluated under
+/// each.
+pub fn presets() -> Vec<(String, EvalSettings)> {
+    EvalPreset::ALL
         .iter()
         .map(|&p| (p.name().to_string(), EvalSettings::preset(p)))
-        .collect();
-    out.push((
+        .collect()
+}
+
+/// The paper's settings with a health limit that a falling robot breaks, so that failed
+/// evaluations are covered: the first genome of each controller is evaluated under them too.
+pub fn failing() -> (String, EvalSettings) {
+    (
         "paper, max_body_speed 1".into(),
         EvalSettings {
             max_body_speed: 1.0,
             ..EvalSettings::default()
         },
-    ));
-    out
+    )
 }
 
 fn case(kind: ControllerKind, genome: &str, g: &Genome, settings: &str, e: &Evaluation) -> Case {
@@ -228,14 +232,9 @@ fn case(kind: ControllerKind, genome: &str, g: &Genome, settings: &str, e: &Eval
 pub fn evaluate_all(threads: usize) -> Golden {
     let mut work = Vec::new();
     for kind in ControllerKind::ALL {
-        for (name, genome) in genomes(kind) {
-            for (settings_name, settings) in settings() {
-                // The failing variant is only needed once per controller.
-                if settings.max_body_speed < EvalSettings::default().max_body_speed
-                    && name != "initial 0"
-                {
-                    continue;
-                }
+        for (i, (name, genome)) in genomes(kind).into_iter().enumerate() {
+            let first = (i == 0).then(failing);
+            for (settings_name, settings) in presets().into_iter().chain(first) {
                 work.push((kind, name.clone(), genome.clone(), settings_name, settings));
             }
         }

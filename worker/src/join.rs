@@ -17,11 +17,7 @@ pub async fn join(
     threads: usize,
     token: Option<Token>,
 ) -> String {
-    let uri = if master.contains("://") {
-        master.clone()
-    } else {
-        format!("http://{master}")
-    };
+    let uri = modbots_proto::uri(&master);
     let mut backoff = Duration::from_millis(200);
     loop {
         let session = async {

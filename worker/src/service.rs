@@ -157,11 +157,6 @@ pub async fn serve(
     health
         .set_serving::<EvaluatorServer<EvaluatorService>>()
         .await;
-    let reflection = || {
-        tonic_reflection::server::Builder::configure()
-            .register_encoded_file_descriptor_set(modbots_proto::FILE_DESCRIPTOR_SET)
-            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-    };
     let guard = RequireToken(access.token.clone());
     let health_guard = RequireToken(access.token.clone().filter(|_| access.protect_health));
     tonic::transport::Server::builder()
@@ -171,11 +166,11 @@ pub async fn serve(
             guard.clone(),
         ))
         .add_service(InterceptedService::new(
-            reflection().build_v1()?,
+            modbots_proto::reflection().build_v1()?,
             guard.clone(),
         ))
         .add_service(InterceptedService::new(
-            reflection().build_v1alpha()?,
+            modbots_proto::reflection().build_v1alpha()?,
             guard,
         ))
         .serve_with_incoming_shutdown(incoming, async {

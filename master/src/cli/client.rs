@@ -5,6 +5,7 @@ use super::{Context, EXIT_INVALID, EXIT_STOPPED};
 use crate::scheduler::WorkerPool;
 use crate::service::client::{DEFAULT_SERVER, ResultsView, ServiceClient, WatchEvent};
 use crate::service::{ServeOptions, run};
+use crate::store::ExperimentState;
 use anyhow::Context as _;
 use clap::Args;
 use modbots_proto::auth::Token;
@@ -265,7 +266,7 @@ pub(crate) fn list_main(args: ListArgs, cx: &Context) -> anyhow::Result<ExitCode
             println!(
                 "{:<10} {:<10} {:<14} {:>6} {:>11} {:>10}  {}",
                 s.id,
-                s.state,
+                s.state_name(),
                 s.controller,
                 s.seed,
                 format!(
@@ -332,8 +333,8 @@ pub(crate) fn watch_main(args: IdArgs, cx: &Context) -> anyhow::Result<ExitCode>
                             if bar.is_none() {
                                 println!("{}", serde_json::to_string(&s)?);
                             }
-                            let state = s.state;
-                            if s.is_final() {
+                            if let Some(final_state) = s.state.filter(|st| st.is_final()) {
+                                let state = final_state.name();
                                 if let Some(b) = &bar {
                                     b.finish_with_message(state.to_string());
                                 }
@@ -346,9 +347,9 @@ pub(crate) fn watch_main(args: IdArgs, cx: &Context) -> anyhow::Result<ExitCode>
                                         format!(": {}", s.error)
                                     }
                                 );
-                                return Ok::<_, anyhow::Error>(Some(match state {
-                                    "finished" => ExitCode::SUCCESS,
-                                    "cancelled" => ExitCode::from(EXIT_STOPPED),
+                                return Ok::<_, anyhow::Error>(Some(match final_state {
+                                    ExperimentState::Finished => ExitCode::SUCCESS,
+                                    ExperimentState::Cancelled => ExitCode::from(EXIT_STOPPED),
                                     _ => ExitCode::FAILURE,
                                 }));
                             }

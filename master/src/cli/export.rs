@@ -1,6 +1,6 @@
 //! `modbots export RUN --csv DIR`: a run's tables as CSV, in population order.
 
-use crate::store::{GenerationRow, IndividualRow, RunStore, STORE_FILE};
+use crate::store::{FitnessStats, GenerationRow, IndividualRow, RunStore, STORE_FILE};
 use crate::table::CsvFile;
 use anyhow::Context;
 use clap::Args;
@@ -57,12 +57,13 @@ impl From<&GenerationRow> for GenerationCsv {
             failures,
             wall_seconds: _,
         } = *g;
+        let [max, mean, median, min] = FitnessStats::columns(fitness);
         GenerationCsv {
             generation,
-            max: fitness.map(|f| f.max),
-            mean: fitness.map(|f| f.mean),
-            median: fitness.map(|f| f.median),
-            min: fitness.map(|f| f.min),
+            max,
+            mean,
+            median,
+            min,
             best_so_far: best_so_far.map(|b| b.fitness),
             best_so_far_generation: best_so_far.map(|b| b.generation),
             best_so_far_index: best_so_far.map(|b| b.index),

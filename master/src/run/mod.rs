@@ -11,7 +11,7 @@ pub mod ga;
 use crate::scheduler::Evaluate;
 use crate::stop::{Stop, Stopped};
 use crate::store::{
-    Best, GenerationRow, IndividualRow, Outcome, RunStore, SCHEMA_VERSION, STORE_FILE,
+    Best, GenerationRow, IndividualRow, Outcome, RunStore, SCHEMA_VERSION, STORE_FILE, unix_now,
 };
 use anyhow::{Context, bail};
 use cache::FitnessCache;
@@ -215,7 +215,7 @@ pub fn run(
                 ("engine", identity),
                 ("code_version", env!("CARGO_PKG_VERSION").to_string()),
                 ("host", hostname()),
-                ("started_unix", now()),
+                ("started_unix", unix_now().to_string()),
                 ("outcome", Outcome::Running.text()),
             ])?;
             (Vec::new(), Vec::new(), None, 0)
@@ -271,7 +271,7 @@ pub fn run(
             store.set_meta(&[
                 ("config", config.to_toml()),
                 ("outcome", Outcome::Running.text()),
-                ("resumed_unix", now()),
+                ("resumed_unix", unix_now().to_string()),
             ])?;
             (genomes, fitness, stats.best_so_far, last + 1)
         }
@@ -344,7 +344,10 @@ pub fn run(
         genomes = children;
         generations_run += 1;
     }
-    store.set_meta(&[("ended_unix", now()), ("outcome", Outcome::Finished.text())])?;
+    store.set_meta(&[
+        ("ended_unix", unix_now().to_string()),
+        ("outcome", Outcome::Finished.text()),
+    ])?;
     store.close()?;
     Ok(RunSummary {
         store: path,
@@ -359,13 +362,4 @@ fn hostname() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|s| s.trim().to_string())
         .unwrap_or_else(|_| "unknown".into())
-}
-
-/// Seconds since the Unix epoch, as text (the `*_unix` meta keys).
-fn now() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    secs.to_string()
 }

@@ -47,12 +47,7 @@ impl Link for GrpcLink {
 /// Connects to `address` presenting `token`, and checks that the worker runs this build's
 /// model version. Returns the link and the worker's thread count.
 pub async fn dial(address: &str, token: Option<&Token>) -> anyhow::Result<(GrpcLink, usize)> {
-    let uri = if address.contains("://") {
-        address.to_string()
-    } else {
-        format!("http://{address}")
-    };
-    let channel = Endpoint::from_shared(uri)
+    let channel = Endpoint::from_shared(modbots_proto::uri(address))
         .with_context(|| format!("bad worker address {address:?}"))?
         .connect_timeout(Duration::from_secs(10))
         .tcp_nodelay(true)

@@ -19,8 +19,8 @@ use std::time::Duration;
 use tokio::io::AsyncBufReadExt;
 use tokio::process::{Child, Command};
 
-/// The hidden subcommand the children run.
-pub const SUBCOMMAND: &str = "worker-serve";
+/// The hidden subcommand the children run (`modbots worker-serve`).
+const SUBCOMMAND: &str = "worker-serve";
 
 /// A set of supervised local worker processes.
 pub struct LocalWorkers {
@@ -179,11 +179,6 @@ impl LocalProcesses {
         let workers = LocalWorkers::start(count, threads, token).await?;
         let pool = WorkerPool::connect(workers.addresses(), deadline, token).await?;
         Ok(LocalProcesses { pool, workers })
-    }
-
-    /// Stops the workers and waits until they are gone.
-    pub async fn shut_down(self) {
-        self.workers.shut_down().await;
     }
 }
 

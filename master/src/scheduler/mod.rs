@@ -17,7 +17,7 @@ mod threads;
 pub use grpc::{GrpcLink, dial};
 pub use link::{Job, Link, Lost};
 #[cfg(feature = "simulator")]
-pub use local_workers::{LocalProcesses, LocalWorkers, SUBCOMMAND, serve_child};
+pub use local_workers::{LocalProcesses, LocalWorkers, serve_child};
 pub use pool::{Member, Weighted, WorkerPool};
 #[cfg(feature = "simulator")]
 pub use threads::Threads;

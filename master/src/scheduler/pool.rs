@@ -518,16 +518,7 @@ mod tests {
                 .entry(job.settings.controller_steps)
                 .or_default() += 1;
             let _permit = self.gate.acquire().await.expect("the gate stays open");
-            let n = job.genome.module_count();
-            Ok(Evaluation {
-                status: modbots_common::Status::Ok,
-                fitness: Some(0.0),
-                expressed: (0..n).collect(),
-                genome_modules: n,
-                early_stopped: false,
-                stop_time: 22.0,
-                sim_steps: Some(0),
-            })
+            Ok(crate::bench::null_evaluation(job.genome.module_count()))
         }
     }
 

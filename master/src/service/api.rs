@@ -281,11 +281,6 @@ pub async fn run(
     );
     let (health, health_service) = tonic_health::server::health_reporter();
     health.set_serving::<ExperimentsServer<Api>>().await;
-    let reflection = || {
-        tonic_reflection::server::Builder::configure()
-            .register_encoded_file_descriptor_set(modbots_proto::FILE_DESCRIPTOR_SET)
-            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-    };
     let guard = RequireToken(options.token.clone());
     let health_guard = RequireToken(options.token.clone().filter(|_| options.protect_health));
     let api =
@@ -304,11 +299,11 @@ pub async fn run(
             .add_service(InterceptedService::new(api, guard.clone()))
             .add_service(InterceptedService::new(workers, guard.clone()))
             .add_service(InterceptedService::new(
-                reflection().build_v1()?,
+                modbots_proto::reflection().build_v1()?,
                 guard.clone(),
             ))
             .add_service(InterceptedService::new(
-                reflection().build_v1alpha()?,
+                modbots_proto::reflection().build_v1alpha()?,
                 guard,
             ))
             .serve_with_incoming_shutdown(

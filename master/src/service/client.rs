@@ -44,12 +44,7 @@ impl ServiceClient {
             .map(str::to_string)
             .or_else(|| std::env::var("MODBOTS_SERVER").ok())
             .unwrap_or_else(|| DEFAULT_SERVER.to_string());
-        let uri = if address.contains("://") {
-            address.clone()
-        } else {
-            format!("http://{address}")
-        };
-        let channel = tonic::transport::Endpoint::from_shared(uri)
+        let channel = tonic::transport::Endpoint::from_shared(modbots_proto::uri(&address))
             .with_context(|| format!("bad server address {address:?}"))?
             .connect_timeout(Duration::from_secs(10))
             .connect()

@@ -30,11 +30,6 @@ pub(crate) fn state_from_proto(v: i32) -> Option<ExperimentState> {
     }
 }
 
-/// The name a client prints for a wire state.
-pub(crate) fn state_name(v: i32) -> &'static str {
-    state_from_proto(v).map_or("unknown", ExperimentState::name)
-}
-
 /// The service's status of an experiment as a message.
 pub(crate) fn status_to_proto(s: &StatusView) -> pb::ExperimentStatus {
     let StatusView {
@@ -84,13 +79,13 @@ pub(crate) fn generation_to_proto(g: &GenerationRow) -> pb::GenerationStats {
         failures,
         wall_seconds,
     } = g;
-    let stat = |f: fn(&FitnessStats) -> f64| fitness.as_ref().map(f);
+    let [max, mean, median, min] = FitnessStats::columns(*fitness);
     pb::GenerationStats {
         generation: *generation,
-        max: stat(|s| s.max),
-        mean: stat(|s| s.mean),
-        median: stat(|s| s.median),
-        min: stat(|s| s.min),
+        max,
+        mean,
+        median,
+        min,
         best_so_far: best_so_far.map(|b: Best| b.fitness),
         mean_genome_modules: *mean_genome_modules,
         mean_expressed_modules: *mean_expressed_modules,
@@ -131,8 +126,10 @@ pub(crate) struct ExperimentView {
     pub(crate) population: u32,
     pub(crate) request_id: String,
     pub(crate) seed: u64,
-    /// The state's name (`unknown` for a value this build does not know).
-    pub(crate) state: &'static str,
+    /// The state (`None` for a value this build does not know), printed by its name
+    /// (`unknown` for such a value).
+    #[serde(serialize_with = "state_by_name")]
+    pub(crate) state: Option<ExperimentState>,
     pub(crate) submitted_unix: i64,
     pub(crate) weight: u32,
 }
@@ -170,7 +167,7 @@ impl From<pb::ExperimentStatus> for ExperimentView {
             population,
             request_id,
             seed,
-            state: state_name(state),
+            state: state_from_proto(state),
             submitted_unix,
             weight,
         }
@@ -178,10 +175,17 @@ impl From<pb::ExperimentStatus> for ExperimentView {
 }
 
 impl ExperimentView {
-    /// Whether no more generations will come.
-    pub(crate) fn is_final(&self) -> bool {
-        ExperimentState::from_name(self.state).is_some_and(ExperimentState::is_final)
+    /// The state's name (`unknown` for a value this build does not know).
+    pub(crate) fn state_name(&self) -> &'static str {
+        self.state.map_or("unknown", ExperimentState::name)
     }
+}
+
+fn state_by_name<S: serde::Serializer>(
+    state: &Option<ExperimentState>,
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    s.serialize_str(state.map_or("unknown", ExperimentState::name))
 }
 
 /// A generation's statistics as `modbots watch` and `results` print them (alphabetical order).
@@ -283,9 +287,8 @@ mod tests {
     fn every_state_maps_to_the_wire_and_back() {
         for s in ExperimentState::ALL {
             assert_eq!(state_from_proto(state_to_proto(s) as i32), Some(s));
-            assert_eq!(state_name(state_to_proto(s) as i32), s.name());
         }
-        assert_eq!(state_name(0), "unknown");
-        assert_eq!(state_name(77), "unknown");
+        assert_eq!(state_from_proto(0), None);
+        assert_eq!(state_from_proto(77), None);
     }
 }

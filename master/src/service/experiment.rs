@@ -139,6 +139,11 @@ impl Experiment {
         }
     }
 
+    /// Where it is in its life.
+    pub(crate) fn state(&self) -> State {
+        self.live.lock().expect("experiment lock").state
+    }
+
     /// Marks the experiment admitted; false if it already was.
     pub(crate) fn admit(&self) -> bool {
         !self.launched.swap(true, Ordering::SeqCst)
@@ -176,7 +181,7 @@ impl Experiment {
 
     /// Asks a running experiment to stop for good. Returns false if it had already ended.
     pub(crate) fn cancel(&self, table: &Mutex<ExperimentTable>) -> bool {
-        let state = self.live.lock().expect("experiment lock").state;
+        let state = self.state();
         if state.is_final() {
             return state == State::Cancelled;
         }

@@ -22,7 +22,7 @@ pub use api::{ServeOptions, run};
 use crate::scheduler::{Weighted, WorkerPool};
 use crate::stop::Stop;
 use crate::store::{
-    EXPERIMENT_TABLE_FILE, ExperimentRow, ExperimentState as State, ExperimentTable,
+    EXPERIMENT_TABLE_FILE, ExperimentRow, ExperimentState as State, ExperimentTable, unix_now,
 };
 use experiment::{Experiment, StatusView};
 use modbots_common::experiment::ExperimentConfig;
@@ -70,12 +70,6 @@ pub(crate) struct Service {
     /// Experiments whose threads run now.
     running: Mutex<usize>,
     threads: Mutex<Vec<std::thread::JoinHandle<()>>>,
-}
-
-fn now_unix() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs() as i64)
 }
 
 impl Service {
@@ -126,7 +120,7 @@ impl Service {
         service.admit();
         // Experiments that were running but found no room under a lower limit wait as queued.
         for e in service.experiments.lock().expect("experiments lock").iter() {
-            if !e.admitted() && e.status().state == State::Running {
+            if !e.admitted() && e.state() == State::Running {
                 e.set_state(&service.table, State::Queued, "");
             }
         }
@@ -150,12 +144,12 @@ impl Service {
             .lock()
             .expect("experiments lock")
             .iter()
-            .filter(|e| !e.admitted() && !e.status().state.is_final())
+            .filter(|e| !e.admitted() && !e.state().is_final())
             .cloned()
             .collect();
         let (resumed, queued): (Vec<_>, Vec<_>) = waiting
             .into_iter()
-            .partition(|e| e.status().state == State::Running);
+            .partition(|e| e.state() == State::Running);
         for experiment in resumed.into_iter().chain(queued) {
             if self.max_running.is_some_and(|m| *running >= m) {
                 break;
@@ -239,7 +233,7 @@ impl Service {
             }
             return Ok((id, false));
         }
-        let row: ExperimentRow = table.insert(request_id, name, &resolved, weight, now_unix())?;
+        let row: ExperimentRow = table.insert(request_id, name, &resolved, weight, unix_now())?;
         drop(table);
         let id = row.id.clone();
         let experiment = Arc::new(Experiment::new(
@@ -285,7 +279,7 @@ impl Service {
         if !e.cancel(&self.table) {
             return Err(Refusal::NotNow(format!(
                 "experiment {id} has already ended ({})",
-                e.status().state.name()
+                e.state().name()
             )));
         }
         Ok(e.status())

@@ -22,6 +22,13 @@ pub use run_store::{
     STORE_FILE, StoredRun,
 };
 
+/// Seconds since the Unix epoch: the stores' `*_unix` times.
+pub fn unix_now() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs() as i64)
+}
+
 /// The run stored in `dir`, if any (None for a missing store or one with nothing committed).
 pub fn stored_run(dir: &std::path::Path) -> anyhow::Result<Option<StoredRun>> {
     let path = dir.join(STORE_FILE);

@@ -54,12 +54,6 @@ fn open(run_dir: &Path) -> anyhow::Result<Connection> {
     Ok(conn)
 }
 
-fn now() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs() as i64)
-}
-
 /// Records how the run in `run_dir` stands.
 pub fn record(run_dir: &Path, entry: &RunEntry) -> anyhow::Result<()> {
     let RunEntry {
@@ -83,7 +77,7 @@ pub fn record(run_dir: &Path, entry: &RunEntry) -> anyhow::Result<()> {
             outcome.text(),
             last_generation.map(|g| g as i64),
             best_fitness,
-            now()
+            super::unix_now()
         ],
     )?;
     Ok(())

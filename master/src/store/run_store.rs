@@ -86,6 +86,35 @@ pub struct FitnessStats {
     pub min: f64,
 }
 
+impl FitnessStats {
+    /// The four columns as the store, the wire and `export` keep them: max, mean, median and
+    /// min, all `None` when no individual of the generation has a fitness.
+    pub fn columns(stats: Option<FitnessStats>) -> [Option<f64>; 4] {
+        match stats {
+            Some(FitnessStats {
+                max,
+                mean,
+                median,
+                min,
+            }) => [Some(max), Some(mean), Some(median), Some(min)],
+            None => [None; 4],
+        }
+    }
+
+    /// The statistics of four stored columns (`None` unless all four are set).
+    pub fn from_columns(columns: [Option<f64>; 4]) -> Option<FitnessStats> {
+        match columns {
+            [Some(max), Some(mean), Some(median), Some(min)] => Some(FitnessStats {
+                max,
+                mean,
+                median,
+                min,
+            }),
+            _ => None,
+        }
+    }
+}
+
 /// The best individual so far: its fitness and where it is.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Best {
@@ -392,15 +421,16 @@ impl RunStore {
             failures,
             wall_seconds,
         } = stats;
+        let [max, mean, median, min] = FitnessStats::columns(*fitness);
         let tx = self.conn.transaction()?;
         tx.execute(
             "INSERT INTO generations VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, datetime('now'))",
             params![
                 *generation as i64,
-                fitness.map(|f| f.max),
-                fitness.map(|f| f.mean),
-                fitness.map(|f| f.median),
-                fitness.map(|f| f.min),
+                max,
+                mean,
+                median,
+                min,
                 best_so_far.map(|b| b.fitness),
                 best_so_far.map(|b| b.generation as i64),
                 best_so_far.map(|b| b.index as i64),
@@ -533,12 +563,7 @@ impl RunStore {
                     let best: (Option<f64>, Option<i64>, Option<i64>) = (r.get(5)?, r.get(6)?, r.get(7)?);
                     Ok(GenerationRow {
                         generation: r.get::<_, i64>(0)? as u64,
-                        fitness: match stats {
-                            [Some(max), Some(mean), Some(median), Some(min)] => {
-                                Some(FitnessStats { max, mean, median, min })
-                            }
-                            _ => None,
-                        },
+                        fitness: FitnessStats::from_columns(stats),
                         best_so_far: match best {
                             (Some(fitness), Some(g), Some(i)) => Some(Best {
                                 fitness,
