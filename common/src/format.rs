@@ -25,23 +25,31 @@ use serde::{Deserialize, Serialize};
 /// The genome format version this build reads and writes.
 pub const FORMAT_VERSION: u32 = 1;
 
-/// The top-level JSON object.
+/// The top-level JSON object, as typed data: the genome document before validation. Other
+/// encodings (the wire) build one and decode it with [`Genome::from_document`], so every rule
+/// and every error path is the same whichever way a genome arrives, without printing JSON.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub(crate) struct GenomeJson {
+pub struct GenomeJson {
+    /// Must be [`FORMAT_VERSION`].
     pub format_version: u32,
+    /// The controller type and its shared networks.
     pub controller: ControllerJson,
+    /// The module genes.
     pub body: BodyJson,
 }
 
 /// The `controller` object: its type and the networks shared by the whole body.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub(crate) struct ControllerJson {
+pub struct ControllerJson {
+    /// The controller type.
     #[serde(rename = "type")]
     pub kind: ControllerKind,
+    /// Copy genomes: the two clones.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clones: Option<Vec<Network>>,
+    /// Centralized genomes: the central network.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub network: Option<Network>,
 }
@@ -49,20 +57,26 @@ pub(crate) struct ControllerJson {
 /// The `body` object.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub(crate) struct BodyJson {
+pub struct BodyJson {
+    /// Module genes in depth-first pre-order.
     pub modules: Vec<ModuleJson>,
 }
 
 /// One module gene.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub(crate) struct ModuleJson {
+pub struct ModuleJson {
+    /// Rotation about the module's long axis.
     pub angle: Angle,
+    /// DFS indices of the children in slots top, +x, −x (exactly three slots).
     pub children: Vec<Option<usize>>,
+    /// Sine genomes: the module's parameters.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sine: Option<SineParams>,
+    /// Decentralized genomes: the module's own network.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub network: Option<Network>,
+    /// Copy genomes: the clone the module runs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clone: Option<u64>,
 }
@@ -92,11 +106,22 @@ impl Genome {
         de.end().map_err(|e| GenomeError {
             errors: vec![ValidationError::new("", e.to_string())],
         })?;
-        let errors = validate::genome_json(&json);
+        Genome::from_document(json)
+    }
+
+    /// Validates a typed document and builds the genome: [`Genome::from_json`] without the
+    /// text, for decoders of other encodings (the wire).
+    pub fn from_document(document: GenomeJson) -> Result<Genome, GenomeError> {
+        let errors = validate::genome_json(&document);
         if !errors.is_empty() {
             return Err(GenomeError { errors });
         }
-        Ok(from_valid_json(json))
+        Ok(from_valid_json(document))
+    }
+
+    /// The genome as a typed document, the form [`Genome::to_json`] prints.
+    pub fn to_document(&self) -> GenomeJson {
+        to_json(self)
     }
 
     /// Checks a genome built in memory (not decoded) against every rule of the format, e.g.

@@ -4,7 +4,7 @@
 //! path of the offending field (`body.modules[7].children[1]`, `controller.clones[0].connections[3].target`).
 
 use crate::body::{MAX_MODULES, SLOTS};
-use crate::controller::neat_genome::{NeatConfig, Network};
+use crate::controller::neat_genome::{FloatAttribute, NeatConfig, Network};
 use crate::controller::sine::{AMPLITUDE_BOUNDS, OFFSET_BOUNDS, SineParams};
 use crate::format::{FORMAT_VERSION, GenomeJson, ModuleJson};
 use crate::presets::ControllerKind;
@@ -226,7 +226,55 @@ fn sine(path: &str, s: &SineParams, e: &mut Errors) {
 /// A network must have the shape its config defines: output keys `0..m` present, hidden keys
 /// `≥ m`, unique keys, sources among the input pins and nodes, targets among the nodes, no
 /// duplicate pair, and every value finite and within its attribute's bounds.
+///
+/// A valid network (nearly every one: every genome a worker receives) is accepted by
+/// [`network_is_valid`] without building a path or a message; only an invalid one is walked
+/// again to report each problem. A centralized genome's 2,700 connections took about 0.5 ms to
+/// check with a path formatted per value.
 fn network(path: &str, net: &Network, config: &NeatConfig, e: &mut Errors) {
+    if !network_is_valid(net, config) {
+        network_errors(path, net, config, e);
+    }
+}
+
+/// Exactly the checks of [`network_errors`], as a yes or no: true when it would report nothing.
+fn network_is_valid(net: &Network, config: &NeatConfig) -> bool {
+    let m = config.outputs as i64;
+    let k = config.inputs as i64;
+    let within = |v: f64, a: &FloatAttribute| v.is_finite() && (a.min..=a.max).contains(&v);
+    let mut keys: Vec<i64> = Vec::with_capacity(net.nodes.len());
+    for n in &net.nodes {
+        if n.key < 0 || !within(n.bias, &config.bias) || !within(n.response, &config.response) {
+            return false;
+        }
+        keys.push(n.key);
+    }
+    keys.sort_unstable();
+    if keys.windows(2).any(|w| w[0] == w[1]) {
+        return false;
+    }
+    let has = |key: i64| keys.binary_search(&key).is_ok();
+    if !(0..m).all(has) {
+        return false;
+    }
+    let mut pairs: Vec<(i64, i64)> = Vec::with_capacity(net.connections.len());
+    for c in &net.connections {
+        let source = if c.source < 0 {
+            c.source >= -k
+        } else {
+            has(c.source)
+        };
+        if !source || c.target < 0 || !has(c.target) || !within(c.weight, &config.weight) {
+            return false;
+        }
+        pairs.push((c.source, c.target));
+    }
+    pairs.sort_unstable();
+    !pairs.windows(2).any(|w| w[0] == w[1])
+}
+
+/// Every problem of a network, each with its path.
+fn network_errors(path: &str, net: &Network, config: &NeatConfig, e: &mut Errors) {
     let m = config.outputs as i64;
     let k = config.inputs as i64;
     let mut keys = HashSet::new();
@@ -306,6 +354,79 @@ fn network(path: &str, net: &Network, config: &NeatConfig, e: &mut Errors) {
             format!("{at}.weight"),
             c.weight,
             Some((config.weight.min, config.weight.max)),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::{Rng, Stream};
+
+    /// Breaks one thing in a network, or nothing (`what` 0), so both outcomes are covered.
+    fn spoil(net: &mut Network, what: usize, rng: &mut Rng) {
+        let node = rng.below(net.nodes.len());
+        let conn = rng.below(net.connections.len().max(1));
+        let has_conn = !net.connections.is_empty();
+        match what {
+            1 => net.nodes[node].key = -1,
+            2 => net.nodes[node].key = net.nodes[(node + 1) % net.nodes.len()].key,
+            3 => {
+                net.nodes.remove(0);
+            }
+            4 => net.nodes[node].bias = f64::NAN,
+            5 => net.nodes[node].response = 1e9,
+            6 if has_conn => net.connections[conn].source = -1_000,
+            7 if has_conn => net.connections[conn].source = 9_999,
+            8 if has_conn => net.connections[conn].target = -1,
+            9 if has_conn => net.connections[conn].target = 9_999,
+            10 if has_conn => {
+                let c = net.connections[conn].clone();
+                net.connections.push(c);
+            }
+            11 if has_conn => net.connections[conn].weight = f64::INFINITY,
+            12 if has_conn => net.connections[conn].weight = -1e9,
+            13 => net.nodes[node].key += 1_000,
+            _ => {}
+        }
+    }
+
+    /// The fast check accepts exactly the networks the detailed walk finds nothing wrong with,
+    /// over random networks of both shapes, half of them spoiled in one of 13 ways.
+    #[test]
+    fn the_fast_network_check_agrees_with_the_detailed_one() {
+        let (mut valid, mut invalid) = (0, 0);
+        for (c, config) in [NeatConfig::THREE_TO_ONE, NeatConfig::FORTY_FIVE_TO_FIFTEEN]
+            .iter()
+            .enumerate()
+        {
+            for i in 0..400u64 {
+                let mut rng = Rng::new(c as u64, Stream::Initial { individual: i });
+                let mut net = config.random_network(&mut rng);
+                let what = if i % 2 == 0 {
+                    0
+                } else {
+                    1 + (i as usize / 2) % 13
+                };
+                spoil(&mut net, what, &mut rng);
+                let mut e = Errors(Vec::new());
+                network_errors("n", &net, config, &mut e);
+                assert_eq!(
+                    network_is_valid(&net, config),
+                    e.0.is_empty(),
+                    "config {c}, case {i}: {:?}",
+                    e.0
+                );
+                if e.0.is_empty() {
+                    valid += 1;
+                } else {
+                    invalid += 1;
+                }
+            }
+        }
+        assert!(
+            valid >= 400 && invalid >= 350,
+            "{valid} valid, {invalid} invalid"
         );
     }
 }

@@ -2,24 +2,28 @@
 //!
 //! * `modbots bench-scheduler`: how fast the scheduler dispatches jobs to null workers, which
 //!   answer each job at once without simulating. In process (links that answer directly), the
-//!   figure is the master's own cost per job; over loopback gRPC it adds the transport's. The
-//!   store is not involved.
+//!   figure is the master's own cost per job; over loopback gRPC it adds the transport's: every
+//!   job is encoded by the master in the timed part and decoded (and validated) by the null
+//!   worker. Over gRPC it measures batched dispatch and one call per job alternately in one
+//!   run, since this machine's speed drifts. The store is not involved.
 //! * `modbots bench-distribution`: the same short run on 2 local worker processes (1 thread
 //!   each) and on 2 threads in one process, to show what distribution costs.
 
-use crate::scheduler::{Job, Link, Lost, WorkerPool};
+use crate::scheduler::{Dispatch, Job, Link, Lost, MAX_LOOKAHEAD, Session, WorkerPool, dial};
 use crate::stop::Stop;
 use modbots_common::body::InitialBody;
 use modbots_common::rng::{Rng, Stream};
 use modbots_common::{ControllerKind, EvalSettings, Evaluation, Genome, ModelVersion, Status};
 use modbots_proto::pb;
 use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
+use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::{Request, Response};
+use tonic::{Request, Response, Streaming};
 
-/// A worker that answers every job at once with a valid result for a body whose modules are all
-/// expressed, and fitness 0.
+/// A worker that decodes every job and answers it at once with a valid result for a body whose
+/// modules are all expressed, and fitness 0.
 struct NullWorker {
     threads: u32,
 }
@@ -37,35 +41,89 @@ pub(crate) fn null_evaluation(modules: usize) -> Evaluation {
     }
 }
 
-/// The null worker's answer to a job message.
-fn null_result(job: &pb::EvalJob) -> pb::EvalResult {
-    let modules = job.genome.as_ref().map_or(1, |g| g.modules.len().max(1));
-    modbots_proto::evaluation_to_proto(&job.job_id, &null_evaluation(modules), 0.0)
+/// The null worker's answers to a message of jobs: each job decoded as a real worker decodes
+/// it, then answered.
+fn null_results(request: &pb::EvaluateRequest) -> Result<Vec<pb::EvalResult>, tonic::Status> {
+    request
+        .jobs
+        .iter()
+        .enumerate()
+        .map(|(i, j)| {
+            let job = modbots_proto::job_from_proto(i, j)
+                .map_err(|e| tonic::Status::invalid_argument(e.to_string()))?;
+            let e = null_evaluation(job.genome.module_count());
+            Ok(modbots_proto::evaluation_to_proto(&job.id, &e, 0.0))
+        })
+        .collect()
 }
 
 /// An in-process link to a null worker: no transport at all, so only the scheduler is timed.
 #[derive(Clone)]
 struct NullLink;
 
+/// A [`NullLink`]'s session: answers are ready as soon as jobs are sent.
+struct NullSession(VecDeque<(usize, Evaluation)>);
+
 impl Link for NullLink {
-    async fn call(&mut self, job: Job<'_>) -> Result<Evaluation, Lost> {
-        Ok(null_evaluation(job.genome.module_count()))
+    type Session = NullSession;
+
+    async fn open(&mut self) -> Result<NullSession, Lost> {
+        Ok(NullSession(VecDeque::new()))
+    }
+}
+
+impl Session for NullSession {
+    fn send(&mut self, jobs: &[Job<'_>]) -> Result<(), Lost> {
+        self.0.extend(
+            jobs.iter()
+                .map(|j| (j.index, null_evaluation(j.genome.module_count()))),
+        );
+        Ok(())
+    }
+
+    async fn receive(&mut self) -> Result<Vec<(usize, Evaluation)>, Lost> {
+        if self.0.is_empty() {
+            // Nothing sent is unanswered: nothing will arrive.
+            std::future::pending::<()>().await;
+        }
+        Ok(self.0.drain(..).collect())
     }
 }
 
 #[tonic::async_trait]
 impl Evaluator for NullWorker {
     type EvaluateStream = ReceiverStream<Result<pb::EvalResult, tonic::Status>>;
+    type EvaluateStreamStream = ReceiverStream<Result<pb::EvaluateReply, tonic::Status>>;
 
     async fn evaluate(
         &self,
         request: Request<pb::EvaluateRequest>,
     ) -> Result<Response<Self::EvaluateStream>, tonic::Status> {
-        let jobs = request.into_inner().jobs;
-        let (tx, rx) = tokio::sync::mpsc::channel(jobs.len().max(1));
-        for job in jobs {
-            let _ = tx.send(Ok(null_result(&job))).await;
+        let results = null_results(&request.into_inner())?;
+        let (tx, rx) = tokio::sync::mpsc::channel(results.len().max(1));
+        for r in results {
+            let _ = tx.send(Ok(r)).await;
         }
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
+
+    async fn evaluate_stream(
+        &self,
+        request: Request<Streaming<pb::EvaluateRequest>>,
+    ) -> Result<Response<Self::EvaluateStreamStream>, tonic::Status> {
+        let mut requests = request.into_inner();
+        let (tx, rx) = tokio::sync::mpsc::channel(64);
+        tokio::spawn(async move {
+            while let Some(message) = requests.next().await {
+                let reply = message
+                    .and_then(|m| null_results(&m))
+                    .map(|results| pb::EvaluateReply { results });
+                let failed = reply.is_err();
+                if tx.send(reply).await.is_err() || failed {
+                    return;
+                }
+            }
+        });
         Ok(Response::new(ReceiverStream::new(rx)))
     }
 
@@ -104,7 +162,9 @@ pub fn serve_on_loopback<S: Evaluator>(
                 let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
                 servers.push(tokio::spawn(
                     tonic::transport::Server::builder()
-                        .add_service(EvaluatorServer::new(make()))
+                        .add_service(
+                            EvaluatorServer::new(make()).max_decoding_message_size(256 << 20),
+                        )
                         .serve_with_incoming(incoming),
                 ));
             }
@@ -120,13 +180,39 @@ pub fn serve_on_loopback<S: Evaluator>(
 
 /// One dispatch measurement.
 #[derive(Debug, Clone, serde::Serialize)]
-pub struct Dispatch {
+pub struct Dispatched {
     /// Jobs dispatched and answered.
     pub jobs: usize,
-    /// Wall seconds for all jobs (converting the genomes to jobs included).
+    /// Wall seconds for all jobs (converting the genomes to messages included).
     pub seconds: f64,
     /// Jobs per second.
     pub dispatches_per_second: f64,
+}
+
+/// One round of the scheduler benchmark: each way of dispatching once, in this order.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Round {
+    /// Against in-process null links: the master's own cost.
+    pub in_process: Dispatched,
+    /// Over loopback gRPC, one `Evaluate` call per job.
+    pub per_job_grpc: Dispatched,
+    /// Over loopback gRPC, batched (one `EvaluateStream` call per worker).
+    pub batched_grpc: Dispatched,
+    /// Batched ÷ one call per job, in this round.
+    pub batched_over_per_job: f64,
+}
+
+/// The medians over the rounds.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Medians {
+    /// In process, jobs per second.
+    pub in_process: f64,
+    /// One call per job, jobs per second.
+    pub per_job_grpc: f64,
+    /// Batched, jobs per second.
+    pub batched_grpc: f64,
+    /// Batched ÷ one call per job (the median of the rounds' ratios).
+    pub batched_over_per_job: f64,
 }
 
 /// The scheduler benchmark's result.
@@ -134,19 +220,73 @@ pub struct Dispatch {
 pub struct SchedulerReport {
     /// Null workers.
     pub workers: usize,
-    /// In-flight jobs per worker.
-    pub threads_per_worker: u32,
-    /// Against in-process null links: the master's own cost.
-    pub in_process: Dispatch,
-    /// Against null `Evaluator` services over loopback gRPC.
-    pub loopback_grpc: Dispatch,
+    /// Slots (in-flight jobs besides the lookahead) per worker.
+    pub slots_per_worker: u32,
+    /// Lookahead jobs per worker: `min(slots, MAX_LOOKAHEAD)`.
+    pub lookahead_per_worker: usize,
+    /// What the jobs are.
+    pub genomes: String,
+    /// What a job costs to encode and decode, by controller (measured before the rounds).
+    pub conversion: Vec<Conversion>,
+    /// Every round, in the order run.
+    pub rounds: Vec<Round>,
+    /// The median of each figure over the rounds.
+    pub median: Medians,
 }
 
-fn random_genomes(count: usize) -> Vec<Genome> {
+/// What one job costs to put on the wire and take off it.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Conversion {
+    /// The genomes' controller.
+    pub controller: String,
+    /// Mean size of an encoded job, bytes.
+    pub job_bytes: usize,
+    /// The master's part: genome to job message to bytes, µs per job.
+    pub encode_us: f64,
+    /// The worker's part: bytes to message to validated genome, µs per job.
+    pub decode_us: f64,
+}
+
+/// Times encoding and decoding `count` random genomes of each controller.
+fn conversions(count: usize) -> anyhow::Result<Vec<Conversion>> {
+    use prost::Message;
+    let settings = EvalSettings::default();
+    ControllerKind::ALL
+        .iter()
+        .map(|&kind| {
+            let genomes = random_genomes(count, &[kind]);
+            let started = Instant::now();
+            let bytes: Vec<Vec<u8>> = genomes
+                .iter()
+                .enumerate()
+                .map(|(i, g)| {
+                    modbots_proto::job_to_proto(i.to_string(), g, &settings).encode_to_vec()
+                })
+                .collect();
+            let encode = started.elapsed().as_secs_f64();
+            let started = Instant::now();
+            for (i, b) in bytes.iter().enumerate() {
+                let message = pb::EvalJob::decode(&b[..])?;
+                modbots_proto::job_from_proto(i, &message)?;
+            }
+            let decode = started.elapsed().as_secs_f64();
+            Ok(Conversion {
+                controller: kind.to_string(),
+                job_bytes: bytes.iter().map(Vec::len).sum::<usize>() / count,
+                encode_us: encode / count as f64 * 1e6,
+                decode_us: decode / count as f64 * 1e6,
+            })
+        })
+        .collect()
+}
+
+/// `count` random initial genomes of `kinds` in turn.
+fn random_genomes(count: usize, kinds: &[ControllerKind]) -> Vec<Genome> {
     (0..count as u64)
         .map(|i| {
+            let kind = kinds[i as usize % kinds.len()];
             Genome::random(
-                ControllerKind::Sine,
+                kind,
                 &InitialBody::default(),
                 &mut Rng::new(1, Stream::Initial { individual: i }),
             )
@@ -154,43 +294,90 @@ fn random_genomes(count: usize) -> Vec<Genome> {
         .collect()
 }
 
-async fn dispatch<L: Link>(pool: &WorkerPool<L>, genomes: Vec<Genome>) -> anyhow::Result<Dispatch> {
+async fn dispatch<L: Link>(pool: &WorkerPool<L>, genomes: &[Genome]) -> anyhow::Result<Dispatched> {
     let n = genomes.len();
+    let genomes = genomes.to_vec();
     let started = Instant::now();
     let results = pool
         .evaluate_batch(genomes, EvalSettings::default(), &Stop::new(), 1)
         .await?;
     let seconds = started.elapsed().as_secs_f64();
     anyhow::ensure!(results.len() == n, "lost results");
-    Ok(Dispatch {
+    Ok(Dispatched {
         jobs: n,
         seconds,
         dispatches_per_second: n as f64 / seconds,
     })
 }
 
-/// Dispatches `in_process_jobs` jobs (random sine genomes) to `workers` in-process null links,
-/// then `grpc_jobs` to as many null workers over loopback gRPC.
+/// For `rounds` rounds: dispatches `in_process_jobs` jobs to `workers` in-process null links,
+/// then `grpc_jobs` to as many null workers over loopback gRPC one call per job, then the same
+/// batched. Every worker has `slots` slots. The jobs are random genomes of `controller`, or of
+/// the four controllers in turn.
 pub async fn scheduler(
     in_process_jobs: usize,
     grpc_jobs: usize,
     workers: usize,
-    threads: u32,
+    slots: u32,
+    rounds: usize,
+    controller: Option<ControllerKind>,
 ) -> anyhow::Result<SchedulerReport> {
+    let kinds = controller.map_or(ControllerKind::ALL.to_vec(), |k| vec![k]);
     let links = (0..workers)
-        .map(|w| (format!("null-{w}"), NullLink, threads as usize))
+        .map(|w| (format!("null-{w}"), NullLink, slots as usize))
         .collect();
-    let pool = WorkerPool::with_links(links, Duration::from_secs(30))?;
-    let in_process = dispatch(&pool, random_genomes(in_process_jobs)).await?;
-
-    let addresses = serve_on_loopback(workers, move || NullWorker { threads });
-    let pool = WorkerPool::connect(&addresses, Duration::from_secs(30), None).await?;
-    let loopback_grpc = dispatch(&pool, random_genomes(grpc_jobs)).await?;
+    let in_process = WorkerPool::with_links(links, Duration::from_secs(30))?;
+    let addresses = serve_on_loopback(workers, move || NullWorker { threads: slots });
+    let (mut per_job, mut batched) = (Vec::new(), Vec::new());
+    for address in &addresses {
+        let (link, threads) = dial(address, None).await?;
+        per_job.push((
+            address.clone(),
+            link.clone().dispatching(Dispatch::PerJob),
+            threads,
+        ));
+        batched.push((address.clone(), link, threads));
+    }
+    let per_job = WorkerPool::with_links(per_job, Duration::from_secs(30))?;
+    let batched = WorkerPool::with_links(batched, Duration::from_secs(30))?;
+    let (local_genomes, grpc_genomes) = (
+        random_genomes(in_process_jobs, &kinds),
+        random_genomes(grpc_jobs, &kinds),
+    );
+    let conversion = conversions(500)?;
+    let mut all = Vec::new();
+    for _ in 0..rounds.max(1) {
+        let in_process = dispatch(&in_process, &local_genomes).await?;
+        let per_job_grpc = dispatch(&per_job, &grpc_genomes).await?;
+        let batched_grpc = dispatch(&batched, &grpc_genomes).await?;
+        all.push(Round {
+            batched_over_per_job: batched_grpc.dispatches_per_second
+                / per_job_grpc.dispatches_per_second,
+            in_process,
+            per_job_grpc,
+            batched_grpc,
+        });
+    }
+    let med = |f: fn(&Round) -> f64| {
+        crate::report::stats::percentile(&all.iter().map(f).collect::<Vec<_>>(), 50.0)
+    };
+    let median = Medians {
+        in_process: med(|r| r.in_process.dispatches_per_second),
+        per_job_grpc: med(|r| r.per_job_grpc.dispatches_per_second),
+        batched_grpc: med(|r| r.batched_grpc.dispatches_per_second),
+        batched_over_per_job: med(|r| r.batched_over_per_job),
+    };
     Ok(SchedulerReport {
         workers,
-        threads_per_worker: threads,
-        in_process,
-        loopback_grpc,
+        slots_per_worker: slots,
+        lookahead_per_worker: (slots as usize).min(MAX_LOOKAHEAD),
+        genomes: match controller {
+            None => "random initial genomes, the four controllers in turn".into(),
+            Some(k) => format!("random initial {k} genomes"),
+        },
+        conversion,
+        rounds: all,
+        median,
     })
 }
 

@@ -172,7 +172,8 @@ fn default_settings() -> pb::EvalSettings {
     modbots_proto::settings_to_proto(&modbots_common::EvalSettings::default())
 }
 
-/// The scheduler benchmark runs against its null workers and accounts for every job.
+/// The scheduler benchmark runs against its null workers, both ways over gRPC, and accounts for
+/// every job of every round.
 #[test]
 fn the_scheduler_benchmark_dispatches_every_job() {
     let out = run(
@@ -187,20 +188,28 @@ fn the_scheduler_benchmark_dispatches_every_job() {
             "2",
             "--threads",
             "4",
+            "--rounds",
+            "2",
         ],
         None,
     );
     assert!(out.status.success(), "{}", stderr(&out));
     let report: serde_json::Value = serde_json::from_str(&modbots_tests::stdout(&out)).unwrap();
-    assert_eq!(report["in_process"]["jobs"], 1000);
-    assert_eq!(report["loopback_grpc"]["jobs"], 300);
-    for part in ["in_process", "loopback_grpc"] {
-        assert!(report[part]["dispatches_per_second"].as_f64().unwrap() > 0.0);
+    assert_eq!(report["lookahead_per_worker"], 4);
+    let rounds = report["rounds"].as_array().unwrap();
+    assert_eq!(rounds.len(), 2);
+    for round in rounds {
+        assert_eq!(round["in_process"]["jobs"], 1000);
+        for part in ["per_job_grpc", "batched_grpc"] {
+            assert_eq!(round[part]["jobs"], 300);
+        }
+        for part in ["in_process", "per_job_grpc", "batched_grpc"] {
+            assert!(round[part]["dispatches_per_second"].as_f64().unwrap() > 0.0);
+        }
     }
+    assert!(report["median"]["batched_over_per_job"].as_f64().unwrap() > 0.0);
 }
 
-/// The distribution benchmark runs the same experiment on worker processes and on threads,
-/// and the stored generations agree bit for bit.
 #[test]
 fn the_distribution_benchmark_compares_identical_runs() {
     let out = run(

@@ -5,8 +5,19 @@
 use modbots_proto::pb;
 use modbots_proto::pb::evaluator_server::Evaluator;
 use modbots_tests::{WorkerProcess, run, scratch_dir, stderr};
+use tokio_stream::StreamExt;
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::{Request, Response, Status};
+use tonic::{Request, Response, Status, Streaming};
+
+/// A garbage answer to `job`: an OK status but no fitness.
+fn garbage(job: &pb::EvalJob) -> pb::EvalResult {
+    pb::EvalResult {
+        job_id: job.job_id.clone(),
+        status: pb::EvalStatus::Ok as i32,
+        fitness: None,
+        ..Default::default()
+    }
+}
 
 #[derive(Clone, Copy)]
 enum Fault {
@@ -19,6 +30,7 @@ enum Fault {
 #[tonic::async_trait]
 impl Evaluator for FakeWorker {
     type EvaluateStream = ReceiverStream<Result<pb::EvalResult, Status>>;
+    type EvaluateStreamStream = ReceiverStream<Result<pb::EvaluateReply, Status>>;
 
     async fn evaluate(
         &self,
@@ -31,13 +43,7 @@ impl Evaluator for FakeWorker {
             for job in jobs {
                 match fault {
                     Fault::Garbage => {
-                        let r = pb::EvalResult {
-                            job_id: job.job_id,
-                            status: pb::EvalStatus::Ok as i32,
-                            fitness: None,
-                            ..Default::default()
-                        };
-                        let _ = tx.send(Ok(r)).await;
+                        let _ = tx.send(Ok(garbage(&job))).await;
                     }
                     Fault::Hang => {
                         tokio::time::sleep(std::time::Duration::from_secs(3600)).await;
@@ -46,6 +52,27 @@ impl Evaluator for FakeWorker {
                     }
                 }
             }
+        });
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
+
+    /// Batched dispatch (what the master uses): garbage replies to every message, or none.
+    async fn evaluate_stream(
+        &self,
+        request: Request<Streaming<pb::EvaluateRequest>>,
+    ) -> Result<Response<Self::EvaluateStreamStream>, Status> {
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        let mut requests = request.into_inner();
+        let fault = self.0;
+        tokio::spawn(async move {
+            while let Some(Ok(message)) = requests.next().await {
+                if let Fault::Garbage = fault {
+                    let results = message.jobs.iter().map(garbage).collect();
+                    let _ = tx.send(Ok(pb::EvaluateReply { results })).await;
+                }
+            }
+            // Hang: the replies stay open (`tx` lives) until the master hangs up.
+            drop(tx);
         });
         Ok(Response::new(ReceiverStream::new(rx)))
     }

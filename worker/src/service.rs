@@ -5,6 +5,12 @@
 //! shared by all requests, that `threads` evaluation threads take from in order; results stream
 //! back as they finish. If the client goes away, its jobs not yet started are skipped.
 //!
+//! `Evaluate` takes one message of jobs per call; `EvaluateStream` (batched dispatch, what the
+//! master uses) takes any number of messages on one call, queues each message's jobs as it
+//! arrives, and sends the results ready at each moment as one reply, so neither side pays a
+//! call per job. A bad message ends that call with `INVALID_ARGUMENT`, and the call's jobs not
+//! yet started are skipped.
+//!
 //! The evaluation threads are plain threads that take their next job themselves: a thread that
 //! finishes an episode starts the next queued one at once, without waiting for the async
 //! runtime to be scheduled on a machine whose cores are busy with episodes.
@@ -14,18 +20,28 @@ use modbots_common::ModelVersion;
 use modbots_proto::auth::{RequireToken, Token};
 use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
 use modbots_proto::{Job, evaluation_to_proto, job_from_proto, pb};
+use std::pin::Pin;
 use std::sync::{Arc, Mutex};
+use std::task::{Context, Poll};
 use std::time::Instant;
 use tokio::sync::mpsc;
-use tokio_stream::wrappers::ReceiverStream;
+use tokio_stream::wrappers::UnboundedReceiverStream;
+use tokio_stream::{Stream, StreamExt};
 use tonic::service::interceptor::InterceptedService;
-use tonic::{Request, Response, Status};
+use tonic::{Request, Response, Status, Streaming};
+
+/// Where a call's results go. Unbounded: a call has at most the jobs it sent outstanding, so
+/// an evaluation thread never waits on a slow client.
+type Results = mpsc::UnboundedSender<Result<pb::EvalResult, Status>>;
 
 /// One queued job and where its result goes.
 struct Task {
     job: Job,
-    results: mpsc::Sender<Result<pb::EvalResult, Status>>,
+    results: Results,
 }
+
+/// The most results one reply of `EvaluateStream` carries.
+const MAX_RESULTS_PER_REPLY: usize = 1024;
 
 /// The service state.
 #[derive(Clone)]
@@ -51,6 +67,28 @@ impl EvaluatorService {
         EvaluatorService { threads, queue }
     }
 
+    /// Validates every job of `request`, then queues them in order with `results` as their
+    /// destination.
+    fn enqueue(&self, request: &pb::EvaluateRequest, results: &Results) -> Result<(), Status> {
+        let jobs = request
+            .jobs
+            .iter()
+            .enumerate()
+            .map(|(i, j)| job_from_proto(i, j))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| Status::invalid_argument(e.to_string()))?;
+        for job in jobs {
+            let task = Task {
+                job,
+                results: results.clone(),
+            };
+            if self.queue.send(task).is_err() {
+                return Err(Status::unavailable("the evaluation threads have stopped"));
+            }
+        }
+        Ok(())
+    }
+
     /// The tonic server for this service, with message size limits for large batches.
     pub fn server(self) -> EvaluatorServer<Self> {
         EvaluatorServer::new(self)
@@ -61,32 +99,40 @@ impl EvaluatorService {
 
 #[tonic::async_trait]
 impl Evaluator for EvaluatorService {
-    type EvaluateStream = ReceiverStream<Result<pb::EvalResult, Status>>;
+    type EvaluateStream = UnboundedReceiverStream<Result<pb::EvalResult, Status>>;
+    type EvaluateStreamStream = Replies;
 
     async fn evaluate(
         &self,
         request: Request<pb::EvaluateRequest>,
     ) -> Result<Response<Self::EvaluateStream>, Status> {
-        let jobs = request
-            .into_inner()
-            .jobs
-            .iter()
-            .enumerate()
-            .map(|(i, j)| job_from_proto(i, j))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| Status::invalid_argument(e.to_string()))?;
-        // Room for every result, so an evaluation thread never waits on a slow client.
-        let (tx, rx) = mpsc::channel(jobs.len().max(1));
-        for job in jobs {
-            let task = Task {
-                job,
-                results: tx.clone(),
-            };
-            if self.queue.send(task).is_err() {
-                return Err(Status::unavailable("the evaluation threads have stopped"));
+        let (tx, rx) = mpsc::unbounded_channel();
+        self.enqueue(&request.into_inner(), &tx)?;
+        Ok(Response::new(UnboundedReceiverStream::new(rx)))
+    }
+
+    async fn evaluate_stream(
+        &self,
+        request: Request<Streaming<pb::EvaluateRequest>>,
+    ) -> Result<Response<Self::EvaluateStreamStream>, Status> {
+        let mut requests = request.into_inner();
+        let (tx, rx) = mpsc::unbounded_channel();
+        let service = self.clone();
+        // Reads the client's messages until it half-closes or goes away; the replies end once
+        // this task and every queued job of the call have dropped their senders.
+        tokio::spawn(async move {
+            while let Some(message) = requests.next().await {
+                let queued = message.and_then(|m| service.enqueue(&m, &tx));
+                if let Err(status) = queued {
+                    let _ = tx.send(Err(status));
+                    return;
+                }
             }
-        }
-        Ok(Response::new(ReceiverStream::new(rx)))
+        });
+        Ok(Response::new(Replies {
+            results: rx,
+            error: None,
+        }))
     }
 
     async fn info(
@@ -116,9 +162,56 @@ fn evaluation_thread(tasks: &Mutex<std::sync::mpsc::Receiver<Task>>) {
         let started = Instant::now();
         let r = evaluate(&job.genome, &job.settings);
         let message = evaluation_to_proto(&job.id, &r, started.elapsed().as_secs_f64() * 1000.0);
-        // The channel has room for every result of the request; a closed one means the client
-        // left, and its result is not needed.
-        let _ = results.try_send(Ok(message));
+        // A closed channel means the client left, and its result is not needed.
+        let _ = results.send(Ok(message));
+    }
+}
+
+/// The replies of one `EvaluateStream` call: every result ready when the client's transport
+/// asks for the next message goes into one reply. An error ends the replies after the results
+/// before it.
+pub struct Replies {
+    results: mpsc::UnboundedReceiver<Result<pb::EvalResult, Status>>,
+    /// An error received with results, sent after them.
+    error: Option<Status>,
+}
+
+impl Stream for Replies {
+    type Item = Result<pb::EvaluateReply, Status>;
+
+    fn poll_next(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Option<Self::Item>> {
+        let this = self.get_mut();
+        if let Some(status) = this.error.take() {
+            this.results.close();
+            return Poll::Ready(Some(Err(status)));
+        }
+        let mut ready = Vec::new();
+        match this
+            .results
+            .poll_recv_many(cx, &mut ready, MAX_RESULTS_PER_REPLY)
+        {
+            Poll::Pending => Poll::Pending,
+            Poll::Ready(0) => Poll::Ready(None),
+            Poll::Ready(_) => {
+                let mut results = Vec::with_capacity(ready.len());
+                for r in ready {
+                    match r {
+                        Ok(result) => results.push(result),
+                        Err(status) => {
+                            this.error = Some(status);
+                            break;
+                        }
+                    }
+                }
+                if results.is_empty() {
+                    // An error alone: send it now.
+                    let status = this.error.take().expect("an error was received");
+                    this.results.close();
+                    return Poll::Ready(Some(Err(status)));
+                }
+                Poll::Ready(Some(Ok(pb::EvaluateReply { results })))
+            }
+        }
     }
 }
 

@@ -36,3 +36,104 @@ fn a_worker_server_stops_when_its_shutdown_completes() {
         );
     });
 }
+
+/// Batched dispatch: jobs sent over one `EvaluateStream` call in several messages all come back,
+/// each equal to what `Evaluate` gives for the same job, in replies of one or more results; a
+/// bad message then ends the call with `INVALID_ARGUMENT` naming the job and field, and the
+/// worker keeps serving.
+#[test]
+fn evaluate_stream_answers_every_job_as_evaluate_does() {
+    use modbots_common::body::InitialBody;
+    use modbots_common::rng::{Rng, Stream};
+    use modbots_common::{ControllerKind, EvalSettings, Genome};
+    use tokio_stream::StreamExt;
+
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let address = listener.local_addr().unwrap();
+        let server = tokio::spawn(serve(
+            listener,
+            2,
+            Access::default(),
+            std::future::pending(),
+        ));
+        let mut client = EvaluatorClient::connect(format!("http://{address}"))
+            .await
+            .unwrap();
+        let settings = EvalSettings {
+            controller_steps: 50,
+            ..EvalSettings::default()
+        };
+        let job = |i: u64| {
+            let genome = Genome::random(
+                ControllerKind::ALL[i as usize % 4],
+                &InitialBody::default(),
+                &mut Rng::new(4, Stream::Initial { individual: i }),
+            );
+            modbots_proto::job_to_proto(i.to_string(), &genome, &settings)
+        };
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        let mut replies = client
+            .evaluate_stream(tokio_stream::wrappers::UnboundedReceiverStream::new(rx))
+            .await
+            .unwrap()
+            .into_inner();
+        tx.send(pb::EvaluateRequest {
+            jobs: (0..5).map(job).collect(),
+        })
+        .unwrap();
+        tx.send(pb::EvaluateRequest {
+            jobs: (5..8).map(job).collect(),
+        })
+        .unwrap();
+        let mut streamed = std::collections::BTreeMap::new();
+        while streamed.len() < 8 {
+            let reply = replies.message().await.unwrap().expect("a reply");
+            assert!(!reply.results.is_empty(), "an empty reply");
+            for r in reply.results {
+                assert!(
+                    streamed.insert(r.job_id.clone(), r).is_none(),
+                    "a job twice"
+                );
+            }
+        }
+        for i in 0..8u64 {
+            let mut one = client
+                .evaluate(pb::EvaluateRequest { jobs: vec![job(i)] })
+                .await
+                .unwrap()
+                .into_inner();
+            let alone = one.message().await.unwrap().expect("a result");
+            let streamed = &streamed[&i.to_string()];
+            let strip = |r: &pb::EvalResult| pb::EvalResult {
+                wall_ms: 0.0,
+                ..r.clone()
+            };
+            assert_eq!(strip(streamed), strip(&alone), "job {i}");
+        }
+        let mut bad = job(9);
+        bad.genome.as_mut().unwrap().modules[0].angle = 45;
+        tx.send(pb::EvaluateRequest {
+            jobs: vec![job(8), bad],
+        })
+        .unwrap();
+        let status = loop {
+            match replies.next().await.expect("the call ends with a status") {
+                Ok(reply) => assert!(reply.results.iter().all(|r| r.job_id == "8")),
+                Err(status) => break status,
+            }
+        };
+        assert_eq!(status.code(), tonic::Code::InvalidArgument);
+        assert!(
+            status
+                .message()
+                .contains("jobs[1].genome.body.modules[0].angle"),
+            "{}",
+            status.message()
+        );
+        let info = client.info(pb::InfoRequest {}).await.unwrap().into_inner();
+        assert_eq!(info.threads, 2);
+        server.abort();
+    });
+}

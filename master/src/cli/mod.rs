@@ -93,21 +93,27 @@ enum Command {
     Cancel(client::IdArgs),
     /// An experiment's per-generation statistics, a stored individual or its best genome.
     Results(client::ResultsArgs),
-    /// Measure the scheduler's dispatch rate against null workers, in process and over
-    /// loopback gRPC.
+    /// Measure the scheduler's dispatch rate against null workers: in process, and over
+    /// loopback gRPC one call per job and batched, alternating, for a number of rounds.
     BenchScheduler {
-        /// Jobs to dispatch to in-process null workers.
+        /// Jobs to dispatch to in-process null workers, per round.
         #[arg(long, default_value_t = 200_000)]
         in_process_jobs: usize,
-        /// Jobs to dispatch over loopback gRPC.
+        /// Jobs to dispatch over loopback gRPC, per round and way of dispatching.
         #[arg(long, default_value_t = 20_000)]
         jobs: usize,
         /// Null workers.
         #[arg(long, default_value_t = 4)]
         workers: usize,
-        /// In-flight jobs per worker.
+        /// Slots per worker (its evaluation threads; in-flight jobs besides the lookahead).
         #[arg(long, default_value_t = 16)]
         threads: u32,
+        /// Rounds; the report gives every round and the medians.
+        #[arg(long, default_value_t = 3)]
+        rounds: usize,
+        /// Only genomes of this controller (default: the four in turn).
+        #[arg(long)]
+        controller: Option<modbots_common::ControllerKind>,
     },
     /// Measure distribution's cost: the same short run on 2 local worker processes (1 thread
     /// each) and on 2 in-process threads, alternating.
@@ -184,6 +190,8 @@ pub fn run(cli: Cli, cx: &Context) -> ExitCode {
             jobs,
             workers,
             threads,
+            rounds,
+            controller,
         } => cx
             .runtime
             .block_on(crate::bench::scheduler(
@@ -191,6 +199,8 @@ pub fn run(cli: Cli, cx: &Context) -> ExitCode {
                 jobs.max(1),
                 workers.max(1),
                 threads.max(1),
+                rounds.max(1),
+                controller,
             ))
             .map(print_report),
         Command::BenchDistribution {

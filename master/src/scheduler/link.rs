@@ -1,6 +1,7 @@
-//! How the pool reaches one worker: one job out, one result back, in domain types. The gRPC
-//! client ([`super::GrpcLink`]) is the real link; benchmarks plug in an in-process one to time
-//! the scheduler alone.
+//! How the pool reaches one worker, in domain types: a [`Link`] opens a [`Session`] per batch,
+//! jobs go out on it several at a time and results come back on it as they finish. The gRPC
+//! client ([`super::GrpcLink`]) is the real link; benchmarks and tests plug in in-process ones
+//! to time or probe the scheduler alone.
 
 use modbots_common::{EvalSettings, Evaluation, Genome};
 use std::future::Future;
@@ -16,20 +17,42 @@ pub struct Job<'a> {
     pub settings: &'a EvalSettings,
 }
 
-/// Why a call produced no result. Either way the job goes back to the queue; a [`Lost::Malformed`]
-/// answer also quarantines the worker, as it cannot be trusted with any job.
+/// Why a session produced no result for its jobs in flight. Either way they go back to the
+/// queue; a [`Lost::Malformed`] answer also quarantines the worker, as it cannot be trusted with
+/// any job.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Lost {
-    /// The worker closed the call without a result.
+    /// The worker closed the session with jobs unanswered.
     Closed,
-    /// The call failed (connection refused or reset, an error status).
+    /// The session failed (connection refused or reset, an error status).
     Failed(String),
-    /// The worker answered with something that is not this job's result.
+    /// The worker answered with something that is not a result of a job it holds.
     Malformed(String),
 }
 
 /// A connection to one worker.
 pub trait Link: Clone + Send + Sync + 'static {
-    /// Sends one job and waits for its result.
-    fn call(&mut self, job: Job<'_>) -> impl Future<Output = Result<Evaluation, Lost>> + Send;
+    /// One batch's conversation with the worker.
+    type Session: Session;
+
+    /// Opens a session. Dropping it abandons its jobs in flight (a worker skips those it has
+    /// not started).
+    fn open(&mut self) -> impl Future<Output = Result<Self::Session, Lost>> + Send;
+}
+
+/// Jobs out, results back, on one worker.
+pub trait Session: Send + 'static {
+    /// Sends jobs to the worker (as one message where the transport can), in order, without
+    /// waiting for any result.
+    fn send(&mut self, jobs: &[Job<'_>]) -> Result<(), Lost>;
+
+    /// Whether jobs sent together share a message, so that sending them in groups pays. Links
+    /// that make one call per job say no, and get each job as soon as there is room.
+    fn packs_jobs(&self) -> bool {
+        true
+    }
+
+    /// Waits for results: one or more, each of a job sent on this session and not yet answered,
+    /// with the job's index. Cancel-safe: a result is never lost by dropping the future.
+    fn receive(&mut self) -> impl Future<Output = Result<Vec<(usize, Evaluation)>, Lost>> + Send;
 }

@@ -4,7 +4,8 @@
 //! results do not depend on the choice.
 //!
 //! The queue is of domain types ([`Job`]: a genome and its settings); protobuf exists only in
-//! the gRPC link ([`GrpcLink`]), the scheduler's transport.
+//! the gRPC link ([`GrpcLink`]), the scheduler's transport. Jobs go to a worker in batches, on
+//! one session per batch and worker ([`Link`], [`Session`]).
 
 mod grpc;
 mod link;
@@ -14,11 +15,11 @@ mod pool;
 #[cfg(feature = "simulator")]
 mod threads;
 
-pub use grpc::{GrpcLink, dial};
-pub use link::{Job, Link, Lost};
+pub use grpc::{Dispatch, GrpcLink, GrpcSession, dial};
+pub use link::{Job, Link, Lost, Session};
 #[cfg(feature = "simulator")]
 pub use local_workers::{LocalProcesses, LocalWorkers, serve_child};
-pub use pool::{Member, Weighted, WorkerPool};
+pub use pool::{MAX_LOOKAHEAD, Member, Weighted, WorkerPool};
 #[cfg(feature = "simulator")]
 pub use threads::Threads;
 

@@ -1,10 +1,12 @@
 //! A pool of workers behind links, with fault-tolerant scheduling.
 //!
-//! Every job is `Pending → InFlight { worker } → Done`. Each worker gets as many jobs in flight
-//! as it has threads, plus one queued behind each (see [`Slot`]). A worker that disconnects,
-//! errs, misses the deadline or sends a malformed result has produced no result: the job goes
-//! back to `Pending` for any worker, so timing never decides a result. A worker that sends a
-//! malformed result is quarantined; one that fails is retried with exponential backoff. A
+//! Every job is `Pending → InFlight { worker } → Done`. For each batch, every worker is fed by
+//! one task over one session of its link (batched dispatch: one gRPC call, many jobs per
+//! message; see [`feed`]). It keeps as many jobs in flight as the worker has slots, plus a
+//! lookahead of queued ones. A worker whose session disconnects, errs, misses the deadline or
+//! sends a malformed result has produced no result for its jobs in flight: they go back to
+//! `Pending` for any worker, so timing never decides a result. A worker that sends a malformed
+//! result is quarantined; one that fails is retried with exponential backoff. A
 //! `failed` result (the health guard) from a worker of this model version is deterministic and
 //! is recorded at once. A job that loses its workers three times is reported, and still only
 //! re-dispatched. While no worker is usable an open pool (a service's) waits and says so.
@@ -19,14 +21,15 @@
 
 use super::Evaluate;
 use super::grpc::{GrpcLink, dial};
-use super::link::{Job, Link, Lost};
+use super::link::{Job, Link, Lost, Session};
 use crate::stop::{Stop, Stopped};
 use anyhow::bail;
 use modbots_common::{EvalSettings, Evaluation, Genome};
 use modbots_proto::auth::Token;
-use std::collections::{HashSet, VecDeque};
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use tokio::runtime::Handle;
 use tokio::sync::{Notify, watch};
 
@@ -90,9 +93,12 @@ struct Batch {
     state: Mutex<State>,
     /// Woken when a job goes back to the queue or the batch completes.
     wake: Notify,
-    /// Requested when every job is done, so that a slot backing off a failing worker does not
-    /// hold the batch up.
+    /// Requested when every job is done, so that a feeder backing off a failing worker does
+    /// not hold the batch up.
     done: Stop,
+    /// Slots over the pool's current workers (weight × threads): while no more jobs than this
+    /// are pending, no worker takes lookahead jobs.
+    slots: AtomicUsize,
 }
 
 impl WorkerPool {
@@ -215,10 +221,11 @@ impl<L: Link> WorkerPool<L> {
     /// once `stop` is requested (the episodes in flight end first).
     ///
     /// Several experiments may call this at once on one pool; this is how `modbots serve` shares
-    /// workers. Every call gets `weight` slots on every worker thread (each one running and one
-    /// queued job), and a worker takes queued jobs in arrival order, so experiments take turns
-    /// job by job in proportion to their weights, whatever their population sizes: a large
-    /// experiment cannot starve a small one. The weight never changes a result.
+    /// workers. Every call gets `weight` slots on every worker thread (and a lookahead of as
+    /// many queued jobs, at most [`MAX_LOOKAHEAD`]), and a worker takes queued jobs in arrival
+    /// order, so experiments take turns job by job in proportion to their weights, whatever
+    /// their population sizes: a large experiment cannot starve a small one. The weight never
+    /// changes a result.
     pub async fn evaluate_batch(
         &self,
         genomes: Vec<Genome>,
@@ -240,6 +247,7 @@ impl<L: Link> WorkerPool<L> {
             }),
             wake: Notify::new(),
             done: Stop::new(),
+            slots: AtomicUsize::new(0),
         });
         let deadline = self.deadline;
         let mut tasks = tokio::task::JoinSet::new();
@@ -248,24 +256,15 @@ impl<L: Link> WorkerPool<L> {
         let mut said_waiting = false;
         loop {
             changes.borrow_and_update();
-            // Slots for every worker that is new to this batch.
+            // A feeder for every worker that is new to this batch.
             let workers: Vec<Worker<L>> =
                 self.members.lock().expect("members lock").workers.clone();
-            let primaries: usize = weight * workers.iter().map(|w| w.threads).sum::<usize>();
+            let slots: usize = weight * workers.iter().map(|w| w.threads).sum::<usize>();
+            batch.slots.store(slots, Ordering::Relaxed);
             for worker in workers {
-                if !started.insert(worker.id) {
-                    continue;
-                }
-                for kind in [Slot::Primary, Slot::Queued { primaries }] {
-                    for _ in 0..weight * worker.threads {
-                        tasks.spawn(slot(
-                            kind,
-                            worker.clone(),
-                            batch.clone(),
-                            deadline,
-                            stop.clone(),
-                        ));
-                    }
+                if started.insert(worker.id) {
+                    let slots = weight * worker.threads;
+                    tasks.spawn(feed(worker, slots, batch.clone(), deadline, stop.clone()));
                 }
             }
             let remaining = batch.state.lock().expect("batch lock").remaining;
@@ -273,7 +272,7 @@ impl<L: Link> WorkerPool<L> {
                 break;
             }
             if tasks.is_empty() {
-                // No slot left: every worker has gone or been quarantined.
+                // No feeder left: every worker has gone or been quarantined.
                 if !self.open {
                     break;
                 }
@@ -355,132 +354,140 @@ impl<L: Link> Evaluate for Weighted<'_, L> {
     }
 }
 
-/// What a slot is for.
-#[derive(Debug, Clone, Copy)]
-enum Slot {
-    /// Keeps one of a worker's threads busy.
-    Primary,
-    /// Keeps one more job waiting in the worker behind a primary's, so the worker starts it the
-    /// moment a thread frees up. Without it, each job waits for the master and the worker's
-    /// network threads to be scheduled on cores busy with episodes: about 2 ms per job, 12 %
-    /// of a short-episode run. It stops taking jobs once no more than `primaries` are pending,
-    /// so the last jobs of a generation go to idle threads rather than queue behind busy ones.
-    Queued {
-        /// Primary slots over the pool.
-        primaries: usize,
-    },
+/// The most jobs a worker holds beyond one per slot. Lookahead jobs wait in the worker so that
+/// a thread that finishes an episode starts the next at once, instead of waiting for the
+/// master and the worker's network threads to be scheduled on cores busy with episodes (about
+/// 2 ms per job, 12 % of a short-episode run, before there was a lookahead).
+pub const MAX_LOOKAHEAD: usize = 16;
+
+/// What ended a session.
+enum Ended {
+    /// The batch is done, stopped, or the worker was quarantined: the feeder ends.
+    Finished,
+    /// The worker was removed from the pool.
+    Gone,
+    /// The session produced no result for its jobs in flight; why, and whether the worker is
+    /// quarantined for it.
+    Lost { why: String, quarantine: bool },
 }
 
-/// One in-flight slot of one worker: takes pending jobs one at a time until none is left.
-async fn slot<L: Link>(
-    kind: Slot,
+/// Feeds one worker the batch's jobs over one session at a time, until no job is left for it.
+///
+/// Keeps `slots` jobs in flight, plus a lookahead of up to `slots` (at most [`MAX_LOOKAHEAD`])
+/// while more jobs are pending than the pool has slots: the last jobs of a generation go to
+/// idle threads rather than queue behind busy ones. An idle slot is filled at once; the
+/// lookahead is topped up once half of it has been taken by the worker, so jobs go out several
+/// to a message (one send) while the worker always has some queued. When a session is lost, its unanswered jobs go back to the queue, and the
+/// worker is tried again after a backoff (doubling from 100 ms to 30 s) unless quarantined.
+async fn feed<L: Link>(
     mut worker: Worker<L>,
+    slots: usize,
     batch: Arc<Batch>,
     deadline: Duration,
     stop: Stop,
 ) {
+    let lookahead = slots.min(MAX_LOOKAHEAD);
     let mut backoff = Duration::from_millis(100);
-    let w = worker.id;
     let mut gone = worker.gone.subscribe();
     loop {
-        // Registered before looking at the queue, so a requeue in between is not missed.
-        let woken = batch.wake.notified();
-        tokio::pin!(woken);
-        woken.as_mut().enable();
-        let job = {
-            let mut s = batch.state.lock().expect("batch lock");
-            if s.remaining == 0 || s.quarantined.contains(&w) || stop.requested() || *gone.borrow()
+        // Open a session only once there is a job to send.
+        loop {
+            let woken = batch.wake.notified();
+            tokio::pin!(woken);
+            woken.as_mut().enable();
             {
-                return;
+                let s = batch.state.lock().expect("batch lock");
+                if s.remaining == 0
+                    || s.quarantined.contains(&worker.id)
+                    || stop.requested()
+                    || *gone.borrow()
+                {
+                    return;
+                }
+                if !s.pending.is_empty() {
+                    break;
+                }
             }
-            if let Slot::Queued { primaries } = kind
-                && s.pending.len() <= primaries
-            {
-                return;
-            }
-            s.pending.pop_front()
-        };
-        let Some(i) = job else {
-            // Nothing pending, but jobs are in flight elsewhere and may come back.
             tokio::select! {
-                () = woken => continue,
+                () = woken => {}
                 () = stop.stopped() => return,
+                () = batch.done.stopped() => return,
                 _ = gone.wait_for(|g| *g) => return,
             }
+        }
+        let opened = tokio::select! {
+            opened = worker.link.open() => opened,
+            () = stop.stopped() => return,
+            () = batch.done.stopped() => return,
+            _ = gone.wait_for(|g| *g) => return,
         };
-        let job = Job {
-            index: i,
-            genome: &batch.genomes[i],
-            settings: &batch.settings,
-        };
-        let call = tokio::time::timeout(deadline, worker.link.call(job));
-        // A worker removed from the pool gives its job back now, not at the deadline.
-        let outcome = tokio::select! {
-            outcome = call => Some(outcome),
-            _ = gone.wait_for(|g| *g) => None,
-        };
-        let Some(outcome) = outcome else {
-            let mut s = batch.state.lock().expect("batch lock");
-            if s.results[i].is_none() {
-                s.pending.push_back(i);
-                batch.wake.notify_waiters();
+        let mut in_flight: HashMap<usize, Instant> = HashMap::new();
+        let ended = match opened {
+            Ok(mut session) => {
+                let ended = converse(
+                    &mut session,
+                    &mut in_flight,
+                    slots,
+                    lookahead,
+                    &batch,
+                    deadline,
+                    &stop,
+                    &mut gone,
+                    worker.id,
+                    &mut backoff,
+                )
+                .await;
+                // Dropping the session abandons what the worker still holds.
+                drop(session);
+                ended
             }
-            tracing::warn!(
-                "worker {} left the pool; job {i} goes back to the queue",
-                worker.address
-            );
-            return;
+            Err(lost) => Ended::Lost {
+                why: lost_reason(lost).0,
+                quarantine: false,
+            },
         };
-        // Book the outcome under the lock; the guard must not live across an await.
         let quarantined = {
             let mut s = batch.state.lock().expect("batch lock");
-            let lost = match outcome {
-                Ok(Ok(e)) => {
-                    // Idempotent by job: a job already done keeps its first result.
-                    if s.results[i].is_none() {
-                        s.results[i] = Some(e);
-                        s.remaining -= 1;
-                        if s.remaining == 0 {
-                            batch.done.request();
-                            batch.wake.notify_waiters();
-                        }
-                    }
-                    None
-                }
-                Ok(Err(Lost::Malformed(why))) => {
-                    s.quarantined.insert(w);
-                    Some(format!("{why}; quarantined"))
-                }
-                Ok(Err(Lost::Closed)) => Some("closed the stream without a result".into()),
-                Ok(Err(Lost::Failed(why))) => Some(format!("failed: {why}")),
-                Err(_) => Some(format!("missed the {}s deadline", deadline.as_secs())),
-            };
-            match lost {
-                None => None,
-                Some(why) => {
-                    s.pending.push_back(i);
+            let mut back: Vec<usize> = in_flight
+                .keys()
+                .copied()
+                .filter(|&i| s.results[i].is_none())
+                .collect();
+            back.sort_unstable();
+            let counted = matches!(ended, Ended::Lost { .. });
+            for &i in &back {
+                s.pending.push_back(i);
+                if counted {
                     s.losses[i] += 1;
-                    batch.wake.notify_waiters();
-                    tracing::warn!(
-                        "worker {} {why}; job {i} goes back to the queue",
-                        worker.address
-                    );
                     if s.losses[i] == 3 {
                         tracing::warn!(
                             "WARNING: job {i} has lost its worker 3 times; it is still re-dispatched"
                         );
                     }
-                    Some(s.quarantined.contains(&w))
+                }
+            }
+            if !back.is_empty() {
+                batch.wake.notify_waiters();
+            }
+            let jobs = jobs_back(&back);
+            match &ended {
+                Ended::Finished => return,
+                Ended::Gone => {
+                    tracing::warn!("worker {} left the pool{jobs}", worker.address);
+                    return;
+                }
+                Ended::Lost { why, quarantine } => {
+                    if *quarantine {
+                        s.quarantined.insert(worker.id);
+                    }
+                    let note = if *quarantine { "; quarantined" } else { "" };
+                    tracing::warn!("worker {} {why}{note}{jobs}", worker.address);
+                    *quarantine
                 }
             }
         };
-        match quarantined {
-            None => {
-                backoff = Duration::from_millis(100);
-                continue;
-            }
-            Some(true) => return,
-            Some(false) => {}
+        if quarantined {
+            return;
         }
         // Back off before trying this worker again (tonic re-dials a lost connection lazily).
         tokio::select! {
@@ -493,6 +500,144 @@ async fn slot<L: Link>(
     }
 }
 
+/// "; jobs 3, 5 go back to the queue", or nothing when no job does.
+fn jobs_back(back: &[usize]) -> String {
+    match back {
+        [] => String::new(),
+        [i] => format!("; job {i} goes back to the queue"),
+        _ => {
+            let list: Vec<String> = back.iter().map(ToString::to_string).collect();
+            format!("; jobs {} go back to the queue", list.join(", "))
+        }
+    }
+}
+
+/// How a loss is logged, and whether it quarantines the worker.
+fn lost_reason(lost: Lost) -> (String, bool) {
+    match lost {
+        Lost::Malformed(why) => (why, true),
+        Lost::Closed => ("closed the stream without a result".into(), false),
+        Lost::Failed(why) => (format!("failed: {why}"), false),
+    }
+}
+
+/// One session: sends jobs as there is room, books results as they come, until the batch has
+/// nothing left for this worker or the session is lost. `in_flight` holds the jobs sent and not
+/// answered, with when they were sent; the caller requeues them.
+#[allow(clippy::too_many_arguments)]
+async fn converse<S: Session>(
+    session: &mut S,
+    in_flight: &mut HashMap<usize, Instant>,
+    slots: usize,
+    lookahead: usize,
+    batch: &Batch,
+    deadline: Duration,
+    stop: &Stop,
+    gone: &mut watch::Receiver<bool>,
+    worker: u64,
+    backoff: &mut Duration,
+) -> Ended {
+    loop {
+        // Registered before looking at the queue, so a requeue in between is not missed.
+        let woken = batch.wake.notified();
+        tokio::pin!(woken);
+        woken.as_mut().enable();
+        let taken: Vec<usize> = {
+            let mut s = batch.state.lock().expect("batch lock");
+            if s.quarantined.contains(&worker) {
+                return Ended::Finished;
+            }
+            let mut taken = Vec::new();
+            if s.remaining > 0 && !stop.requested() {
+                let held = in_flight.len();
+                let idle = slots.saturating_sub(held);
+                // Lookahead jobs come only from the jobs beyond what the pool's slots would
+                // take, so the last jobs of a generation go to idle threads.
+                let spare = s
+                    .pending
+                    .len()
+                    .saturating_sub(batch.slots.load(Ordering::Relaxed));
+                let ahead = (slots + lookahead)
+                    .saturating_sub(held.max(slots))
+                    .min(spare);
+                // An idle slot is filled at once; otherwise the lookahead is topped up once half
+                // of it has gone, so that jobs go out several to a message.
+                let group = if session.packs_jobs() {
+                    (lookahead / 2).max(1)
+                } else {
+                    1
+                };
+                if idle > 0 || ahead >= group {
+                    for _ in 0..idle + ahead {
+                        match s.pending.pop_front() {
+                            Some(i) => taken.push(i),
+                            None => break,
+                        }
+                    }
+                }
+            }
+            taken
+        };
+        if !taken.is_empty() {
+            let now = Instant::now();
+            in_flight.extend(taken.iter().map(|&i| (i, now)));
+            let jobs: Vec<Job<'_>> = taken
+                .iter()
+                .map(|&i| Job {
+                    index: i,
+                    genome: &batch.genomes[i],
+                    settings: &batch.settings,
+                })
+                .collect();
+            if let Err(lost) = session.send(&jobs) {
+                let (why, quarantine) = lost_reason(lost);
+                return Ended::Lost { why, quarantine };
+            }
+        }
+        let Some(oldest) = in_flight.values().min().copied() else {
+            // Nothing held: wait for a requeue, or end with the batch.
+            tokio::select! {
+                () = woken => continue,
+                () = stop.stopped() => return Ended::Finished,
+                () = batch.done.stopped() => return Ended::Finished,
+                _ = gone.wait_for(|g| *g) => return Ended::Gone,
+            }
+        };
+        tokio::select! {
+            answers = session.receive() => match answers {
+                Ok(answers) => {
+                    let mut s = batch.state.lock().expect("batch lock");
+                    for (i, e) in answers {
+                        in_flight.remove(&i);
+                        // Idempotent by job: a job already done keeps its first result.
+                        if s.results[i].is_none() {
+                            s.results[i] = Some(e);
+                            s.remaining -= 1;
+                        }
+                    }
+                    if s.remaining == 0 {
+                        batch.done.request();
+                        batch.wake.notify_waiters();
+                    }
+                    *backoff = Duration::from_millis(100);
+                }
+                Err(lost) => {
+                    let (why, quarantine) = lost_reason(lost);
+                    return Ended::Lost { why, quarantine };
+                }
+            },
+            () = tokio::time::sleep_until((oldest + deadline).into()) => {
+                return Ended::Lost {
+                    why: format!("missed the {}s deadline", deadline.as_secs()),
+                    quarantine: false,
+                };
+            }
+            _ = gone.wait_for(|g| *g) => return Ended::Gone,
+            () = woken => {}
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -501,24 +646,143 @@ mod tests {
     use modbots_common::rng::{Rng, Stream};
     use std::collections::HashMap;
 
-    /// A link whose calls wait at a gate, counting the calls in flight per batch (a batch is
-    /// told by its settings' `controller_steps`).
-    #[derive(Clone)]
-    struct GateLink {
-        gate: Arc<tokio::sync::Semaphore>,
-        in_flight: Arc<Mutex<HashMap<u32, usize>>>,
+    /// The answer of the test links: a result that names its genome (fitness = the root's
+    /// sine amplitude), so a result booked at the wrong position is caught.
+    fn answer(genome: &Genome) -> Evaluation {
+        let Genome::Sine { body } = genome else {
+            panic!("the tests use sine genomes");
+        };
+        Evaluation {
+            fitness: Some(body.modules()[0].local.amplitude),
+            ..crate::bench::null_evaluation(genome.module_count())
+        }
     }
 
-    impl Link for GateLink {
-        async fn call(&mut self, job: Job<'_>) -> Result<Evaluation, Lost> {
-            *self
-                .in_flight
-                .lock()
-                .unwrap()
-                .entry(job.settings.controller_steps)
-                .or_default() += 1;
-            let _permit = self.gate.acquire().await.expect("the gate stays open");
-            Ok(crate::bench::null_evaluation(job.genome.module_count()))
+    /// A session whose results come from tasks, through a channel.
+    struct Channelled {
+        tx: tokio::sync::mpsc::UnboundedSender<(usize, Evaluation)>,
+        rx: tokio::sync::mpsc::UnboundedReceiver<(usize, Evaluation)>,
+        /// Whether to answer at all.
+        answer: bool,
+        /// Results left before the session closes (for a flaky worker).
+        left: Option<usize>,
+        gate: Option<Arc<tokio::sync::Semaphore>>,
+    }
+
+    impl Session for Channelled {
+        fn send(&mut self, jobs: &[Job<'_>]) -> Result<(), Lost> {
+            for job in jobs {
+                let (tx, gate, result) = (self.tx.clone(), self.gate.clone(), answer(job.genome));
+                let index = job.index;
+                if self.answer {
+                    tokio::spawn(async move {
+                        if let Some(gate) = gate {
+                            let _permit = gate.acquire().await.expect("the gate stays open");
+                        }
+                        let _ = tx.send((index, result));
+                    });
+                }
+            }
+            Ok(())
+        }
+
+        async fn receive(&mut self) -> Result<Vec<(usize, Evaluation)>, Lost> {
+            if self.left == Some(0) {
+                return Err(Lost::Closed);
+            }
+            let first = self.rx.recv().await.expect("the session holds a sender");
+            let mut ready = vec![first];
+            while let Ok(more) = self.rx.try_recv() {
+                ready.push(more);
+            }
+            if let Some(left) = &mut self.left {
+                ready.truncate(*left);
+                *left -= ready.len();
+            }
+            Ok(ready)
+        }
+    }
+
+    /// How a test worker behaves.
+    #[derive(Clone, Copy)]
+    enum Behaviour {
+        /// Answers every job.
+        Good,
+        /// Answers `n` jobs per session, then closes it.
+        Flaky(usize),
+        /// Takes jobs and never answers.
+        Hang,
+        /// Answers every job with a result for a job it was not sent.
+        Garbage,
+    }
+
+    /// A test link: counts the jobs sent per batch (told by `controller_steps`) and behaves as
+    /// told; a gate, if any, holds every answer.
+    #[derive(Clone)]
+    struct TestLink {
+        behaviour: Behaviour,
+        gate: Option<Arc<tokio::sync::Semaphore>>,
+        sent: Arc<Mutex<HashMap<u32, usize>>>,
+    }
+
+    impl TestLink {
+        fn new(behaviour: Behaviour) -> Self {
+            TestLink {
+                behaviour,
+                gate: None,
+                sent: Arc::default(),
+            }
+        }
+    }
+
+    /// A [`TestLink`]'s session.
+    struct TestSession {
+        inner: Channelled,
+        link: TestLink,
+    }
+
+    impl Session for TestSession {
+        fn send(&mut self, jobs: &[Job<'_>]) -> Result<(), Lost> {
+            for job in jobs {
+                *self
+                    .link
+                    .sent
+                    .lock()
+                    .unwrap()
+                    .entry(job.settings.controller_steps)
+                    .or_default() += 1;
+            }
+            self.inner.send(jobs)
+        }
+
+        async fn receive(&mut self) -> Result<Vec<(usize, Evaluation)>, Lost> {
+            let results = self.inner.receive().await?;
+            if let Behaviour::Garbage = self.link.behaviour {
+                return Err(Lost::Malformed("answered a job it does not hold".into()));
+            }
+            Ok(results)
+        }
+    }
+
+    impl Link for TestLink {
+        type Session = TestSession;
+
+        async fn open(&mut self) -> Result<TestSession, Lost> {
+            let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+            let inner = Channelled {
+                tx,
+                rx,
+                answer: !matches!(self.behaviour, Behaviour::Hang),
+                left: match self.behaviour {
+                    Behaviour::Flaky(n) => Some(n),
+                    _ => None,
+                },
+                gate: self.gate.clone(),
+            };
+            Ok(TestSession {
+                inner,
+                link: self.clone(),
+            })
         }
     }
 
@@ -541,9 +805,10 @@ mod tests {
     fn a_batch_of_weight_w_keeps_w_times_the_jobs_in_flight() {
         let runtime = tokio::runtime::Runtime::new().unwrap();
         runtime.block_on(async {
-            let link = GateLink {
-                gate: Arc::new(tokio::sync::Semaphore::new(0)),
-                in_flight: Arc::default(),
+            let gate = Arc::new(tokio::sync::Semaphore::new(0));
+            let link = TestLink {
+                gate: Some(gate.clone()),
+                ..TestLink::new(Behaviour::Good)
             };
             let pool = Arc::new(
                 WorkerPool::with_links(
@@ -564,7 +829,7 @@ mod tests {
                 })
             };
             let (heavy, light) = (batch(100, 3), batch(90, 1));
-            let counts = || link.in_flight.lock().unwrap().clone();
+            let counts = || link.sent.lock().unwrap().clone();
             for _ in 0..500 {
                 if counts().values().sum::<usize>() >= 8 {
                     break;
@@ -574,9 +839,109 @@ mod tests {
             // Nothing more arrives while the gate is shut.
             tokio::time::sleep(Duration::from_millis(50)).await;
             assert_eq!(counts(), HashMap::from([(100, 6), (90, 2)]));
-            link.gate.add_permits(1_000);
+            gate.add_permits(1_000);
             assert_eq!(heavy.await.unwrap().unwrap().len(), 20);
             assert_eq!(light.await.unwrap().unwrap().len(), 20);
+        });
+    }
+
+    /// Runs one batch of 40 sine genomes on workers of the given behaviours (2 threads each)
+    /// with a 1 s deadline, and checks every result is its own genome's.
+    fn batch_on(workers: &[Behaviour]) {
+        let runtime = tokio::runtime::Runtime::new().unwrap();
+        runtime.block_on(async {
+            let links = workers
+                .iter()
+                .enumerate()
+                .map(|(i, &b)| (format!("w{i}"), TestLink::new(b), 2))
+                .collect();
+            let pool = WorkerPool::with_links(links, Duration::from_secs(1)).unwrap();
+            let genomes = genomes(40);
+            let results = pool
+                .evaluate_batch(genomes.clone(), EvalSettings::default(), &Stop::new(), 1)
+                .await
+                .unwrap();
+            let expected: Vec<Evaluation> = genomes.iter().map(answer).collect();
+            assert_eq!(results, expected);
+        });
+    }
+
+    /// Sessions that close after a few results, a worker that never answers (its jobs come
+    /// back at the deadline) and one that answers garbage (quarantined): every job is still
+    /// done once, with its own result.
+    #[test]
+    fn batched_jobs_survive_lost_sessions() {
+        batch_on(&[Behaviour::Flaky(3), Behaviour::Good]);
+        batch_on(&[Behaviour::Flaky(1), Behaviour::Flaky(2)]);
+        batch_on(&[Behaviour::Hang, Behaviour::Good]);
+        batch_on(&[Behaviour::Garbage, Behaviour::Flaky(5), Behaviour::Good]);
+    }
+
+    /// A closed pool whose only worker answers garbage fails the batch, naming what is not done.
+    #[test]
+    fn a_pool_of_quarantined_workers_fails_the_batch() {
+        let runtime = tokio::runtime::Runtime::new().unwrap();
+        let e = runtime
+            .block_on(async {
+                let pool = WorkerPool::with_links(
+                    vec![("bad".into(), TestLink::new(Behaviour::Garbage), 2)],
+                    Duration::from_secs(1),
+                )
+                .unwrap();
+                pool.evaluate_batch(genomes(10), EvalSettings::default(), &Stop::new(), 1)
+                    .await
+            })
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "every worker was quarantined with 10 of 10 jobs not done"
+        );
+    }
+
+    /// A worker removed from the pool with jobs in flight gives them back at once, long before
+    /// the deadline, and the rest of the pool does them.
+    #[test]
+    fn a_removed_worker_gives_its_jobs_back_at_once() {
+        let runtime = tokio::runtime::Runtime::new().unwrap();
+        runtime.block_on(async {
+            let hang = TestLink::new(Behaviour::Hang);
+            let gate = Arc::new(tokio::sync::Semaphore::new(0));
+            let good = TestLink {
+                gate: Some(gate.clone()),
+                ..TestLink::new(Behaviour::Good)
+            };
+            let pool = Arc::new(
+                WorkerPool::with_links(
+                    vec![("hang".into(), hang.clone(), 2), ("good".into(), good, 2)],
+                    Duration::from_secs(3600),
+                )
+                .unwrap(),
+            );
+            let genomes = genomes(12);
+            let batch = {
+                let (pool, genomes) = (pool.clone(), genomes.clone());
+                tokio::spawn(async move {
+                    pool.evaluate_batch(genomes, EvalSettings::default(), &Stop::new(), 1)
+                        .await
+                })
+            };
+            // Both workers hold 4 jobs (2 slots, 2 lookahead).
+            for _ in 0..500 {
+                if hang.sent.lock().unwrap().values().sum::<usize>() == 4 {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+            assert_eq!(hang.sent.lock().unwrap().values().sum::<usize>(), 4);
+            assert!(pool.remove_worker(0));
+            gate.add_permits(1_000);
+            let results = tokio::time::timeout(Duration::from_secs(30), batch)
+                .await
+                .expect("the batch ends without the removed worker")
+                .unwrap()
+                .unwrap();
+            assert_eq!(results, genomes.iter().map(answer).collect::<Vec<_>>());
         });
     }
 }

@@ -1,13 +1,19 @@
-//! Genomes on the wire. A genome arriving on the wire is converted to the JSON form and decoded
-//! by [`Genome::from_json`], so every rule and every error message (with its path, e.g.
-//! `body.modules[7].angle`) is the same whichever way a genome arrives.
+//! Genomes on the wire. A genome arriving on the wire is converted field by field into the
+//! typed genome document and decoded by [`Genome::from_document`], the same validation that
+//! [`Genome::from_json`] applies, so every rule and every error message (with its path, e.g.
+//! `body.modules[7].angle`) is the same whichever way a genome arrives. No JSON is printed or
+//! parsed on the way: conversion is a large part of a job's cost at the master and at a null
+//! worker (`modbots bench-scheduler`).
 
 use super::{WireError, err};
 use crate::pb;
-use modbots_common::controller::neat_genome::{Activation, Aggregation, Network};
-use modbots_common::format::GenomeError;
+use modbots_common::body::Angle;
+use modbots_common::controller::neat_genome::{
+    Activation, Aggregation, ConnectionGene, Network, NodeGene,
+};
+use modbots_common::controller::sine::SineParams;
+use modbots_common::format::{BodyJson, ControllerJson, GenomeError, GenomeJson, ModuleJson};
 use modbots_common::{ControllerKind, Genome};
-use serde_json::{Value, json};
 
 /// The most modules a genome on the wire may have: twenty times what evolution can grow
 /// (`MAX_MODULES`), so a hand-made body still passes and an absurd one is refused before any
@@ -52,11 +58,32 @@ fn kind_to_proto(k: ControllerKind) -> pb::ControllerType {
     }
 }
 
-fn activation_name(v: i32, field: &str) -> Result<&'static str, WireError> {
+fn kind_from_proto(v: i32) -> Result<ControllerKind, WireError> {
+    match pb::ControllerType::try_from(v) {
+        Ok(pb::ControllerType::Sine) => Ok(ControllerKind::Sine),
+        Ok(pb::ControllerType::Centralized) => Ok(ControllerKind::Centralized),
+        Ok(pb::ControllerType::Decentralized) => Ok(ControllerKind::Decentralized),
+        Ok(pb::ControllerType::Copy) => Ok(ControllerKind::Copy),
+        _ => Err(err(
+            "controller",
+            format!("unknown or unspecified controller type {v}"),
+        )),
+    }
+}
+
+fn activation_to_proto(a: Activation) -> pb::Activation {
+    match a {
+        Activation::Sin => pb::Activation::Sin,
+        Activation::Tanh => pb::Activation::Tanh,
+        Activation::Sigmoid => pb::Activation::Sigmoid,
+    }
+}
+
+fn activation_from_proto(v: i32, field: String) -> Result<Activation, WireError> {
     match pb::Activation::try_from(v) {
-        Ok(pb::Activation::Sin) => Ok("sin"),
-        Ok(pb::Activation::Tanh) => Ok("tanh"),
-        Ok(pb::Activation::Sigmoid) => Ok("sigmoid"),
+        Ok(pb::Activation::Sin) => Ok(Activation::Sin),
+        Ok(pb::Activation::Tanh) => Ok(Activation::Tanh),
+        Ok(pb::Activation::Sigmoid) => Ok(Activation::Sigmoid),
         _ => Err(err(
             field,
             format!("activation must be sin, tanh or sigmoid, got enum value {v}"),
@@ -64,174 +91,264 @@ fn activation_name(v: i32, field: &str) -> Result<&'static str, WireError> {
     }
 }
 
-fn aggregation_name(v: i32, field: &str) -> Result<&'static str, WireError> {
+fn aggregation_to_proto(a: Aggregation) -> pb::Aggregation {
+    use pb::Aggregation as A;
+    match a {
+        Aggregation::Sum => A::Sum,
+        Aggregation::Product => A::Product,
+        Aggregation::Min => A::Min,
+        Aggregation::Max => A::Max,
+        Aggregation::Mean => A::Mean,
+        Aggregation::Median => A::Median,
+        Aggregation::Maxabs => A::Maxabs,
+    }
+}
+
+fn aggregation_from_proto(v: i32, field: String) -> Result<Aggregation, WireError> {
     use pb::Aggregation as A;
     match A::try_from(v) {
-        Ok(A::Sum) => Ok("sum"),
-        Ok(A::Product) => Ok("product"),
-        Ok(A::Min) => Ok("min"),
-        Ok(A::Max) => Ok("max"),
-        Ok(A::Mean) => Ok("mean"),
-        Ok(A::Median) => Ok("median"),
-        Ok(A::Maxabs) => Ok("maxabs"),
+        Ok(A::Sum) => Ok(Aggregation::Sum),
+        Ok(A::Product) => Ok(Aggregation::Product),
+        Ok(A::Min) => Ok(Aggregation::Min),
+        Ok(A::Max) => Ok(Aggregation::Max),
+        Ok(A::Mean) => Ok(Aggregation::Mean),
+        Ok(A::Median) => Ok(Aggregation::Median),
+        Ok(A::Maxabs) => Ok(Aggregation::Maxabs),
         _ => Err(err(field, format!("unknown aggregation enum value {v}"))),
     }
 }
 
 fn network_to_proto(n: &Network) -> pb::Network {
+    let Network { nodes, connections } = n;
     pb::Network {
-        nodes: n
-            .nodes
+        nodes: nodes
             .iter()
-            .map(|g| pb::NodeGene {
-                key: g.key,
-                bias: g.bias,
-                response: g.response,
-                activation: match g.activation {
-                    Activation::Sin => pb::Activation::Sin,
-                    Activation::Tanh => pb::Activation::Tanh,
-                    Activation::Sigmoid => pb::Activation::Sigmoid,
-                } as i32,
-                aggregation: match g.aggregation {
-                    Aggregation::Sum => pb::Aggregation::Sum,
-                    Aggregation::Product => pb::Aggregation::Product,
-                    Aggregation::Min => pb::Aggregation::Min,
-                    Aggregation::Max => pb::Aggregation::Max,
-                    Aggregation::Mean => pb::Aggregation::Mean,
-                    Aggregation::Median => pb::Aggregation::Median,
-                    Aggregation::Maxabs => pb::Aggregation::Maxabs,
-                } as i32,
+            .map(|g| {
+                let NodeGene {
+                    key,
+                    bias,
+                    response,
+                    activation,
+                    aggregation,
+                } = *g;
+                pb::NodeGene {
+                    key,
+                    bias,
+                    response,
+                    activation: activation_to_proto(activation) as i32,
+                    aggregation: aggregation_to_proto(aggregation) as i32,
+                }
             })
             .collect(),
-        connections: n
-            .connections
+        connections: connections
             .iter()
-            .map(|c| pb::ConnectionGene {
-                source: c.source,
-                target: c.target,
-                weight: c.weight,
-                enabled: c.enabled,
+            .map(|c| {
+                let ConnectionGene {
+                    source,
+                    target,
+                    weight,
+                    enabled,
+                } = *c;
+                pb::ConnectionGene {
+                    source,
+                    target,
+                    weight,
+                    enabled,
+                }
             })
             .collect(),
     }
 }
 
-fn network_json(n: &pb::Network, path: &str) -> Result<Value, WireError> {
-    let nodes = n
-        .nodes
+/// A wire network as the document's; enum values are checked here (the one thing a document
+/// cannot hold), everything else by validation.
+fn network_from_proto(n: &pb::Network, path: &str) -> Result<Network, WireError> {
+    let pb::Network { nodes, connections } = n;
+    let nodes = nodes
         .iter()
         .enumerate()
         .map(|(i, g)| {
-            let at = format!("{path}.nodes[{i}]");
-            Ok(json!({
-                "key": g.key, "bias": g.bias, "response": g.response,
-                "activation": activation_name(g.activation, &format!("{at}.activation"))?,
-                "aggregation": aggregation_name(g.aggregation, &format!("{at}.aggregation"))?,
-            }))
+            let pb::NodeGene {
+                key,
+                bias,
+                response,
+                activation,
+                aggregation,
+            } = *g;
+            Ok(NodeGene {
+                key,
+                bias,
+                response,
+                activation: activation_from_proto(
+                    activation,
+                    format!("{path}.nodes[{i}].activation"),
+                )?,
+                aggregation: aggregation_from_proto(
+                    aggregation,
+                    format!("{path}.nodes[{i}].aggregation"),
+                )?,
+            })
         })
         .collect::<Result<Vec<_>, WireError>>()?;
-    let connections: Vec<Value> = n
-        .connections
+    let connections = connections
         .iter()
-        .map(|c| json!({"source": c.source, "target": c.target, "weight": c.weight, "enabled": c.enabled}))
+        .map(|c| {
+            let pb::ConnectionGene {
+                source,
+                target,
+                weight,
+                enabled,
+            } = *c;
+            ConnectionGene {
+                source,
+                target,
+                weight,
+                enabled,
+            }
+        })
         .collect();
-    Ok(json!({"nodes": nodes, "connections": connections}))
+    Ok(Network { nodes, connections })
+}
+
+fn module_to_proto(m: &ModuleJson) -> pb::Module {
+    let ModuleJson {
+        angle,
+        children,
+        sine,
+        network,
+        clone,
+    } = m;
+    pb::Module {
+        angle: u32::from(angle.degrees()),
+        children: children
+            .iter()
+            .map(|c| pb::ChildSlot {
+                child: c.map(|c| c as u32),
+            })
+            .collect(),
+        sine: sine.map(|s| {
+            let SineParams {
+                amplitude,
+                phase,
+                offset,
+            } = s;
+            pb::SineParams {
+                amplitude,
+                phase,
+                offset,
+            }
+        }),
+        network: network.as_ref().map(network_to_proto),
+        clone: clone.map(|c| c as u32),
+    }
+}
+
+fn module_from_proto(i: usize, m: &pb::Module) -> Result<ModuleJson, WireError> {
+    let pb::Module {
+        angle,
+        children,
+        sine,
+        network,
+        clone,
+    } = m;
+    let angle = u16::try_from(*angle)
+        .ok()
+        .and_then(Angle::from_degrees)
+        .ok_or_else(|| {
+            err(
+                format!("body.modules[{i}].angle"),
+                format!("angle must be 0, 90, 180 or 270 degrees, got {angle}"),
+            )
+        })?;
+    Ok(ModuleJson {
+        angle,
+        children: children
+            .iter()
+            .map(|c| c.child.map(|c| c as usize))
+            .collect(),
+        sine: sine.as_ref().map(|s| {
+            let pb::SineParams {
+                amplitude,
+                phase,
+                offset,
+            } = *s;
+            SineParams {
+                amplitude,
+                phase,
+                offset,
+            }
+        }),
+        network: network
+            .as_ref()
+            .map(|n| network_from_proto(n, &format!("body.modules[{i}].network")))
+            .transpose()?,
+        clone: clone.map(u64::from),
+    })
 }
 
 /// A genome as its wire message.
 pub fn genome_to_proto(g: &Genome) -> pb::Genome {
-    // The JSON form is the reference layout; walk it once rather than each variant.
-    let v: Value = g.to_json_value();
-    let net = |v: &Value| -> pb::Network {
-        let n: Network = serde_json::from_value(v.clone()).expect("network JSON");
-        network_to_proto(&n)
-    };
-    let modules = v["body"]["modules"]
-        .as_array()
-        .expect("modules")
-        .iter()
-        .map(|m| pb::Module {
-            angle: m["angle"].as_u64().expect("angle") as u32,
-            children: m["children"]
-                .as_array()
-                .expect("children")
-                .iter()
-                .map(|c| pb::ChildSlot {
-                    child: c.as_u64().map(|c| c as u32),
-                })
-                .collect(),
-            sine: m.get("sine").map(|s| pb::SineParams {
-                amplitude: s["amplitude"].as_f64().expect("amplitude"),
-                phase: s["phase"].as_f64().expect("phase"),
-                offset: s["offset"].as_f64().expect("offset"),
-            }),
-            network: m.get("network").map(net),
-            clone: m.get("clone").and_then(Value::as_u64).map(|c| c as u32),
-        })
-        .collect();
-    let c = &v["controller"];
+    let GenomeJson {
+        format_version,
+        controller:
+            ControllerJson {
+                kind,
+                clones,
+                network,
+            },
+        body: BodyJson { modules },
+    } = g.to_document();
     pb::Genome {
-        format_version: v["format_version"].as_u64().expect("version") as u32,
-        controller: kind_to_proto(g.kind()) as i32,
-        modules,
-        clones: c
-            .get("clones")
-            .and_then(Value::as_array)
-            .map(|a| a.iter().map(net).collect())
-            .unwrap_or_default(),
-        network: c.get("network").map(net),
+        format_version,
+        controller: kind_to_proto(kind) as i32,
+        modules: modules.iter().map(module_to_proto).collect(),
+        clones: clones.iter().flatten().map(network_to_proto).collect(),
+        network: network.as_ref().map(network_to_proto),
     }
 }
 
 /// A genome from its wire message, validated as a JSON genome is.
 pub fn genome_from_proto(g: &pb::Genome) -> Result<Genome, WireError> {
     check_size(g)?;
-    let kind = match pb::ControllerType::try_from(g.controller) {
-        Ok(pb::ControllerType::Sine) => "sine",
-        Ok(pb::ControllerType::Centralized) => "centralized",
-        Ok(pb::ControllerType::Decentralized) => "decentralized",
-        Ok(pb::ControllerType::Copy) => "copy",
-        _ => {
-            return Err(err(
-                "controller",
-                format!("unknown or unspecified controller type {}", g.controller),
-            ));
-        }
+    let pb::Genome {
+        format_version,
+        controller,
+        modules,
+        clones,
+        network,
+    } = g;
+    let kind = kind_from_proto(*controller)?;
+    // An empty list is an absent field in protobuf, as `clones` absent in JSON.
+    let clones = if clones.is_empty() {
+        None
+    } else {
+        Some(
+            clones
+                .iter()
+                .enumerate()
+                .map(|(i, n)| network_from_proto(n, &format!("controller.clones[{i}]")))
+                .collect::<Result<Vec<_>, _>>()?,
+        )
     };
-    let mut controller = json!({"type": kind});
-    if !g.clones.is_empty() {
-        let clones = g
-            .clones
-            .iter()
-            .enumerate()
-            .map(|(i, n)| network_json(n, &format!("controller.clones[{i}]")))
-            .collect::<Result<Vec<_>, _>>()?;
-        controller["clones"] = Value::Array(clones);
-    }
-    if let Some(n) = &g.network {
-        controller["network"] = network_json(n, "controller.network")?;
-    }
-    let mut modules = Vec::with_capacity(g.modules.len());
-    for (i, m) in g.modules.iter().enumerate() {
-        let mut o = json!({
-            "angle": m.angle,
-            "children": m.children.iter().map(|c| c.child.map_or(Value::Null, |c| json!(c))).collect::<Vec<_>>(),
-        });
-        if let Some(s) = &m.sine {
-            o["sine"] = json!({"amplitude": s.amplitude, "phase": s.phase, "offset": s.offset});
-        }
-        if let Some(n) = &m.network {
-            o["network"] = network_json(n, &format!("body.modules[{i}].network"))?;
-        }
-        if let Some(c) = m.clone {
-            o["clone"] = json!(c);
-        }
-        modules.push(o);
-    }
-    let v = json!({"format_version": g.format_version, "controller": controller, "body": {"modules": modules}});
-    // Non-finite numbers cannot be JSON: serde_json writes them as null, which decoding then
-    // reports at their path.
-    Genome::from_json(&v.to_string()).map_err(|e: GenomeError| {
+    let network = network
+        .as_ref()
+        .map(|n| network_from_proto(n, "controller.network"))
+        .transpose()?;
+    let modules = modules
+        .iter()
+        .enumerate()
+        .map(|(i, m)| module_from_proto(i, m))
+        .collect::<Result<Vec<_>, _>>()?;
+    let document = GenomeJson {
+        format_version: *format_version,
+        controller: ControllerJson {
+            kind,
+            clones,
+            network,
+        },
+        body: BodyJson { modules },
+    };
+    Genome::from_document(document).map_err(|e: GenomeError| {
         let first = e.errors.first().cloned();
         match first {
             Some(f) if e.errors.len() == 1 => err(f.path, f.reason),
