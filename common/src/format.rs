@@ -119,11 +119,6 @@ impl Genome {
         Ok(from_valid_json(document))
     }
 
-    /// The genome as a typed document, the form [`Genome::to_json`] prints.
-    pub fn to_document(&self) -> GenomeJson {
-        to_json(self)
-    }
-
     /// Checks a genome built in memory (not decoded) against every rule of the format, e.g.
     /// after converting it from another representation.
     pub fn validate(&self) -> Result<(), GenomeError> {

@@ -181,37 +181,32 @@ impl Stream for Replies {
 
     fn poll_next(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Option<Self::Item>> {
         let this = self.get_mut();
-        if let Some(status) = this.error.take() {
-            this.results.close();
-            return Poll::Ready(Some(Err(status)));
-        }
-        let mut ready = Vec::new();
-        match this
-            .results
-            .poll_recv_many(cx, &mut ready, MAX_RESULTS_PER_REPLY)
-        {
-            Poll::Pending => Poll::Pending,
-            Poll::Ready(0) => Poll::Ready(None),
-            Poll::Ready(_) => {
-                let mut results = Vec::with_capacity(ready.len());
-                for r in ready {
-                    match r {
-                        Ok(result) => results.push(result),
-                        Err(status) => {
-                            this.error = Some(status);
-                            break;
-                        }
+        if this.error.is_none() {
+            let mut ready = Vec::new();
+            if std::task::ready!(
+                this.results
+                    .poll_recv_many(cx, &mut ready, MAX_RESULTS_PER_REPLY)
+            ) == 0
+            {
+                return Poll::Ready(None);
+            }
+            let mut results = Vec::with_capacity(ready.len());
+            for r in ready {
+                match r {
+                    Ok(result) => results.push(result),
+                    Err(status) => {
+                        this.error = Some(status);
+                        break;
                     }
                 }
-                if results.is_empty() {
-                    // An error alone: send it now.
-                    let status = this.error.take().expect("an error was received");
-                    this.results.close();
-                    return Poll::Ready(Some(Err(status)));
-                }
-                Poll::Ready(Some(Ok(pb::EvaluateReply { results })))
+            }
+            if !results.is_empty() {
+                return Poll::Ready(Some(Ok(pb::EvaluateReply { results })));
             }
         }
+        // An error, alone or after the results before it: it ends the replies.
+        this.results.close();
+        Poll::Ready(this.error.take().map(Err))
     }
 }
 

@@ -27,16 +27,14 @@ use tonic::transport::{Channel, Endpoint};
 
 type Client = EvaluatorClient<InterceptedService<Channel, PresentToken>>;
 
-/// The most jobs in one message: well under the worker's 256 MiB message limit even for large
-/// centralized genomes (about 60 KB each on the wire).
+/// The most jobs in one message: far under the worker's 256 MiB message limit even for large
+/// centralized genomes (a random initial one is about 18 KB on the wire).
 const MAX_JOBS_PER_MESSAGE: usize = 64;
 
 /// How jobs travel to a worker.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Dispatch {
     /// One `EvaluateStream` call per batch and worker, several jobs per message.
-    #[default]
     Batched,
     /// One `Evaluate` call per job.
     PerJob,
@@ -63,39 +61,40 @@ impl Link for GrpcLink {
     type Session = GrpcSession;
 
     async fn open(&mut self) -> Result<GrpcSession, Lost> {
-        let per_job = GrpcSession {
-            outstanding: HashMap::new(),
-            way: Way::Calls {
-                client: self.client.clone(),
-                calls: JoinSet::new(),
-            },
+        let per_job = || Way::Calls {
+            client: self.client.clone(),
+            calls: JoinSet::new(),
         };
-        if self.dispatch == Dispatch::PerJob || self.per_job_only.load(Ordering::Relaxed) {
-            return Ok(per_job);
-        }
-        let (jobs, outgoing) = mpsc::unbounded_channel();
-        match self
-            .client
-            .evaluate_stream(UnboundedReceiverStream::new(outgoing))
-            .await
+        let way = if self.dispatch == Dispatch::PerJob || self.per_job_only.load(Ordering::Relaxed)
         {
-            Ok(replies) => Ok(GrpcSession {
-                outstanding: HashMap::new(),
-                way: Way::Stream {
+            per_job()
+        } else {
+            let (jobs, outgoing) = mpsc::unbounded_channel();
+            match self
+                .client
+                .clone()
+                .evaluate_stream(UnboundedReceiverStream::new(outgoing))
+                .await
+            {
+                Ok(replies) => Way::Stream {
                     jobs,
                     replies: replies.into_inner(),
                 },
-            }),
-            Err(status) if status.code() == tonic::Code::Unimplemented => {
-                tracing::info!(
-                    "a worker does not serve EvaluateStream; it gets one call per job ({})",
-                    status.message()
-                );
-                self.per_job_only.store(true, Ordering::Relaxed);
-                Ok(per_job)
+                Err(status) if status.code() == tonic::Code::Unimplemented => {
+                    tracing::info!(
+                        "a worker does not serve EvaluateStream; it gets one call per job ({})",
+                        status.message()
+                    );
+                    self.per_job_only.store(true, Ordering::Relaxed);
+                    per_job()
+                }
+                Err(status) => return Err(Lost::Failed(status.to_string())),
             }
-            Err(status) => Err(Lost::Failed(status.to_string())),
-        }
+        };
+        Ok(GrpcSession {
+            outstanding: HashMap::new(),
+            way,
+        })
     }
 }
 

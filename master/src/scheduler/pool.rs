@@ -2,7 +2,7 @@
 //!
 //! Every job is `Pending → InFlight { worker } → Done`. For each batch, every worker is fed by
 //! one task over one session of its link (batched dispatch: one gRPC call, many jobs per
-//! message; see [`feed`]). It keeps as many jobs in flight as the worker has slots, plus a
+//! message; see [`Feeder`]). It keeps as many jobs in flight as the worker has slots, plus a
 //! lookahead of queued ones. A worker whose session disconnects, errs, misses the deadline or
 //! sends a malformed result has produced no result for its jobs in flight: they go back to
 //! `Pending` for any worker, so timing never decides a result. A worker that sends a malformed
@@ -26,7 +26,7 @@ use crate::stop::{Stop, Stopped};
 use anyhow::bail;
 use modbots_common::{EvalSettings, Evaluation, Genome};
 use modbots_proto::auth::Token;
-use std::collections::{HashMap, HashSet, VecDeque};
+use std::collections::{HashSet, VecDeque};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -264,7 +264,8 @@ impl<L: Link> WorkerPool<L> {
             for worker in workers {
                 if started.insert(worker.id) {
                     let slots = weight * worker.threads;
-                    tasks.spawn(feed(worker, slots, batch.clone(), deadline, stop.clone()));
+                    let feeder = Feeder::new(worker, slots, batch.clone(), deadline, stop.clone());
+                    tasks.spawn(feeder.run());
                 }
             }
             let remaining = batch.state.lock().expect("batch lock").remaining;
@@ -371,132 +372,301 @@ enum Ended {
     Lost { why: String, quarantine: bool },
 }
 
-/// Feeds one worker the batch's jobs over one session at a time, until no job is left for it.
+impl From<Lost> for Ended {
+    /// How a loss is logged, and whether it quarantines the worker.
+    fn from(lost: Lost) -> Ended {
+        let (why, quarantine) = match lost {
+            Lost::Malformed(why) => (why, true),
+            Lost::Closed => ("closed the stream without a result".into(), false),
+            Lost::Failed(why) => (format!("failed: {why}"), false),
+        };
+        Ended::Lost { why, quarantine }
+    }
+}
+
+/// The jobs a session holds, and the order they were sent in, so that the oldest (whose
+/// deadline comes first) is found without scanning them all on every result.
+#[derive(Default)]
+struct Held {
+    jobs: HashSet<usize>,
+    /// In the order sent; answered jobs are dropped from the front lazily.
+    sent: VecDeque<(usize, Instant)>,
+}
+
+impl Held {
+    fn len(&self) -> usize {
+        self.jobs.len()
+    }
+
+    fn insert(&mut self, job: usize, at: Instant) {
+        self.jobs.insert(job);
+        self.sent.push_back((job, at));
+    }
+
+    fn remove(&mut self, job: usize) {
+        self.jobs.remove(&job);
+    }
+
+    /// When the oldest job still held was sent.
+    fn oldest(&mut self) -> Option<Instant> {
+        while let Some(&(job, at)) = self.sent.front() {
+            if self.jobs.contains(&job) {
+                return Some(at);
+            }
+            self.sent.pop_front();
+        }
+        None
+    }
+}
+
+/// Feeds one worker a batch's jobs over one session at a time, until no job is left for it.
 ///
 /// Keeps `slots` jobs in flight, plus a lookahead of up to `slots` (at most [`MAX_LOOKAHEAD`])
-/// while more jobs are pending than the pool has slots: the last jobs of a generation go to
-/// idle threads rather than queue behind busy ones. An idle slot is filled at once; the
-/// lookahead is topped up once half of it has been taken by the worker, so jobs go out several
-/// to a message (one send) while the worker always has some queued. When a session is lost, its unanswered jobs go back to the queue, and the
-/// worker is tried again after a backoff (doubling from 100 ms to 30 s) unless quarantined.
-async fn feed<L: Link>(
-    mut worker: Worker<L>,
+/// taken only from the jobs beyond what the pool's slots would take: the last jobs of a
+/// generation go to idle threads rather than queue behind busy ones. An idle slot is filled at
+/// once; over a link that packs jobs into messages, the lookahead is topped up once half of it
+/// has been taken by the worker, so jobs go out several to a message while the worker always has
+/// some queued. When a session is lost, its unanswered jobs go back to the queue, and the worker
+/// is tried again after a backoff (doubling from 100 ms to 30 s) unless quarantined.
+struct Feeder<L: Link> {
+    worker: Worker<L>,
     slots: usize,
+    lookahead: usize,
     batch: Arc<Batch>,
     deadline: Duration,
     stop: Stop,
-) {
-    let lookahead = slots.min(MAX_LOOKAHEAD);
-    let mut backoff = Duration::from_millis(100);
-    let mut gone = worker.gone.subscribe();
-    loop {
-        // Open a session only once there is a job to send.
+    gone: watch::Receiver<bool>,
+    backoff: Duration,
+}
+
+impl<L: Link> Feeder<L> {
+    fn new(
+        worker: Worker<L>,
+        slots: usize,
+        batch: Arc<Batch>,
+        deadline: Duration,
+        stop: Stop,
+    ) -> Self {
+        Feeder {
+            gone: worker.gone.subscribe(),
+            worker,
+            slots,
+            lookahead: slots.min(MAX_LOOKAHEAD),
+            batch,
+            deadline,
+            stop,
+            backoff: Duration::from_millis(100),
+        }
+    }
+
+    async fn run(mut self) {
         loop {
-            let woken = batch.wake.notified();
+            if !self.wait_for_a_job().await {
+                return;
+            }
+            let opened = tokio::select! {
+                opened = self.worker.link.open() => opened,
+                () = self.stop.stopped() => return,
+                () = self.batch.done.stopped() => return,
+                _ = self.gone.wait_for(|g| *g) => return,
+            };
+            let mut held = Held::default();
+            // Dropping the session at the end of the arm abandons what the worker still holds.
+            let ended = match opened {
+                Ok(mut session) => self.converse(&mut session, &mut held).await,
+                Err(lost) => lost.into(),
+            };
+            if !self.give_back(&held, &ended) {
+                return;
+            }
+            // Back off before trying this worker again (tonic re-dials a lost connection
+            // lazily).
+            tokio::select! {
+                () = tokio::time::sleep(self.backoff) => {}
+                () = self.stop.stopped() => return,
+                () = self.batch.done.stopped() => return,
+                _ = self.gone.wait_for(|g| *g) => return,
+            }
+            self.backoff = (self.backoff * 2).min(Duration::from_secs(30));
+        }
+    }
+
+    /// Waits until a job is pending (a session is opened only then). False when the feeder
+    /// should end instead.
+    async fn wait_for_a_job(&mut self) -> bool {
+        loop {
+            let woken = self.batch.wake.notified();
             tokio::pin!(woken);
             woken.as_mut().enable();
             {
-                let s = batch.state.lock().expect("batch lock");
+                let s = self.batch.state.lock().expect("batch lock");
                 if s.remaining == 0
-                    || s.quarantined.contains(&worker.id)
-                    || stop.requested()
-                    || *gone.borrow()
+                    || s.quarantined.contains(&self.worker.id)
+                    || self.stop.requested()
+                    || *self.gone.borrow()
                 {
-                    return;
+                    return false;
                 }
                 if !s.pending.is_empty() {
-                    break;
+                    return true;
                 }
             }
             tokio::select! {
                 () = woken => {}
-                () = stop.stopped() => return,
-                () = batch.done.stopped() => return,
-                _ = gone.wait_for(|g| *g) => return,
+                () = self.stop.stopped() => return false,
+                () = self.batch.done.stopped() => return false,
+                _ = self.gone.wait_for(|g| *g) => return false,
             }
         }
-        let opened = tokio::select! {
-            opened = worker.link.open() => opened,
-            () = stop.stopped() => return,
-            () = batch.done.stopped() => return,
-            _ = gone.wait_for(|g| *g) => return,
-        };
-        let mut in_flight: HashMap<usize, Instant> = HashMap::new();
-        let ended = match opened {
-            Ok(mut session) => {
-                let ended = converse(
-                    &mut session,
-                    &mut in_flight,
-                    slots,
-                    lookahead,
-                    &batch,
-                    deadline,
-                    &stop,
-                    &mut gone,
-                    worker.id,
-                    &mut backoff,
-                )
-                .await;
-                // Dropping the session abandons what the worker still holds.
-                drop(session);
-                ended
+    }
+
+    /// Puts the jobs a session left unanswered back in the queue and logs why. True when the
+    /// worker is to be tried again.
+    fn give_back(&self, held: &Held, ended: &Ended) -> bool {
+        let mut s = self.batch.state.lock().expect("batch lock");
+        let mut back: Vec<usize> = held
+            .jobs
+            .iter()
+            .copied()
+            .filter(|&i| s.results[i].is_none())
+            .collect();
+        back.sort_unstable();
+        let counted = matches!(ended, Ended::Lost { .. });
+        for &i in &back {
+            s.pending.push_back(i);
+            if counted {
+                s.losses[i] += 1;
+                if s.losses[i] == 3 {
+                    tracing::warn!(
+                        "WARNING: job {i} has lost its worker 3 times; it is still re-dispatched"
+                    );
+                }
             }
-            Err(lost) => Ended::Lost {
-                why: lost_reason(lost).0,
-                quarantine: false,
-            },
+        }
+        if !back.is_empty() {
+            self.batch.wake.notify_waiters();
+        }
+        let jobs = jobs_back(&back);
+        let address = &self.worker.address;
+        match ended {
+            Ended::Finished => false,
+            Ended::Gone => {
+                tracing::warn!("worker {address} left the pool{jobs}");
+                false
+            }
+            Ended::Lost { why, quarantine } => {
+                if *quarantine {
+                    s.quarantined.insert(self.worker.id);
+                }
+                let note = if *quarantine { "; quarantined" } else { "" };
+                tracing::warn!("worker {address} {why}{note}{jobs}");
+                !*quarantine
+            }
+        }
+    }
+
+    /// Takes the jobs to send now: every idle slot's, and the lookahead's when enough of it is
+    /// free (`group`). None are taken once the batch is done or stopped.
+    fn take(&self, s: &mut State, held: usize, group: usize) -> Vec<usize> {
+        if s.remaining == 0 || self.stop.requested() {
+            return Vec::new();
+        }
+        let idle = self.slots.saturating_sub(held);
+        // Lookahead jobs come only from the jobs beyond what the pool's slots would take.
+        let spare = s
+            .pending
+            .len()
+            .saturating_sub(self.batch.slots.load(Ordering::Relaxed));
+        let ahead = (self.slots + self.lookahead)
+            .saturating_sub(held.max(self.slots))
+            .min(spare);
+        if idle == 0 && ahead < group {
+            return Vec::new();
+        }
+        let n = (idle + ahead).min(s.pending.len());
+        s.pending.drain(..n).collect()
+    }
+
+    /// One session: sends jobs as there is room, books results as they come, until the batch
+    /// has nothing left for this worker or the session is lost. `held` is left with the jobs
+    /// sent and not answered, for the caller to requeue.
+    async fn converse<S: Session>(&mut self, session: &mut S, held: &mut Held) -> Ended {
+        let batch = self.batch.clone();
+        // How many lookahead jobs are worth a send.
+        let group = if session.packs_jobs() {
+            (self.lookahead / 2).max(1)
+        } else {
+            1
         };
-        let quarantined = {
-            let mut s = batch.state.lock().expect("batch lock");
-            let mut back: Vec<usize> = in_flight
-                .keys()
-                .copied()
-                .filter(|&i| s.results[i].is_none())
-                .collect();
-            back.sort_unstable();
-            let counted = matches!(ended, Ended::Lost { .. });
-            for &i in &back {
-                s.pending.push_back(i);
-                if counted {
-                    s.losses[i] += 1;
-                    if s.losses[i] == 3 {
-                        tracing::warn!(
-                            "WARNING: job {i} has lost its worker 3 times; it is still re-dispatched"
-                        );
+        loop {
+            // Registered before looking at the queue, so a requeue in between is not missed.
+            let woken = batch.wake.notified();
+            tokio::pin!(woken);
+            woken.as_mut().enable();
+            let taken = {
+                let mut s = batch.state.lock().expect("batch lock");
+                if s.quarantined.contains(&self.worker.id) {
+                    return Ended::Finished;
+                }
+                self.take(&mut s, held.len(), group)
+            };
+            if !taken.is_empty() {
+                let now = Instant::now();
+                for &i in &taken {
+                    held.insert(i, now);
+                }
+                let jobs: Vec<Job<'_>> = taken
+                    .iter()
+                    .map(|&i| Job {
+                        index: i,
+                        genome: &batch.genomes[i],
+                        settings: &batch.settings,
+                    })
+                    .collect();
+                if let Err(lost) = session.send(&jobs) {
+                    return lost.into();
+                }
+            }
+            let Some(oldest) = held.oldest() else {
+                // Nothing held: wait for a requeue, or end with the batch.
+                tokio::select! {
+                    () = woken => continue,
+                    () = self.stop.stopped() => return Ended::Finished,
+                    () = batch.done.stopped() => return Ended::Finished,
+                    _ = self.gone.wait_for(|g| *g) => return Ended::Gone,
+                }
+            };
+            tokio::select! {
+                answers = session.receive() => {
+                    let answers = match answers {
+                        Ok(answers) => answers,
+                        Err(lost) => return lost.into(),
+                    };
+                    let mut s = batch.state.lock().expect("batch lock");
+                    for (i, e) in answers {
+                        held.remove(i);
+                        // Idempotent by job: a job already done keeps its first result.
+                        if s.results[i].is_none() {
+                            s.results[i] = Some(e);
+                            s.remaining -= 1;
+                        }
                     }
-                }
-            }
-            if !back.is_empty() {
-                batch.wake.notify_waiters();
-            }
-            let jobs = jobs_back(&back);
-            match &ended {
-                Ended::Finished => return,
-                Ended::Gone => {
-                    tracing::warn!("worker {} left the pool{jobs}", worker.address);
-                    return;
-                }
-                Ended::Lost { why, quarantine } => {
-                    if *quarantine {
-                        s.quarantined.insert(worker.id);
+                    if s.remaining == 0 {
+                        batch.done.request();
+                        batch.wake.notify_waiters();
                     }
-                    let note = if *quarantine { "; quarantined" } else { "" };
-                    tracing::warn!("worker {} {why}{note}{jobs}", worker.address);
-                    *quarantine
+                    self.backoff = Duration::from_millis(100);
                 }
+                () = tokio::time::sleep_until((oldest + self.deadline).into()) => {
+                    return Ended::Lost {
+                        why: format!("missed the {}s deadline", self.deadline.as_secs()),
+                        quarantine: false,
+                    };
+                }
+                _ = self.gone.wait_for(|g| *g) => return Ended::Gone,
+                () = woken => {}
             }
-        };
-        if quarantined {
-            return;
         }
-        // Back off before trying this worker again (tonic re-dials a lost connection lazily).
-        tokio::select! {
-            () = tokio::time::sleep(backoff) => {}
-            () = stop.stopped() => return,
-            () = batch.done.stopped() => return,
-            _ = gone.wait_for(|g| *g) => return,
-        }
-        backoff = (backoff * 2).min(Duration::from_secs(30));
     }
 }
 
@@ -508,132 +678,6 @@ fn jobs_back(back: &[usize]) -> String {
         _ => {
             let list: Vec<String> = back.iter().map(ToString::to_string).collect();
             format!("; jobs {} go back to the queue", list.join(", "))
-        }
-    }
-}
-
-/// How a loss is logged, and whether it quarantines the worker.
-fn lost_reason(lost: Lost) -> (String, bool) {
-    match lost {
-        Lost::Malformed(why) => (why, true),
-        Lost::Closed => ("closed the stream without a result".into(), false),
-        Lost::Failed(why) => (format!("failed: {why}"), false),
-    }
-}
-
-/// One session: sends jobs as there is room, books results as they come, until the batch has
-/// nothing left for this worker or the session is lost. `in_flight` holds the jobs sent and not
-/// answered, with when they were sent; the caller requeues them.
-#[allow(clippy::too_many_arguments)]
-async fn converse<S: Session>(
-    session: &mut S,
-    in_flight: &mut HashMap<usize, Instant>,
-    slots: usize,
-    lookahead: usize,
-    batch: &Batch,
-    deadline: Duration,
-    stop: &Stop,
-    gone: &mut watch::Receiver<bool>,
-    worker: u64,
-    backoff: &mut Duration,
-) -> Ended {
-    loop {
-        // Registered before looking at the queue, so a requeue in between is not missed.
-        let woken = batch.wake.notified();
-        tokio::pin!(woken);
-        woken.as_mut().enable();
-        let taken: Vec<usize> = {
-            let mut s = batch.state.lock().expect("batch lock");
-            if s.quarantined.contains(&worker) {
-                return Ended::Finished;
-            }
-            let mut taken = Vec::new();
-            if s.remaining > 0 && !stop.requested() {
-                let held = in_flight.len();
-                let idle = slots.saturating_sub(held);
-                // Lookahead jobs come only from the jobs beyond what the pool's slots would
-                // take, so the last jobs of a generation go to idle threads.
-                let spare = s
-                    .pending
-                    .len()
-                    .saturating_sub(batch.slots.load(Ordering::Relaxed));
-                let ahead = (slots + lookahead)
-                    .saturating_sub(held.max(slots))
-                    .min(spare);
-                // An idle slot is filled at once; otherwise the lookahead is topped up once half
-                // of it has gone, so that jobs go out several to a message.
-                let group = if session.packs_jobs() {
-                    (lookahead / 2).max(1)
-                } else {
-                    1
-                };
-                if idle > 0 || ahead >= group {
-                    for _ in 0..idle + ahead {
-                        match s.pending.pop_front() {
-                            Some(i) => taken.push(i),
-                            None => break,
-                        }
-                    }
-                }
-            }
-            taken
-        };
-        if !taken.is_empty() {
-            let now = Instant::now();
-            in_flight.extend(taken.iter().map(|&i| (i, now)));
-            let jobs: Vec<Job<'_>> = taken
-                .iter()
-                .map(|&i| Job {
-                    index: i,
-                    genome: &batch.genomes[i],
-                    settings: &batch.settings,
-                })
-                .collect();
-            if let Err(lost) = session.send(&jobs) {
-                let (why, quarantine) = lost_reason(lost);
-                return Ended::Lost { why, quarantine };
-            }
-        }
-        let Some(oldest) = in_flight.values().min().copied() else {
-            // Nothing held: wait for a requeue, or end with the batch.
-            tokio::select! {
-                () = woken => continue,
-                () = stop.stopped() => return Ended::Finished,
-                () = batch.done.stopped() => return Ended::Finished,
-                _ = gone.wait_for(|g| *g) => return Ended::Gone,
-            }
-        };
-        tokio::select! {
-            answers = session.receive() => match answers {
-                Ok(answers) => {
-                    let mut s = batch.state.lock().expect("batch lock");
-                    for (i, e) in answers {
-                        in_flight.remove(&i);
-                        // Idempotent by job: a job already done keeps its first result.
-                        if s.results[i].is_none() {
-                            s.results[i] = Some(e);
-                            s.remaining -= 1;
-                        }
-                    }
-                    if s.remaining == 0 {
-                        batch.done.request();
-                        batch.wake.notify_waiters();
-                    }
-                    *backoff = Duration::from_millis(100);
-                }
-                Err(lost) => {
-                    let (why, quarantine) = lost_reason(lost);
-                    return Ended::Lost { why, quarantine };
-                }
-            },
-            () = tokio::time::sleep_until((oldest + deadline).into()) => {
-                return Ended::Lost {
-                    why: format!("missed the {}s deadline", deadline.as_secs()),
-                    quarantine: false,
-                };
-            }
-            _ = gone.wait_for(|g| *g) => return Ended::Gone,
-            () = woken => {}
         }
     }
 }

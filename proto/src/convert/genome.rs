@@ -1,18 +1,21 @@
 //! Genomes on the wire. A genome arriving on the wire is converted field by field into the
 //! typed genome document and decoded by [`Genome::from_document`], the same validation that
 //! [`Genome::from_json`] applies, so every rule and every error message (with its path, e.g.
-//! `body.modules[7].angle`) is the same whichever way a genome arrives. No JSON is printed or
-//! parsed on the way: conversion is a large part of a job's cost at the master and at a null
-//! worker (`modbots bench-scheduler`).
+//! `body.modules[7].angle`) is the same whichever way a genome arrives. A genome going out is
+//! read from the domain genome directly. No JSON is printed or parsed either way, and no path
+//! is formatted unless a value is refused: conversion is a large part of a job's cost at the
+//! master and at a worker (`modbots bench-scheduler` reports it).
 
 use super::{WireError, err};
 use crate::pb;
-use modbots_common::body::Angle;
+use modbots_common::body::{Angle, Body, Module};
 use modbots_common::controller::neat_genome::{
     Activation, Aggregation, ConnectionGene, Network, NodeGene,
 };
 use modbots_common::controller::sine::SineParams;
-use modbots_common::format::{BodyJson, ControllerJson, GenomeError, GenomeJson, ModuleJson};
+use modbots_common::format::{
+    BodyJson, ControllerJson, FORMAT_VERSION, GenomeError, GenomeJson, ModuleJson,
+};
 use modbots_common::{ControllerKind, Genome};
 
 /// The most modules a genome on the wire may have: twenty times what evolution can grow
@@ -79,13 +82,14 @@ fn activation_to_proto(a: Activation) -> pb::Activation {
     }
 }
 
-fn activation_from_proto(v: i32, field: String) -> Result<Activation, WireError> {
+/// `field` names the field only when the value is refused.
+fn activation_from_proto(v: i32, field: impl FnOnce() -> String) -> Result<Activation, WireError> {
     match pb::Activation::try_from(v) {
         Ok(pb::Activation::Sin) => Ok(Activation::Sin),
         Ok(pb::Activation::Tanh) => Ok(Activation::Tanh),
         Ok(pb::Activation::Sigmoid) => Ok(Activation::Sigmoid),
         _ => Err(err(
-            field,
+            field(),
             format!("activation must be sin, tanh or sigmoid, got enum value {v}"),
         )),
     }
@@ -104,7 +108,11 @@ fn aggregation_to_proto(a: Aggregation) -> pb::Aggregation {
     }
 }
 
-fn aggregation_from_proto(v: i32, field: String) -> Result<Aggregation, WireError> {
+/// `field` names the field only when the value is refused.
+fn aggregation_from_proto(
+    v: i32,
+    field: impl FnOnce() -> String,
+) -> Result<Aggregation, WireError> {
     use pb::Aggregation as A;
     match A::try_from(v) {
         Ok(A::Sum) => Ok(Aggregation::Sum),
@@ -114,7 +122,7 @@ fn aggregation_from_proto(v: i32, field: String) -> Result<Aggregation, WireErro
         Ok(A::Mean) => Ok(Aggregation::Mean),
         Ok(A::Median) => Ok(Aggregation::Median),
         Ok(A::Maxabs) => Ok(Aggregation::Maxabs),
-        _ => Err(err(field, format!("unknown aggregation enum value {v}"))),
+        _ => Err(err(field(), format!("unknown aggregation enum value {v}"))),
     }
 }
 
@@ -161,8 +169,9 @@ fn network_to_proto(n: &Network) -> pb::Network {
 }
 
 /// A wire network as the document's; enum values are checked here (the one thing a document
-/// cannot hold), everything else by validation.
-fn network_from_proto(n: &pb::Network, path: &str) -> Result<Network, WireError> {
+/// cannot hold), everything else by validation. `path` names the network, and is only called
+/// for an error: a valid genome formats no path.
+fn network_from_proto(n: &pb::Network, path: impl Fn() -> String) -> Result<Network, WireError> {
     let pb::Network { nodes, connections } = n;
     let nodes = nodes
         .iter()
@@ -179,14 +188,12 @@ fn network_from_proto(n: &pb::Network, path: &str) -> Result<Network, WireError>
                 key,
                 bias,
                 response,
-                activation: activation_from_proto(
-                    activation,
-                    format!("{path}.nodes[{i}].activation"),
-                )?,
-                aggregation: aggregation_from_proto(
-                    aggregation,
-                    format!("{path}.nodes[{i}].aggregation"),
-                )?,
+                activation: activation_from_proto(activation, || {
+                    format!("{}.nodes[{i}].activation", path())
+                })?,
+                aggregation: aggregation_from_proto(aggregation, || {
+                    format!("{}.nodes[{i}].aggregation", path())
+                })?,
             })
         })
         .collect::<Result<Vec<_>, WireError>>()?;
@@ -210,37 +217,45 @@ fn network_from_proto(n: &pb::Network, path: &str) -> Result<Network, WireError>
     Ok(Network { nodes, connections })
 }
 
-fn module_to_proto(m: &ModuleJson) -> pb::Module {
-    let ModuleJson {
-        angle,
-        children,
-        sine,
-        network,
-        clone,
-    } = m;
-    pb::Module {
-        angle: u32::from(angle.degrees()),
-        children: children
-            .iter()
-            .map(|c| pb::ChildSlot {
-                child: c.map(|c| c as u32),
-            })
-            .collect(),
-        sine: sine.map(|s| {
-            let SineParams {
-                amplitude,
-                phase,
-                offset,
-            } = s;
-            pb::SineParams {
-                amplitude,
-                phase,
-                offset,
-            }
-        }),
-        network: network.as_ref().map(network_to_proto),
-        clone: clone.map(|c| c as u32),
+fn sine_to_proto(s: &SineParams) -> pb::SineParams {
+    let SineParams {
+        amplitude,
+        phase,
+        offset,
+    } = *s;
+    pb::SineParams {
+        amplitude,
+        phase,
+        offset,
     }
+}
+
+/// A body's modules on the wire, each with what `local` puts in it from the module's payload.
+fn modules_to_proto<L>(body: &Body<L>, local: impl Fn(&L, &mut pb::Module)) -> Vec<pb::Module> {
+    body.modules()
+        .iter()
+        .map(|m| {
+            let Module {
+                angle,
+                children,
+                local: payload,
+            } = m;
+            let mut module = pb::Module {
+                angle: u32::from(angle.degrees()),
+                children: children
+                    .iter()
+                    .map(|c| pb::ChildSlot {
+                        child: c.map(|c| c as u32),
+                    })
+                    .collect(),
+                sine: None,
+                network: None,
+                clone: None,
+            };
+            local(payload, &mut module);
+            module
+        })
+        .collect()
 }
 
 fn module_from_proto(i: usize, m: &pb::Module) -> Result<ModuleJson, WireError> {
@@ -280,30 +295,43 @@ fn module_from_proto(i: usize, m: &pb::Module) -> Result<ModuleJson, WireError> 
         }),
         network: network
             .as_ref()
-            .map(|n| network_from_proto(n, &format!("body.modules[{i}].network")))
+            .map(|n| network_from_proto(n, || format!("body.modules[{i}].network")))
             .transpose()?,
         clone: clone.map(u64::from),
     })
 }
 
-/// A genome as its wire message.
+/// A genome as its wire message, read from the genome itself: nothing is copied on the way
+/// but into the message.
 pub fn genome_to_proto(g: &Genome) -> pb::Genome {
-    let GenomeJson {
-        format_version,
-        controller:
-            ControllerJson {
-                kind,
-                clones,
-                network,
-            },
-        body: BodyJson { modules },
-    } = g.to_document();
+    let (modules, clones, network) = match g {
+        Genome::Sine { body } => (
+            modules_to_proto(body, |s, m| m.sine = Some(sine_to_proto(s))),
+            Vec::new(),
+            None,
+        ),
+        Genome::Decentralized { body } => (
+            modules_to_proto(body, |n, m| m.network = Some(network_to_proto(n))),
+            Vec::new(),
+            None,
+        ),
+        Genome::Copy { body, clones } => (
+            modules_to_proto(body, |&c, m| m.clone = Some(u32::from(c))),
+            clones.iter().map(network_to_proto).collect(),
+            None,
+        ),
+        Genome::Centralized { body, network } => (
+            modules_to_proto(body, |(), _| {}),
+            Vec::new(),
+            Some(network_to_proto(network)),
+        ),
+    };
     pb::Genome {
-        format_version,
-        controller: kind_to_proto(kind) as i32,
-        modules: modules.iter().map(module_to_proto).collect(),
-        clones: clones.iter().flatten().map(network_to_proto).collect(),
-        network: network.as_ref().map(network_to_proto),
+        format_version: FORMAT_VERSION,
+        controller: kind_to_proto(g.kind()) as i32,
+        modules,
+        clones,
+        network,
     }
 }
 
@@ -326,13 +354,13 @@ pub fn genome_from_proto(g: &pb::Genome) -> Result<Genome, WireError> {
             clones
                 .iter()
                 .enumerate()
-                .map(|(i, n)| network_from_proto(n, &format!("controller.clones[{i}]")))
+                .map(|(i, n)| network_from_proto(n, || format!("controller.clones[{i}]")))
                 .collect::<Result<Vec<_>, _>>()?,
         )
     };
     let network = network
         .as_ref()
-        .map(|n| network_from_proto(n, "controller.network"))
+        .map(|n| network_from_proto(n, || "controller.network".into()))
         .transpose()?;
     let modules = modules
         .iter()
