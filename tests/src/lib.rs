@@ -232,25 +232,19 @@ impl Drop for WorkerProcess {
 }
 
 /// A run's stored individuals as (generation, index, genome, fitness bits), in population
-/// order: what two runs must agree on exactly.
+/// order: what two runs must agree on exactly. Read through the master's store, which reads
+/// every schema version.
 pub fn stored_results(dir: &std::path::Path) -> Vec<(i64, i64, String, Option<u64>)> {
-    let c = rusqlite::Connection::open(dir.join("run.sqlite")).expect("open run store");
-    let mut q = c
-        .prepare(
-            "SELECT generation, idx, genome, fitness FROM individuals ORDER BY generation, idx",
-        )
-        .expect("query");
-    q.query_map([], |r| {
-        Ok((
-            r.get(0)?,
-            r.get(1)?,
-            r.get(2)?,
-            r.get::<_, Option<f64>>(3)?.map(f64::to_bits),
-        ))
-    })
-    .expect("rows")
-    .collect::<Result<_, _>>()
-    .expect("rows")
+    let store =
+        modbots_master::RunStore::open_read_only(&dir.join("run.sqlite")).expect("open run store");
+    let rows = store.all_individuals().expect("read individuals");
+    store.close().expect("close run store");
+    rows.into_iter()
+        .map(|r| {
+            let fitness = r.fitness().map(f64::to_bits);
+            (r.generation as i64, r.index as i64, r.genome, fitness)
+        })
+        .collect()
 }
 
 /// A `modbots serve` process on a loopback port chosen by the OS, its stderr collected, killed

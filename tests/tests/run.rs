@@ -13,40 +13,39 @@ fn tmp(name: &str) -> PathBuf {
 
 /// One stored individual's columns, in `individuals` order.
 type Stored = (
-    i64,
-    i64,
+    u64,
+    usize,
     String,
-    String,
+    &'static str,
     Option<u64>,
-    Option<i64>,
+    Option<usize>,
     Option<String>,
     String,
     bool,
 );
 
 /// Every stored individual, without wall times: (generation, index, genome, status, fitness
-/// bits, parent, mutations, expressed, cached).
+/// bits, parent, mutations, expressed, cached), read through the master's store.
 fn individuals(dir: &Path) -> Vec<Stored> {
-    let c = rusqlite::Connection::open(dir.join("run.sqlite")).unwrap();
-    let mut q = c
-        .prepare("SELECT generation, idx, genome, status, fitness, parent, mutations, expressed, cached FROM individuals ORDER BY generation, idx")
-        .unwrap();
-    q.query_map([], |r| {
-        Ok((
-            r.get(0)?,
-            r.get(1)?,
-            r.get(2)?,
-            r.get(3)?,
-            r.get::<_, Option<f64>>(4)?.map(f64::to_bits),
-            r.get(5)?,
-            r.get(6)?,
-            r.get(7)?,
-            r.get(8)?,
-        ))
-    })
-    .unwrap()
-    .collect::<Result<_, _>>()
-    .unwrap()
+    let store = modbots_master::RunStore::open_read_only(&dir.join("run.sqlite")).unwrap();
+    let rows = store.all_individuals().unwrap();
+    store.close().unwrap();
+    rows.into_iter()
+        .map(|r| {
+            let expressed = r.expressed_json();
+            (
+                r.generation,
+                r.index,
+                r.genome,
+                r.evaluation.status.name(),
+                r.evaluation.fitness.map(f64::to_bits),
+                r.parent,
+                r.mutations,
+                expressed,
+                r.cached,
+            )
+        })
+        .collect()
 }
 
 /// Every stored generation's statistics without wall-clock columns.

@@ -152,13 +152,28 @@ pub(crate) fn main(args: ExportArgs) -> anyhow::Result<ExitCode> {
         args.csv.join("individuals.csv"),
     );
     let (mut gens, mut inds) = (CsvFile::create(&gens_path)?, CsvFile::create(&inds_path)?);
-    for g in store.generations()? {
-        gens.row(&GenerationCsv::from(&g))?;
-        for r in store.individuals(g.generation)? {
-            inds.row(&IndividualCsv::from(&r))?;
+    // Reading (decompressing genomes) and writing CSV (quoting them) take about as long as each
+    // other: one thread reads the next generation while this one writes the last.
+    let (send, receive) = std::sync::mpsc::sync_channel(2);
+    let reader = std::thread::spawn(move || -> anyhow::Result<()> {
+        for g in store.generations()? {
+            let individuals = store.individuals(g.generation)?;
+            if send.send((g, individuals)).is_err() {
+                break;
+            }
         }
-    }
-    store.close()?;
+        store.close()
+    });
+    let written = receive.iter().try_for_each(|(g, individuals)| {
+        gens.row(&GenerationCsv::from(&g))?;
+        individuals
+            .iter()
+            .try_for_each(|r| inds.row(&IndividualCsv::from(r)))
+    });
+    // A read error says why the rows stopped; it comes first.
+    drop(receive);
+    reader.join().expect("the export's reader panicked")?;
+    written?;
     gens.finish::<GenerationCsv>()?;
     inds.finish::<IndividualCsv>()?;
     eprintln!(

@@ -6,6 +6,7 @@ mod client;
 mod export;
 mod genome;
 mod input;
+mod migrate;
 mod replay;
 mod report;
 mod run;
@@ -72,6 +73,9 @@ enum Command {
     Resume(run::ResumeArgs),
     /// Export a run's generations and individuals as CSV.
     Export(export::ExportArgs),
+    /// Bring run stores written by older builds to this build's schema (compact genomes), in
+    /// place; `run`, `resume` and `serve` do this when they open an older store.
+    Migrate(migrate::MigrateArgs),
     /// Re-simulate a stored individual and check its result is the stored one, bit for bit.
     Replay(replay::ReplayArgs),
     /// The paper's figures and statistics over stored runs (PNG and SVG figures, stats.md,
@@ -176,6 +180,7 @@ pub fn run(cli: Cli, cx: &Context) -> ExitCode {
         Command::Run(args) => run::run_main(args, cx),
         Command::Resume(args) => run::resume_main(args, cx),
         Command::Export(args) => export::main(args),
+        Command::Migrate(args) => migrate::main(args),
         Command::Replay(args) => replay::main(args),
         Command::Report(args) => report::main(args),
         Command::Sweep(args) => sweep::main(args, cx),

@@ -3,7 +3,7 @@
 //! generations live in its own run store (`runs/<id>/run.sqlite`), so the table stays small and
 //! an experiment directory can be analysed like any run.
 
-use super::migrate::{self, Schema, has_table};
+use super::migrate::{self, Migration, Schema, has_table};
 use anyhow::Context;
 use rusqlite::{Connection, OptionalExtension, params};
 use std::path::Path;
@@ -14,7 +14,8 @@ pub const EXPERIMENT_TABLE_FILE: &str = "experiments.sqlite";
 const SCHEMA: Schema = Schema {
     kind: "experiment table",
     migrations: &[
-        "CREATE TABLE IF NOT EXISTS experiments (
+        Migration::Sql(
+            "CREATE TABLE IF NOT EXISTS experiments (
              seq INTEGER PRIMARY KEY AUTOINCREMENT,
              id TEXT NOT NULL UNIQUE,
              request_id TEXT NOT NULL UNIQUE,
@@ -24,8 +25,9 @@ const SCHEMA: Schema = Schema {
              error TEXT NOT NULL DEFAULT '',
              submitted_unix INTEGER NOT NULL
          );",
+        ),
         // Version 2: each experiment's share of the workers.
-        "ALTER TABLE experiments ADD COLUMN weight INTEGER NOT NULL DEFAULT 1;",
+        Migration::Sql("ALTER TABLE experiments ADD COLUMN weight INTEGER NOT NULL DEFAULT 1;"),
     ],
     legacy: |c| Ok(has_table(c, "experiments")?.then_some(1)),
 };
@@ -239,7 +241,10 @@ mod tests {
         let _ = std::fs::remove_file(&path);
         {
             let c = Connection::open(&path).unwrap();
-            c.execute_batch(SCHEMA.migrations[0]).unwrap();
+            let Migration::Sql(version_1) = SCHEMA.migrations[0] else {
+                unreachable!("version 1 is SQL")
+            };
+            c.execute_batch(version_1).unwrap();
             c.execute(
                 "INSERT INTO experiments (seq, id, request_id, name, config, state, submitted_unix)
                  VALUES (1, 'exp-0001', 'r1', 'first', 'controller = \"sine\"', 'running', 7)",

@@ -16,10 +16,18 @@ pub(crate) struct Schema {
     /// The file kind, for messages ("run store", "run index", "experiment table").
     pub(crate) kind: &'static str,
     /// Migration k (from 1) takes version k − 1 to k.
-    pub(crate) migrations: &'static [&'static str],
+    pub(crate) migrations: &'static [Migration],
     /// The version of a file whose `user_version` is 0, judged by its contents: `Some(1)` for
     /// the files made before versions were recorded, `None` for an empty file.
     pub(crate) legacy: fn(&Connection) -> anyhow::Result<Option<u32>>,
+}
+
+/// One step of a schema's history.
+pub(crate) enum Migration {
+    /// Statements run as one batch.
+    Sql(&'static str),
+    /// A step that needs code (e.g. recompressing stored data), given the step's transaction.
+    Code(fn(&rusqlite::Transaction<'_>) -> anyhow::Result<()>),
 }
 
 impl Schema {
@@ -80,8 +88,11 @@ pub(crate) fn migrate(conn: &mut Connection, schema: &Schema) -> anyhow::Result<
             tx.commit()?;
             return Ok(at);
         }
-        tx.execute_batch(schema.migrations[at as usize])
-            .with_context(|| format!("cannot migrate the {} to version {}", schema.kind, at + 1))?;
+        match &schema.migrations[at as usize] {
+            Migration::Sql(batch) => tx.execute_batch(batch).map_err(anyhow::Error::from),
+            Migration::Code(step) => step(&tx),
+        }
+        .with_context(|| format!("cannot migrate the {} to version {}", schema.kind, at + 1))?;
         tx.pragma_update(None, "user_version", at + 1)?;
         tx.commit()?;
     }
@@ -110,8 +121,11 @@ mod tests {
     const TEST: Schema = Schema {
         kind: "test file",
         migrations: &[
-            "CREATE TABLE a (x INTEGER);",
-            "ALTER TABLE a ADD COLUMN y INTEGER;",
+            Migration::Sql("CREATE TABLE a (x INTEGER);"),
+            Migration::Code(|tx| {
+                tx.execute_batch("ALTER TABLE a ADD COLUMN y INTEGER;")?;
+                Ok(())
+            }),
         ],
         legacy: |c| Ok(has_table(c, "a")?.then_some(1)),
     };

@@ -11,7 +11,9 @@
 //! The store knows nothing of the GA, the scheduler or the service; they use it.
 
 mod experiments;
+mod genomes;
 mod migrate;
+mod mutation_logs;
 pub mod run_index;
 mod run_store;
 

@@ -6,7 +6,7 @@
 //! `docs/reference.md` §8). Several masters may share one index: it uses an ordinary rollback
 //! journal and waits for the lock.
 
-use super::migrate::{self, Schema, has_table};
+use super::migrate::{self, Migration, Schema, has_table};
 use super::run_store::Outcome;
 use anyhow::Context;
 use modbots_common::experiment::ExperimentConfig;
@@ -18,12 +18,14 @@ pub const RUN_INDEX_FILE: &str = "index.sqlite";
 
 const SCHEMA: Schema = Schema {
     kind: "run index",
-    migrations: &["CREATE TABLE IF NOT EXISTS runs (
+    migrations: &[Migration::Sql(
+        "CREATE TABLE IF NOT EXISTS runs (
              dir TEXT PRIMARY KEY,
              controller TEXT NOT NULL, seed INTEGER NOT NULL, population INTEGER NOT NULL,
              generations INTEGER NOT NULL,
              outcome TEXT NOT NULL, last_generation INTEGER, best_fitness REAL,
-             updated_unix INTEGER NOT NULL);"],
+             updated_unix INTEGER NOT NULL);",
+    )],
     legacy: |c| Ok(has_table(c, "runs")?.then_some(1)),
 };
 

@@ -10,23 +10,31 @@
 //! therefore loses at most the generation in progress, and resuming continues from the last
 //! committed one. The schema is documented in `docs/store.md`.
 
-use super::migrate::{self, Schema, has_table};
+use super::genomes::{self, GenomeCodec, StoredGenome};
+use super::migrate::{self, Migration, Schema, has_table};
+use super::mutation_logs::MutationLogCodec;
 use anyhow::{Context, bail};
 use modbots_common::experiment::ExperimentConfig;
 use modbots_common::{Evaluation, Status};
 use rusqlite::{Connection, OptionalExtension, params};
+use std::cell::RefCell;
 use std::path::Path;
 
 /// The store's file name inside a run directory.
 pub const STORE_FILE: &str = "run.sqlite";
 
 /// The schema version this build writes (also written to `meta.schema_version`).
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 const SCHEMA: Schema = Schema {
     kind: "run store",
-    migrations: &[
-        "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+    migrations: &[Migration::Sql(VERSION_1), Migration::Code(to_version_2)],
+    legacy: legacy_version,
+};
+
+/// Version 1: genomes and mutation logs as text in each individual's row.
+const VERSION_1: &str =
+    "CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
          CREATE TABLE IF NOT EXISTS generations (
              generation INTEGER PRIMARY KEY,
              max REAL, mean REAL, median REAL, min REAL,
@@ -49,10 +57,94 @@ const SCHEMA: Schema = Schema {
              early_stopped INTEGER NOT NULL,
              stop_time REAL NOT NULL,
              cached INTEGER NOT NULL,
-             PRIMARY KEY (generation, idx));",
-    ],
-    legacy: legacy_version,
-};
+             PRIMARY KEY (generation, idx));";
+
+/// Version 2's individuals: the genome is a row of `genomes` ([`genomes`]), the mutation log a
+/// zstd frame ([`mutation_logs`]), and the small rows are kept in key order without a rowid.
+const INDIVIDUALS_V2: &str = "CREATE TABLE individuals_v2 (
+        generation INTEGER NOT NULL REFERENCES generations(generation),
+        idx INTEGER NOT NULL,
+        genome_id INTEGER NOT NULL REFERENCES genomes(id),
+        status TEXT NOT NULL CHECK (status IN ('ok', 'failed')),
+        fitness REAL CHECK ((status = 'ok') = (fitness IS NOT NULL)),
+        error TEXT,
+        expressed TEXT NOT NULL,
+        expressed_count INTEGER NOT NULL,
+        genome_modules INTEGER NOT NULL,
+        parent INTEGER,
+        mutations BLOB,
+        early_stopped INTEGER NOT NULL,
+        stop_time REAL NOT NULL,
+        cached INTEGER NOT NULL,
+        PRIMARY KEY (generation, idx)) WITHOUT ROWID;";
+
+/// Version 1 to 2: every genome into the genome table, compressed against its parent, and
+/// every mutation log compressed; the other columns are copied as they are. Generation by
+/// generation, so only two generations' texts are held at once.
+fn to_version_2(tx: &rusqlite::Transaction<'_>) -> anyhow::Result<()> {
+    tx.execute_batch(genomes::CREATE_TABLE)?;
+    tx.execute_batch(INDIVIDUALS_V2)?;
+    let mut genome_codec = GenomeCodec::new()?;
+    let mut log_codec = MutationLogCodec::new()?;
+    let mut read = tx.prepare(
+        "SELECT generation, idx, genome, parent, mutations FROM individuals ORDER BY generation, idx",
+    )?;
+    let mut copy = tx.prepare(
+        "INSERT INTO individuals_v2 SELECT generation, idx, ?3, status, fitness, error, expressed,
+             expressed_count, genome_modules, parent, ?4, early_stopped, stop_time, cached
+         FROM individuals WHERE generation = ?1 AND idx = ?2",
+    )?;
+    let mut previous = Parents::default();
+    let mut current = Parents::default();
+    let mut rows = read.query([])?;
+    while let Some(r) = rows.next()? {
+        let (generation, index): (i64, i64) = (r.get(0)?, r.get(1)?);
+        let (text, parent, log): (String, Option<i64>, Option<String>) =
+            (r.get(2)?, r.get(3)?, r.get(4)?);
+        if current.generation != Some(generation as u64) {
+            previous = std::mem::take(&mut current);
+            current.generation = Some(generation as u64);
+        }
+        let base = match previous.generation {
+            Some(g) if g + 1 == generation as u64 => parent.and_then(|p| previous.get(p as usize)),
+            _ => None,
+        };
+        let stored = genome_codec
+            .put(tx, &text, base)
+            .with_context(|| format!("genome {generation}/{index}"))?;
+        let log = log.map(|l| log_codec.encode(&l)).transpose()?;
+        copy.execute(params![generation, index, stored.id, log])?;
+        current.set(index as usize, stored);
+    }
+    drop(rows);
+    drop((read, copy));
+    tx.execute_batch(
+        "DROP TABLE individuals;
+         ALTER TABLE individuals_v2 RENAME TO individuals;
+         UPDATE meta SET value = '2' WHERE key = 'schema_version';",
+    )?;
+    Ok(())
+}
+
+/// One generation's stored genomes by index: the parents of the next generation's deltas.
+#[derive(Default)]
+struct Parents {
+    generation: Option<u64>,
+    genomes: Vec<Option<StoredGenome>>,
+}
+
+impl Parents {
+    fn get(&self, index: usize) -> Option<&StoredGenome> {
+        self.genomes.get(index).and_then(Option::as_ref)
+    }
+
+    fn set(&mut self, index: usize, genome: StoredGenome) {
+        if self.genomes.len() <= index {
+            self.genomes.resize(index + 1, None);
+        }
+        self.genomes[index] = Some(genome);
+    }
+}
 
 /// Run stores made before `user_version` was set are version 1 when `meta.schema_version`
 /// says 1, or when their tables exist and nothing was committed yet (no `schema_version`).
@@ -182,11 +274,30 @@ impl IndividualRow {
     }
 }
 
-/// The `individuals` columns in the order [`individual_row`] reads them.
-const INDIVIDUAL_COLUMNS: &str = "generation, idx, genome, status, fitness, error, expressed, \
+/// The `individuals` columns of a version 1 store, in the order [`individual_row`] reads them.
+const INDIVIDUAL_COLUMNS_V1: &str = "generation, idx, genome, status, fitness, error, expressed, \
+    expressed_count, genome_modules, parent, mutations, early_stopped, stop_time, cached";
+/// The same of a version 2 store: a genome id where version 1 has its text, and a frame for
+/// the mutation log.
+const INDIVIDUAL_COLUMNS_V2: &str = "generation, idx, genome_id, status, fitness, error, expressed, \
     expressed_count, genome_modules, parent, mutations, early_stopped, stop_time, cached";
 
-fn individual_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<IndividualRow> {
+/// An individual as its row holds it: the genome and the mutation log still packed in a
+/// version 2 store.
+struct PackedRow {
+    row: IndividualRow,
+    genome: Packed<i64>,
+    mutations: Option<Packed<Vec<u8>>>,
+}
+
+/// A column of either version: text as it is (version 1) or packed (version 2).
+enum Packed<T> {
+    Text(String),
+    Packed(T),
+}
+
+fn individual_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<PackedRow> {
+    use rusqlite::types::ValueRef;
     let generation = r.get::<_, i64>(0)? as u64;
     let index = r.get::<_, i64>(1)? as usize;
     let status: String = r.get(3)?;
@@ -199,10 +310,19 @@ fn individual_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<IndividualRow> {
             format!("expressed modules of generation {generation} individual {index}: {e}").into(),
         )
     })?;
-    Ok(IndividualRow {
+    let genome = match r.get_ref(2)? {
+        ValueRef::Integer(id) => Packed::Packed(id),
+        _ => Packed::Text(r.get(2)?),
+    };
+    let mutations = match r.get_ref(10)? {
+        ValueRef::Null => None,
+        ValueRef::Blob(frame) => Some(Packed::Packed(frame.to_vec())),
+        _ => Some(Packed::Text(r.get(10)?)),
+    };
+    let row = IndividualRow {
         generation,
         index,
-        genome: r.get(2)?,
+        genome: String::new(),
         evaluation: Evaluation {
             status: match status.as_str() {
                 "ok" => Status::Ok,
@@ -218,8 +338,13 @@ fn individual_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<IndividualRow> {
             sim_steps: None,
         },
         parent: r.get::<_, Option<i64>>(9)?.map(|p| p as usize),
-        mutations: r.get(10)?,
+        mutations: None,
         cached: r.get(13)?,
+    };
+    Ok(PackedRow {
+        row,
+        genome,
+        mutations,
     })
 }
 
@@ -268,6 +393,28 @@ fn busy(e: &rusqlite::Error) -> bool {
 /// An open run store.
 pub struct RunStore {
     conn: Connection,
+    /// The file's schema version: [`SCHEMA_VERSION`] once opened for writing, 1 or 2 for
+    /// reading.
+    version: u32,
+    codecs: RefCell<Codecs>,
+    /// The last committed generation's genomes, which the next generation is compressed
+    /// against (read from the file when a run resumes).
+    parents: Parents,
+}
+
+/// The version 2 columns' compression, with its cache of texts.
+struct Codecs {
+    genomes: GenomeCodec,
+    logs: MutationLogCodec,
+}
+
+impl Codecs {
+    fn new() -> anyhow::Result<RefCell<Codecs>> {
+        Ok(RefCell::new(Codecs {
+            genomes: GenomeCodec::new()?,
+            logs: MutationLogCodec::new()?,
+        }))
+    }
 }
 
 impl RunStore {
@@ -307,10 +454,27 @@ impl RunStore {
         // fails here with a clear message instead of later.
         conn.execute_batch("BEGIN IMMEDIATE; COMMIT;")
             .map_err(in_use)?;
-        let mut store = RunStore { conn };
-        migrate::migrate(&mut store.conn, &SCHEMA)
+        let mut conn = conn;
+        let from = migrate::version(&conn, &SCHEMA)?;
+        if from > 0 && from < SCHEMA_VERSION {
+            tracing::info!(
+                store = %path.display(),
+                "migrating the run store from schema version {from} to {SCHEMA_VERSION}"
+            );
+        }
+        let version = migrate::migrate(&mut conn, &SCHEMA)
             .with_context(|| format!("the store {}", path.display()))?;
-        Ok(store)
+        if from == 1 {
+            // The version 1 genome texts are freed pages now: give them back.
+            conn.execute_batch("VACUUM")
+                .with_context(|| format!("cannot compact the migrated store {}", path.display()))?;
+        }
+        Ok(RunStore {
+            conn,
+            version,
+            codecs: Codecs::new()?,
+            parents: Parents::default(),
+        })
     }
 
     /// Opens an existing store for reading only (export, replay, analysis): nothing is written
@@ -320,7 +484,12 @@ impl RunStore {
         let conn = Connection::open_with_flags(path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
             .with_context(|| format!("cannot open the store {}", path.display()))?;
         match migrate::check_readable(&conn, &SCHEMA) {
-            Ok(_) => Ok(RunStore { conn }),
+            Ok(version) => Ok(RunStore {
+                conn,
+                version,
+                codecs: Codecs::new()?,
+                parents: Parents::default(),
+            }),
             Err(e) => {
                 if e.downcast_ref::<rusqlite::Error>().is_some_and(busy) {
                     bail!(
@@ -341,6 +510,11 @@ impl RunStore {
     /// filesystem) can open `run.sqlite` alone, without WAL shared memory. The next owner
     /// switches it to WAL again.
     pub fn close(self) -> anyhow::Result<()> {
+        if self.conn.is_readonly(rusqlite::MAIN_DB)? {
+            // A reader has nothing to hand back, and may not checkpoint a WAL that a killed
+            // master left behind.
+            return Ok(());
+        }
         self.conn
             .execute_batch("PRAGMA wal_checkpoint(TRUNCATE); PRAGMA journal_mode = DELETE;")
             .context("cannot close the store")?;
@@ -404,12 +578,60 @@ impl RunStore {
             .map(|g| g as u64))
     }
 
-    /// Commits one generation: its individuals and statistics, atomically.
+    /// Commits one generation: its individuals and statistics, atomically. Each genome is
+    /// stored once, compressed against its parent's (`genomes`).
     pub fn commit_generation(
         &mut self,
         stats: &GenerationRow,
         individuals: &[IndividualRow],
     ) -> anyhow::Result<()> {
+        self.load_parents(stats.generation)?;
+        match self.write_generation(stats, individuals) {
+            Ok(current) => {
+                self.parents = current;
+                Ok(())
+            }
+            Err(e) => {
+                // The rolled-back genomes' ids will be given out again.
+                self.codecs.get_mut().genomes.forget();
+                Err(e)
+            }
+        }
+    }
+
+    /// Makes [`RunStore::parents`] the genomes of the generation before `generation` (read
+    /// from the file when the last commit was not that generation: a resumed run).
+    fn load_parents(&mut self, generation: u64) -> anyhow::Result<()> {
+        let Some(previous) = generation.checked_sub(1) else {
+            self.parents = Parents::default();
+            return Ok(());
+        };
+        if self.parents.generation == Some(previous) {
+            return Ok(());
+        }
+        let ids: Vec<(i64, i64)> = self
+            .conn
+            .prepare("SELECT idx, genome_id FROM individuals WHERE generation = ?1")?
+            .query_map([previous as i64], |r| Ok((r.get(0)?, r.get(1)?)))?
+            .collect::<Result<_, _>>()?;
+        let codecs = self.codecs.get_mut();
+        let mut parents = Parents {
+            generation: Some(previous),
+            genomes: Vec::new(),
+        };
+        for (index, id) in ids {
+            parents.set(index as usize, codecs.genomes.get(&self.conn, id)?);
+        }
+        self.parents = parents;
+        Ok(())
+    }
+
+    /// The transaction of [`RunStore::commit_generation`]; returns the generation's genomes.
+    fn write_generation(
+        &mut self,
+        stats: &GenerationRow,
+        individuals: &[IndividualRow],
+    ) -> anyhow::Result<Parents> {
         let GenerationRow {
             generation,
             fitness,
@@ -422,6 +644,7 @@ impl RunStore {
             wall_seconds,
         } = stats;
         let [max, mean, median, min] = FitnessStats::columns(*fitness);
+        let codecs = self.codecs.get_mut();
         let tx = self.conn.transaction()?;
         tx.execute(
             "INSERT INTO generations VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, datetime('now'))",
@@ -443,6 +666,10 @@ impl RunStore {
             ],
         )
         .with_context(|| format!("cannot store generation {generation}"))?;
+        let mut current = Parents {
+            generation: Some(*generation),
+            genomes: Vec::new(),
+        };
         {
             let mut insert = tx.prepare(
                 "INSERT INTO individuals VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
@@ -470,10 +697,19 @@ impl RunStore {
                 if at != generation {
                     bail!("individual of generation {at} committed with generation {generation}");
                 }
+                let base = parent.and_then(|p| self.parents.get(p));
+                let stored = codecs
+                    .genomes
+                    .put(&tx, genome, base)
+                    .with_context(|| format!("cannot store genome {at}/{index}"))?;
+                let log = mutations
+                    .as_deref()
+                    .map(|l| codecs.logs.encode(l))
+                    .transpose()?;
                 insert.execute(params![
                     *at as i64,
                     *index as i64,
-                    genome,
+                    stored.id,
                     status.name(),
                     fitness,
                     status.reason(),
@@ -481,25 +717,68 @@ impl RunStore {
                     expressed_modules.len() as i64,
                     *genome_modules as i64,
                     parent.map(|p| p as i64),
-                    mutations,
+                    log,
                     early_stopped,
                     stop_time,
                     cached
                 ])?;
+                current.set(*index, stored);
             }
         }
         tx.commit()
             .with_context(|| format!("cannot commit generation {generation}"))?;
-        Ok(())
+        Ok(current)
+    }
+
+    /// The `individuals` columns of this file's version.
+    fn columns(&self) -> &'static str {
+        match self.version {
+            1 => INDIVIDUAL_COLUMNS_V1,
+            _ => INDIVIDUAL_COLUMNS_V2,
+        }
+    }
+
+    /// A row's individual, its genome and mutation log unpacked.
+    fn unpack(&self, packed: PackedRow) -> anyhow::Result<IndividualRow> {
+        let PackedRow {
+            mut row,
+            genome,
+            mutations,
+        } = packed;
+        let codecs = &mut *self.codecs.borrow_mut();
+        row.genome = match genome {
+            Packed::Text(text) => text,
+            Packed::Packed(id) => codecs
+                .genomes
+                .get(&self.conn, id)
+                .with_context(|| format!("genome {}/{}", row.generation, row.index))?
+                .text
+                .as_ref()
+                .clone(),
+        };
+        row.mutations = match mutations {
+            None => None,
+            Some(Packed::Text(text)) => Some(text),
+            Some(Packed::Packed(frame)) => Some(
+                codecs
+                    .logs
+                    .decode(&frame)
+                    .with_context(|| format!("individual {}/{}", row.generation, row.index))?,
+            ),
+        };
+        Ok(row)
     }
 
     /// The individuals of one generation, by index.
     pub fn individuals(&self, generation: u64) -> anyhow::Result<Vec<IndividualRow>> {
-        let mut q = self.conn.prepare(&format!(
-            "SELECT {INDIVIDUAL_COLUMNS} FROM individuals WHERE generation = ?1 ORDER BY idx"
+        let mut q = self.conn.prepare_cached(&format!(
+            "SELECT {} FROM individuals WHERE generation = ?1 ORDER BY idx",
+            self.columns()
         ))?;
-        let rows = q.query_map([generation as i64], individual_row)?;
-        Ok(rows.collect::<Result<_, _>>()?)
+        let rows = q
+            .query_map([generation as i64], individual_row)?
+            .collect::<Result<Vec<_>, _>>()?;
+        rows.into_iter().map(|r| self.unpack(r)).collect()
     }
 
     /// One stored individual, if it exists.
@@ -508,34 +787,43 @@ impl RunStore {
         generation: u64,
         index: usize,
     ) -> anyhow::Result<Option<IndividualRow>> {
-        Ok(self
-            .conn
+        self.conn
             .query_row(
                 &format!(
-                    "SELECT {INDIVIDUAL_COLUMNS} FROM individuals WHERE generation = ?1 AND idx = ?2"
+                    "SELECT {} FROM individuals WHERE generation = ?1 AND idx = ?2",
+                    self.columns()
                 ),
                 params![generation as i64, index as i64],
                 individual_row,
             )
-            .optional()?)
+            .optional()?
+            .map(|r| self.unpack(r))
+            .transpose()
     }
 
     /// A generation's best individual: the highest fitness, the lowest index among equals (the
     /// one the best-so-far scan meets first). None if every evaluation failed. Reading one row
     /// keeps an analysis over hundreds of runs from decoding every genome.
     pub fn generation_best(&self, generation: u64) -> anyhow::Result<Option<IndividualRow>> {
-        Ok(self
-            .conn
+        self.conn
             .query_row(
                 &format!(
-                    "SELECT {INDIVIDUAL_COLUMNS} FROM individuals
+                    "SELECT {} FROM individuals
                      WHERE generation = ?1 AND fitness IS NOT NULL
-                     ORDER BY fitness DESC, idx ASC LIMIT 1"
+                     ORDER BY fitness DESC, idx ASC LIMIT 1",
+                    self.columns()
                 ),
                 [generation as i64],
                 individual_row,
             )
-            .optional()?)
+            .optional()?
+            .map(|r| self.unpack(r))
+            .transpose()
+    }
+
+    /// The file's schema version (1 or 2; a store opened for writing is at [`SCHEMA_VERSION`]).
+    pub fn schema_version(&self) -> u32 {
+        self.version
     }
 
     /// Every stored individual, generation by generation (for rebuilding the fitness cache on
@@ -682,5 +970,216 @@ mod tests {
             "the lock is released when the owner closes"
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A scratch file for one test.
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("modbots-store-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join("run.sqlite")
+    }
+
+    /// An individual with a genome text, a parent and a mutation log.
+    fn child(generation: u64, index: usize, genome: &str, parent: Option<usize>) -> IndividualRow {
+        IndividualRow {
+            genome: genome.into(),
+            parent,
+            mutations: parent.map(|p| format!("{{\"body\":{{\"visited\":{p}}}}}")),
+            ..individual(generation, index, Some(1.0 + index as f64))
+        }
+    }
+
+    /// A genome-like text: a long list of numbers, `changed` of them different from `seed`'s.
+    fn text(seed: u64, changed: &[usize]) -> String {
+        let numbers: Vec<String> = (0..400)
+            .map(|i| {
+                let v = (i as f64 * 0.7311 + seed as f64).sin();
+                let v = if changed.contains(&i) {
+                    v + 0.123456789
+                } else {
+                    v
+                };
+                format!("{v}")
+            })
+            .collect();
+        format!("{{\"weights\":[{}]}}", numbers.join(","))
+    }
+
+    fn count(store: &RunStore, sql: &str) -> i64 {
+        store.conn.query_row(sql, [], |r| r.get(0)).unwrap()
+    }
+
+    #[test]
+    fn genomes_are_stored_once_compressed_and_read_back_exactly() {
+        let path = scratch("dedup");
+        let mut s = RunStore::open(&path).unwrap();
+        assert_eq!(s.schema_version(), SCHEMA_VERSION);
+        let (a, b) = (text(1, &[]), text(2, &[]));
+        let first = vec![
+            child(0, 0, &a, None),
+            child(0, 1, &b, None),
+            child(0, 2, &a, None),
+        ];
+        s.commit_generation(&stats(0), &first).unwrap();
+        assert_eq!(
+            count(&s, "SELECT COUNT(*) FROM genomes"),
+            2,
+            "a repeated genome is stored once"
+        );
+        // A child identical to its parent stores nothing; a mutated one a small delta.
+        let b2 = text(2, &[7, 300]);
+        let second = vec![
+            child(1, 0, &a, Some(0)),
+            child(1, 1, &b2, Some(1)),
+            child(1, 2, &b, Some(2)),
+        ];
+        s.commit_generation(&stats(1), &second).unwrap();
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM genomes"), 3);
+        let (depth, frame): (i64, i64) = s
+            .conn
+            .query_row(
+                "SELECT depth, length(frame) FROM genomes WHERE id = (SELECT MAX(id) FROM genomes)",
+                [],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .unwrap();
+        assert_eq!(depth, 1);
+        assert!(
+            frame < 200,
+            "a two-number delta takes {frame} bytes of {}",
+            b2.len()
+        );
+        assert_eq!(s.individuals(0).unwrap(), first);
+        assert_eq!(s.individuals(1).unwrap(), second);
+        s.close().unwrap();
+        // Read back by a new reader, without the writer's texts.
+        let r = RunStore::open_read_only(&path).unwrap();
+        assert_eq!(r.individuals(1).unwrap(), second);
+        assert_eq!(r.individual(1, 1).unwrap().unwrap(), second[1]);
+        assert_eq!(r.generation_best(1).unwrap().unwrap(), second[2]);
+        assert_eq!(r.all_individuals().unwrap(), [first, second].concat());
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn long_lineages_start_again_from_a_whole_frame_and_resumed_writers_find_their_parents() {
+        let path = scratch("chain");
+        let mut s = RunStore::open(&path).unwrap();
+        let generations = genomes::MAX_DEPTH as u64 + 10;
+        let mut written = Vec::new();
+        for g in 0..generations {
+            if g == 70 {
+                // A resumed run: the parents come from the file.
+                s.close().unwrap();
+                s = RunStore::open(&path).unwrap();
+            }
+            let row = child(g, 0, &text(3, &[g as usize]), (g > 0).then_some(0));
+            s.commit_generation(&stats(g), std::slice::from_ref(&row))
+                .unwrap();
+            written.push(row);
+        }
+        let depths: Vec<i64> = s
+            .conn
+            .prepare("SELECT depth FROM genomes ORDER BY id")
+            .unwrap()
+            .query_map([], |r| r.get(0))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        let max = genomes::MAX_DEPTH as i64;
+        let expected: Vec<i64> = (0..generations as i64).map(|g| g % (max + 1)).collect();
+        assert_eq!(depths, expected, "one chain, restarted after {max} deltas");
+        s.close().unwrap();
+        let r = RunStore::open_read_only(&path).unwrap();
+        for g in [generations - 1, max as u64, 1, 0] {
+            assert_eq!(
+                r.individuals(g).unwrap(),
+                vec![written[g as usize].clone()],
+                "generation {g}"
+            );
+        }
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn a_failed_commit_leaves_no_genome_behind_and_no_stale_text() {
+        let path = scratch("rollback");
+        let mut s = RunStore::open(&path).unwrap();
+        s.commit_generation(&stats(0), &[child(0, 0, &text(4, &[]), None)])
+            .unwrap();
+        // The second row repeats the first (so its text is looked up within the transaction);
+        // the third breaks the schema's CHECK, and the whole generation is rolled back.
+        let t = text(5, &[]);
+        let mut bad = child(1, 2, &t, Some(0));
+        bad.evaluation.status = Status::Failed { reason: "x".into() };
+        let failing = vec![child(1, 0, &t, Some(0)), child(1, 1, &t, Some(0)), bad];
+        assert!(s.commit_generation(&stats(1), &failing).is_err());
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM genomes"), 1);
+        // The same ids now hold other texts, and they read back as those.
+        let good = vec![
+            child(1, 0, &text(6, &[]), Some(0)),
+            child(1, 1, &text(6, &[9]), Some(0)),
+        ];
+        s.commit_generation(&stats(1), &good).unwrap();
+        assert_eq!(s.individuals(1).unwrap(), good);
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn a_version_1_store_is_read_as_it_is_and_migrated_with_the_same_contents() {
+        let path = scratch("migrate");
+        {
+            let c = Connection::open(&path).unwrap();
+            c.execute_batch(VERSION_1).unwrap();
+            c.execute_batch("INSERT INTO meta VALUES ('schema_version', '1');")
+                .unwrap();
+            for g in 0..3u64 {
+                c.execute(
+                    "INSERT INTO generations VALUES (?1, 1, 1, 1, 1, 1, 0, 0, 1, 1, 2, 0, 0, 0.1, 'now')",
+                    [g as i64],
+                )
+                .unwrap();
+                for i in 0..2usize {
+                    let r = child(g, i, &text(g * 2 + i as u64, &[]), (g > 0).then_some(1 - i));
+                    c.execute(
+                        "INSERT INTO individuals VALUES (?1, ?2, ?3, 'ok', ?4, NULL, '[0]', 1, 1, ?5, ?6, 0, 22.0, 0)",
+                        params![g as i64, i as i64, r.genome, r.evaluation.fitness, r.parent.map(|p| p as i64), r.mutations],
+                    )
+                    .unwrap();
+                }
+            }
+        }
+        let before = std::fs::read(&path).unwrap();
+        let r = RunStore::open_read_only(&path).unwrap();
+        assert_eq!(r.schema_version(), 1);
+        let rows = r.all_individuals().unwrap();
+        assert_eq!(rows.len(), 6);
+        assert_eq!(rows[3], child(1, 1, &text(3, &[]), Some(0)));
+        r.close().unwrap();
+        assert_eq!(
+            std::fs::read(&path).unwrap(),
+            before,
+            "reading changed the store"
+        );
+
+        let mut w = RunStore::open(&path).unwrap();
+        assert_eq!(w.schema_version(), 2);
+        assert_eq!(w.all_individuals().unwrap(), rows);
+        assert_eq!(w.meta("schema_version").unwrap().as_deref(), Some("2"));
+        assert_eq!(
+            count(&w, "SELECT COUNT(*) FROM genomes WHERE base IS NOT NULL"),
+            4
+        );
+        // The migrated run goes on: its last generation is the next one's parents.
+        let next = vec![
+            child(3, 0, &text(5, &[1]), Some(1)),
+            child(3, 1, &text(4, &[]), Some(0)),
+        ];
+        w.commit_generation(&stats(3), &next).unwrap();
+        w.close().unwrap();
+        let r = RunStore::open_read_only(&path).unwrap();
+        assert_eq!(r.all_individuals().unwrap(), [rows, next].concat());
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 }

@@ -1,0 +1,259 @@
+//! The genome table of run-store schema version 2: every distinct genome text once, compressed
+//! against its parent's text.
+//!
+//! A version 1 store kept each individual's genome as JSON text in its row: 57 KB for a
+//! centralized genome, about 1.4 GB for a 500-generation run. Version 2 keeps the same text
+//! (byte for byte: what readers get back is exactly what was stored) in the `genomes` table:
+//!
+//! * **Deduplicated.** A genome is looked up by a hash of its text. A child identical to its
+//!   parent, or to any earlier genome of the run, points at the existing row and stores nothing
+//!   (texts are compared before a row is shared, so a hash collision costs a copy, not a
+//!   wrong genome).
+//! * **Compressed against the parent.** A child's text is a zstd frame whose dictionary is its
+//!   parent's text. A mutation changes a few numbers of a network of hundreds, so the frame
+//!   holds little more than the changed numbers. A genome without a parent (generation 0), or
+//!   one whose parent's chain is already [`MAX_DEPTH`] links long, is compressed alone, so that
+//!   reading any genome decompresses at most `MAX_DEPTH + 1` frames.
+//! * **Checked.** Every frame carries zstd's content checksum and the text's length; a damaged
+//!   frame is an error naming the genome, never a different text.
+//!
+//! Reading decompresses along the chain and keeps recent texts in a bounded cache, so reading
+//! generation after generation (export, resume) decompresses each genome once.
+
+use anyhow::{Context, bail};
+use rusqlite::{Connection, OptionalExtension, params};
+use sha2::{Digest, Sha256};
+use std::collections::{HashMap, VecDeque};
+use std::sync::Arc;
+
+/// The table's definition (part of the migration to version 2).
+pub(crate) const CREATE_TABLE: &str = "CREATE TABLE genomes (
+        id INTEGER PRIMARY KEY,
+        key INTEGER NOT NULL,
+        base INTEGER REFERENCES genomes(id),
+        depth INTEGER NOT NULL CHECK ((base IS NULL) = (depth = 0)),
+        length INTEGER NOT NULL,
+        frame BLOB NOT NULL);
+    CREATE INDEX genomes_by_key ON genomes (key);";
+
+/// The longest chain of frames compressed against a parent before a genome is compressed alone.
+/// A whole frame costs about six deltas; at 127 their share of a run's bytes is a few per cent,
+/// and a random read (`replay`, the best of a generation) decompresses at most 128 frames, a
+/// few milliseconds.
+pub(crate) const MAX_DEPTH: u32 = 127;
+
+/// zstd level of a frame compressed against its parent's text. Level 1 is the smallest of the
+/// fast levels for these texts; levels that beat it (12 and up) spend over 30 times as long
+/// indexing the parent (`docs/store.md`, "Compression").
+const DELTA_LEVEL: i32 = 1;
+/// zstd level of a frame compressed alone.
+const WHOLE_LEVEL: i32 = 9;
+
+/// Decompressed texts kept for reading, in bytes: a few generations of the largest genomes,
+/// enough for reading generation after generation to find every parent.
+const CACHE_BYTES: usize = 16 << 20;
+
+/// The lookup key of a text: the first 8 bytes of its SHA-256. Keys may collide; a match is
+/// only taken after comparing the texts.
+fn key(text: &str) -> i64 {
+    let hash = Sha256::digest(text.as_bytes());
+    i64::from_le_bytes(hash[..8].try_into().expect("8 bytes"))
+}
+
+/// A stored genome and its text: what a child is compressed against.
+#[derive(Debug, Clone)]
+pub(crate) struct StoredGenome {
+    /// Its row in `genomes`.
+    pub(crate) id: i64,
+    /// Frames between it and a whole frame (0: compressed alone).
+    pub(crate) depth: u32,
+    /// The genome's JSON text.
+    pub(crate) text: Arc<String>,
+}
+
+/// Compresses genomes into the table and reads them back.
+pub(crate) struct GenomeCodec {
+    compressor: zstd::bulk::Compressor<'static>,
+    decompressor: zstd::bulk::Decompressor<'static>,
+    cache: TextCache,
+}
+
+impl GenomeCodec {
+    pub(crate) fn new() -> anyhow::Result<GenomeCodec> {
+        Ok(GenomeCodec {
+            compressor: zstd::bulk::Compressor::new(WHOLE_LEVEL)
+                .context("cannot set up zstd compression")?,
+            decompressor: zstd::bulk::Decompressor::new()
+                .context("cannot set up zstd decompression")?,
+            cache: TextCache::default(),
+        })
+    }
+
+    /// Stores `text` (unless an identical genome is stored already), compressed against
+    /// `parent` when there is one and its chain is short enough, and returns it as stored.
+    /// Call it inside the transaction that stores the individuals pointing at it.
+    pub(crate) fn put(
+        &mut self,
+        conn: &Connection,
+        text: &str,
+        parent: Option<&StoredGenome>,
+    ) -> anyhow::Result<StoredGenome> {
+        let key = key(text);
+        let candidates: Vec<i64> = conn
+            .prepare_cached("SELECT id FROM genomes WHERE key = ?1 ORDER BY id")?
+            .query_map([key], |r| r.get(0))?
+            .collect::<Result<_, _>>()?;
+        for id in candidates {
+            let candidate = match parent {
+                Some(p) if p.id == id => p.clone(),
+                _ => self.get(conn, id)?,
+            };
+            if candidate.text.as_str() == text {
+                return Ok(candidate);
+            }
+        }
+        let base = parent.filter(|p| p.depth < MAX_DEPTH);
+        let (level, dictionary) = match base {
+            Some(p) => (DELTA_LEVEL, p.text.as_bytes()),
+            None => (WHOLE_LEVEL, &[][..]),
+        };
+        // Setting a dictionary resets the parameters, so the checksum flag follows it.
+        self.compressor
+            .set_dictionary(level, dictionary)
+            .context("cannot load a zstd dictionary")?;
+        self.compressor
+            .include_checksum(true)
+            .context("cannot set zstd's checksum flag")?;
+        let frame = self
+            .compressor
+            .compress(text.as_bytes())
+            .context("cannot compress a genome")?;
+        let depth = base.map_or(0, |p| p.depth + 1);
+        conn.prepare_cached(
+            "INSERT INTO genomes (key, base, depth, length, frame) VALUES (?1, ?2, ?3, ?4, ?5)",
+        )?
+        .execute(params![
+            key,
+            base.map(|p| p.id),
+            depth,
+            text.len() as i64,
+            frame
+        ])?;
+        Ok(StoredGenome {
+            id: conn.last_insert_rowid(),
+            depth,
+            text: Arc::new(text.to_owned()),
+        })
+    }
+
+    /// Forgets every cached text. Called when a transaction that stored genomes fails: their
+    /// ids are given out again.
+    pub(crate) fn forget(&mut self) {
+        self.cache = TextCache::default();
+    }
+
+    /// Genome `id` with its text and depth, decompressed along its chain (texts met on the way
+    /// are cached).
+    pub(crate) fn get(&mut self, conn: &Connection, id: i64) -> anyhow::Result<StoredGenome> {
+        // Walk down to a cached text or a whole frame, then decompress back up.
+        let mut chain: Vec<(i64, Frame)> = Vec::new();
+        let mut at = id;
+        let mut below = loop {
+            if let Some(known) = self.cache.get(at) {
+                break Some(known);
+            }
+            let frame = Frame::read(conn, at)?;
+            let base = frame.base;
+            chain.push((at, frame));
+            match base {
+                Some(b) => at = b,
+                None => break None,
+            }
+        };
+        while let Some((at, frame)) = chain.pop() {
+            let dictionary = below.as_ref().map_or(&[][..], |b| b.text.as_bytes());
+            let text = frame
+                .decompress(&mut self.decompressor, dictionary)
+                .with_context(|| format!("the stored genome {at} cannot be read"))?;
+            let genome = StoredGenome {
+                id: at,
+                depth: frame.depth,
+                text: Arc::new(text),
+            };
+            self.cache.put(genome.clone());
+            below = Some(genome);
+        }
+        Ok(below.expect("the walk ends at a text"))
+    }
+}
+
+/// One row of `genomes`, as read.
+struct Frame {
+    base: Option<i64>,
+    depth: u32,
+    length: usize,
+    bytes: Vec<u8>,
+}
+
+impl Frame {
+    fn read(conn: &Connection, id: i64) -> anyhow::Result<Frame> {
+        conn.prepare_cached("SELECT base, depth, length, frame FROM genomes WHERE id = ?1")?
+            .query_row([id], |r| {
+                Ok(Frame {
+                    base: r.get(0)?,
+                    depth: r.get::<_, i64>(1)? as u32,
+                    length: r.get::<_, i64>(2)? as usize,
+                    bytes: r.get(3)?,
+                })
+            })
+            .optional()?
+            .with_context(|| format!("the store has no genome {id} (it is damaged)"))
+    }
+
+    fn decompress(
+        &self,
+        decompressor: &mut zstd::bulk::Decompressor<'static>,
+        dictionary: &[u8],
+    ) -> anyhow::Result<String> {
+        decompressor.set_dictionary(dictionary)?;
+        let bytes = decompressor.decompress(&self.bytes, self.length)?;
+        if bytes.len() != self.length {
+            bail!(
+                "it decompresses to {} bytes, not the {} recorded",
+                bytes.len(),
+                self.length
+            );
+        }
+        String::from_utf8(bytes).context("its text is not UTF-8")
+    }
+}
+
+/// Recently read texts, the oldest dropped first once they exceed [`CACHE_BYTES`].
+#[derive(Default)]
+struct TextCache {
+    texts: HashMap<i64, StoredGenome>,
+    order: VecDeque<i64>,
+    bytes: usize,
+}
+
+impl TextCache {
+    fn get(&self, id: i64) -> Option<StoredGenome> {
+        self.texts.get(&id).cloned()
+    }
+
+    fn put(&mut self, genome: StoredGenome) {
+        self.bytes += genome.text.len();
+        self.order.push_back(genome.id);
+        if let Some(old) = self.texts.insert(genome.id, genome) {
+            self.bytes -= old.text.len();
+        }
+        while self.bytes > CACHE_BYTES {
+            let Some(oldest) = self.order.pop_front() else {
+                break;
+            };
+            if let Some(old) = self.texts.remove(&oldest) {
+                self.bytes -= old.text.len();
+            }
+        }
+    }
+}
