@@ -59,6 +59,29 @@ pub struct Evaluation {
     pub sim_steps: Option<u64>,
 }
 
+impl Evaluation {
+    /// Whether `other` is the same result, bit for bit (floats by their bits, so that a
+    /// re-dispatched job's two results are compared exactly, as the model promises).
+    pub fn is_identical(&self, other: &Evaluation) -> bool {
+        let Evaluation {
+            status,
+            fitness,
+            expressed,
+            genome_modules,
+            early_stopped,
+            stop_time,
+            sim_steps,
+        } = self;
+        *status == other.status
+            && fitness.map(f64::to_bits) == other.fitness.map(f64::to_bits)
+            && *expressed == other.expressed
+            && *genome_modules == other.genome_modules
+            && *early_stopped == other.early_stopped
+            && stop_time.to_bits() == other.stop_time.to_bits()
+            && *sim_steps == other.sim_steps
+    }
+}
+
 /// Why a result cannot belong to the genome it answers (a worker that sends one is faulty: its
 /// job is re-dispatched and it is quarantined).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

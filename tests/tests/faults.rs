@@ -1,5 +1,6 @@
 //! Faulty workers beside a good one: a worker that answers garbage is quarantined, one that
-//! hangs is timed out; their jobs are re-dispatched, and the stored results equal a local run's.
+//! hangs is timed out (or its jobs are re-issued as stragglers); their jobs are re-dispatched, and
+//! the stored results equal a local run's.
 //! Genomes that trip the health guard are stored `failed` with their reason, and the run ends.
 
 use modbots_proto::pb;
@@ -147,21 +148,19 @@ fn garbage_and_hanging_workers_do_not_change_results() {
             && log.contains("quarantined"),
         "{log}"
     );
-    assert!(
-        log.contains(&format!("worker {hang} missed the 1s deadline")),
-        "{log}"
-    );
+    // The hanging worker's jobs come back at its deadline, or sooner as stragglers dispatched
+    // again elsewhere.
+    let hung = |log: &str| {
+        log.contains(&format!("worker {hang} missed the 1s deadline"))
+            || log.contains(&format!("in flight on worker {hang} for"))
+    };
+    assert!(hung(&log), "{log}");
     // The same faults, with the workers' addresses, reach the run's log file.
     let run_log = std::fs::read_to_string(dir.join("run.log")).unwrap();
-    for fault in [
-        format!("worker {garbage} sent a malformed result"),
-        format!("worker {hang} missed the 1s deadline"),
-    ] {
-        assert!(
-            run_log.contains(&fault),
-            "run.log lacks {fault:?}:\n{run_log}"
-        );
-    }
+    assert!(
+        run_log.contains(&format!("worker {garbage} sent a malformed result")) && hung(&run_log),
+        "run.log lacks a fault:\n{run_log}"
+    );
     assert_eq!(
         modbots_tests::stored_results(&dir),
         modbots_tests::stored_results(&local),

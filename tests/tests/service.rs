@@ -643,8 +643,8 @@ fn workers_that_join_and_die_during_an_experiment_do_not_change_its_results() {
             }
         };
         // The only worker dies mid-run; two others join; then one of those hangs with its
-        // jobs (SIGSTOP keeps its connections open): only its missed heartbeats can get them
-        // back before the 300 s job deadline.
+        // jobs (SIGSTOP keeps its connections open): they come back long before the 300 s job
+        // deadline, as stragglers dispatched again or when its missed heartbeats drop it.
         at_generation(&mut c, 1).await;
         first.kill();
         let mut second = join("1");
@@ -659,6 +659,14 @@ fn workers_that_join_and_die_during_an_experiment_do_not_change_its_results() {
             hung.elapsed() < Duration::from_secs(120),
             "waited for the job deadline"
         );
+        // Whether or not its jobs came back as stragglers first, the hung worker is dropped
+        // once it has missed its heartbeats.
+        for _ in 0..600 {
+            if service.log().contains("stopped heartbeating; dropped") {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
         second.signal("-CONT");
         second.kill();
         drop(third);

@@ -11,6 +11,15 @@
 //! is recorded at once. A job that loses its workers three times is reported, and still only
 //! re-dispatched. While no worker is usable an open pool (a service's) waits and says so.
 //!
+//! **Stragglers.** Once no job is queued, a feeder with an idle slot dispatches again a job
+//! that has been in flight elsewhere for [`REISSUE_AFTER_MEDIANS`] times the batch's median
+//! (and at least [`REISSUE_MIN_AGE`]): a slow or stalled worker then holds its generation up
+//! for little longer than a typical job. A job has at most two copies in flight, never two on
+//! one worker. The first result is booked. When the second arrives while the batch is still
+//! going it is compared with it bit for bit: equal, nothing changes; different, both workers
+//! are quarantined, the result is withdrawn and the job is evaluated again, and it is logged as
+//! an error, so a result is never silently chosen between two that disagree.
+//!
 //! Membership can change while a batch goes: [`WorkerPool::add_worker`] connects a worker that
 //! registered with `modbots serve` (it gets slots in the batch in progress at once), and
 //! [`WorkerPool::remove_worker`] drops one that stopped heartbeating: its jobs in flight go back
@@ -26,7 +35,7 @@ use crate::stop::{Stop, Stopped};
 use anyhow::bail;
 use modbots_common::{EvalSettings, Evaluation, Genome};
 use modbots_proto::auth::Token;
-use std::collections::{HashSet, VecDeque};
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -84,6 +93,83 @@ struct State {
     remaining: usize,
     /// Ids of the workers quarantined in this batch.
     quarantined: HashSet<u64>,
+    /// Per job: its copies in flight (at most 2, the second a straggler's re-issue).
+    copies: Vec<u8>,
+    /// Per job: when the copy in flight longest was sent (None while none is).
+    since: Vec<Option<Instant>>,
+    /// Per job: the worker its first copy in flight went to.
+    holder: Vec<Option<u64>>,
+    /// Per job: the worker whose result is booked.
+    booked_by: Vec<Option<u64>>,
+    /// The address of every worker feeding the batch, by id (for messages).
+    names: HashMap<u64, String>,
+    /// How long each answered job was in flight, for the straggler threshold.
+    answered_after: Vec<Duration>,
+}
+
+impl State {
+    fn new(n: usize) -> State {
+        State {
+            pending: (0..n).collect(),
+            results: vec![None; n],
+            losses: vec![0; n],
+            remaining: n,
+            quarantined: HashSet::new(),
+            copies: vec![0; n],
+            since: vec![None; n],
+            holder: vec![None; n],
+            booked_by: vec![None; n],
+            names: HashMap::new(),
+            answered_after: Vec::new(),
+        }
+    }
+
+    /// A worker's address, for messages.
+    fn name(&self, worker: Option<u64>) -> &str {
+        worker
+            .and_then(|w| self.names.get(&w))
+            .map_or("?", String::as_str)
+    }
+
+    /// How long a job must have been in flight to be a straggler: [`REISSUE_AFTER_MEDIANS`]
+    /// times the median of the answered jobs (None until [`REISSUE_MIN_ANSWERED`] are).
+    fn straggler_age(&self) -> Option<Duration> {
+        if self.answered_after.len() < REISSUE_MIN_ANSWERED {
+            return None;
+        }
+        let mut times = self.answered_after.clone();
+        let middle = times.len() / 2;
+        let (_, median, _) = times.select_nth_unstable(middle);
+        Some((*median * REISSUE_AFTER_MEDIANS).max(REISSUE_MIN_AGE))
+    }
+
+    /// With nothing queued: the stragglers a feeder holding `held` may take now (oldest first,
+    /// at most `room`), and when the next one will be old enough.
+    fn stragglers(&self, held: &Held, room: usize, now: Instant) -> (Vec<usize>, Option<Instant>) {
+        if room == 0 || !self.pending.is_empty() {
+            return (Vec::new(), None);
+        }
+        let Some(age) = self.straggler_age() else {
+            return (Vec::new(), None);
+        };
+        let mut ripe = Vec::new();
+        let mut next: Option<Instant> = None;
+        for (i, since) in self.since.iter().enumerate() {
+            let Some(since) = *since else { continue };
+            if self.results[i].is_some() || self.copies[i] != 1 || held.jobs.contains_key(&i) {
+                continue;
+            }
+            let due = since + age;
+            if due <= now {
+                ripe.push((since, i));
+            } else {
+                next = Some(next.map_or(due, |n| n.min(due)));
+            }
+        }
+        ripe.sort_unstable();
+        ripe.truncate(room);
+        (ripe.into_iter().map(|(_, i)| i).collect(), next)
+    }
 }
 
 /// A batch shared by its slots.
@@ -238,13 +324,7 @@ impl<L: Link> WorkerPool<L> {
         let batch = Arc::new(Batch {
             genomes,
             settings,
-            state: Mutex::new(State {
-                pending: (0..n).collect(),
-                results: vec![None; n],
-                losses: vec![0; n],
-                remaining: n,
-                quarantined: HashSet::new(),
-            }),
+            state: Mutex::new(State::new(n)),
             wake: Notify::new(),
             done: Stop::new(),
             slots: AtomicUsize::new(0),
@@ -361,6 +441,15 @@ impl<L: Link> Evaluate for Weighted<'_, L> {
 /// 2 ms per job, 12 % of a short-episode run, before there was a lookahead).
 pub const MAX_LOOKAHEAD: usize = 16;
 
+/// A job in flight this many times the batch's median is a straggler, dispatched again to an
+/// idle slot elsewhere once nothing is queued.
+pub const REISSUE_AFTER_MEDIANS: u32 = 2;
+/// ... but never before it has been in flight this long (null workers and tiny test episodes
+/// answer in microseconds; re-issuing those would only add messages).
+pub const REISSUE_MIN_AGE: Duration = Duration::from_millis(100);
+/// Answered jobs needed before the median is trusted.
+const REISSUE_MIN_ANSWERED: usize = 5;
+
 /// What ended a session.
 enum Ended {
     /// The batch is done, stopped, or the worker was quarantined: the feeder ends.
@@ -388,7 +477,8 @@ impl From<Lost> for Ended {
 /// deadline comes first) is found without scanning them all on every result.
 #[derive(Default)]
 struct Held {
-    jobs: HashSet<usize>,
+    /// Each job held, with when it was sent.
+    jobs: HashMap<usize, Instant>,
     /// In the order sent; answered jobs are dropped from the front lazily.
     sent: VecDeque<(usize, Instant)>,
 }
@@ -399,18 +489,19 @@ impl Held {
     }
 
     fn insert(&mut self, job: usize, at: Instant) {
-        self.jobs.insert(job);
+        self.jobs.insert(job, at);
         self.sent.push_back((job, at));
     }
 
-    fn remove(&mut self, job: usize) {
-        self.jobs.remove(&job);
+    /// Drops an answered job; when it was sent.
+    fn remove(&mut self, job: usize) -> Option<Instant> {
+        self.jobs.remove(&job)
     }
 
     /// When the oldest job still held was sent.
     fn oldest(&mut self) -> Option<Instant> {
         while let Some(&(job, at)) = self.sent.front() {
-            if self.jobs.contains(&job) {
+            if self.jobs.get(&job) == Some(&at) {
                 return Some(at);
             }
             self.sent.pop_front();
@@ -447,6 +538,12 @@ impl<L: Link> Feeder<L> {
         deadline: Duration,
         stop: Stop,
     ) -> Self {
+        batch
+            .state
+            .lock()
+            .expect("batch lock")
+            .names
+            .insert(worker.id, worker.address.clone());
         Feeder {
             gone: worker.gone.subscribe(),
             worker,
@@ -498,7 +595,7 @@ impl<L: Link> Feeder<L> {
             let woken = self.batch.wake.notified();
             tokio::pin!(woken);
             woken.as_mut().enable();
-            {
+            let next = {
                 let s = self.batch.state.lock().expect("batch lock");
                 if s.remaining == 0
                     || s.quarantined.contains(&self.worker.id)
@@ -510,9 +607,15 @@ impl<L: Link> Feeder<L> {
                 if !s.pending.is_empty() {
                     return true;
                 }
-            }
+                let (ripe, next) = s.stragglers(&Held::default(), self.slots, Instant::now());
+                if !ripe.is_empty() {
+                    return true;
+                }
+                next
+            };
             tokio::select! {
                 () = woken => {}
+                () = sleep_until(next) => {}
                 () = self.stop.stopped() => return false,
                 () = self.batch.done.stopped() => return false,
                 _ = self.gone.wait_for(|g| *g) => return false,
@@ -524,12 +627,17 @@ impl<L: Link> Feeder<L> {
     /// worker is to be tried again.
     fn give_back(&self, held: &Held, ended: &Ended) -> bool {
         let mut s = self.batch.state.lock().expect("batch lock");
-        let mut back: Vec<usize> = held
-            .jobs
-            .iter()
-            .copied()
-            .filter(|&i| s.results[i].is_none())
-            .collect();
+        // A job goes back unless it is done or its other copy is still in flight.
+        let mut back = Vec::new();
+        for &i in held.jobs.keys() {
+            s.copies[i] = s.copies[i].saturating_sub(1);
+            if s.copies[i] == 0 {
+                s.since[i] = None;
+                if s.results[i].is_none() {
+                    back.push(i);
+                }
+            }
+        }
         back.sort_unstable();
         let counted = matches!(ended, Ended::Lost { .. });
         for &i in &back {
@@ -566,11 +674,37 @@ impl<L: Link> Feeder<L> {
     }
 
     /// Takes the jobs to send now: every idle slot's, and the lookahead's when enough of it is
-    /// free (`group`). None are taken once the batch is done or stopped.
-    fn take(&self, s: &mut State, held: usize, group: usize) -> Vec<usize> {
+    /// free (`group`); with nothing queued, stragglers for the idle slots. None are taken once
+    /// the batch is done or stopped. Also returns when the next straggler will be old enough.
+    fn take(&self, s: &mut State, held: &Held, group: usize) -> (Vec<usize>, Option<Instant>) {
         if s.remaining == 0 || self.stop.requested() {
-            return Vec::new();
+            return (Vec::new(), None);
         }
+        let now = Instant::now();
+        let mut taken = self.take_queued(s, held.len(), group);
+        for &i in &taken {
+            s.copies[i] += 1;
+            s.since[i].get_or_insert(now);
+            s.holder[i] = Some(self.worker.id);
+        }
+        let room = self.slots.saturating_sub(held.len() + taken.len());
+        let (ripe, next) = s.stragglers(held, room, now);
+        for &i in &ripe {
+            s.copies[i] += 1;
+            let age = now - s.since[i].expect("a job in flight has a send time");
+            tracing::info!(
+                "job {i}, in flight on worker {} for {:.2} s, re-issued to worker {}",
+                s.name(s.holder[i]),
+                age.as_secs_f64(),
+                self.worker.address
+            );
+        }
+        taken.extend(ripe);
+        (taken, next)
+    }
+
+    /// The queued jobs [`Feeder::take`] sends now.
+    fn take_queued(&self, s: &mut State, held: usize, group: usize) -> Vec<usize> {
         let idle = self.slots.saturating_sub(held);
         // Lookahead jobs come only from the jobs beyond what the pool's slots would take.
         let spare = s
@@ -603,12 +737,12 @@ impl<L: Link> Feeder<L> {
             let woken = batch.wake.notified();
             tokio::pin!(woken);
             woken.as_mut().enable();
-            let taken = {
+            let (taken, next) = {
                 let mut s = batch.state.lock().expect("batch lock");
                 if s.quarantined.contains(&self.worker.id) {
                     return Ended::Finished;
                 }
-                self.take(&mut s, held.len(), group)
+                self.take(&mut s, held, group)
             };
             if !taken.is_empty() {
                 let now = Instant::now();
@@ -631,6 +765,7 @@ impl<L: Link> Feeder<L> {
                 // Nothing held: wait for a requeue, or end with the batch.
                 tokio::select! {
                     () = woken => continue,
+                    () = sleep_until(next) => continue,
                     () = self.stop.stopped() => return Ended::Finished,
                     () = batch.done.stopped() => return Ended::Finished,
                     _ = self.gone.wait_for(|g| *g) => return Ended::Gone,
@@ -642,13 +777,31 @@ impl<L: Link> Feeder<L> {
                         Ok(answers) => answers,
                         Err(lost) => return lost.into(),
                     };
+                    let now = Instant::now();
                     let mut s = batch.state.lock().expect("batch lock");
                     for (i, e) in answers {
-                        held.remove(i);
-                        // Idempotent by job: a job already done keeps its first result.
-                        if s.results[i].is_none() {
-                            s.results[i] = Some(e);
-                            s.remaining -= 1;
+                        let sent = held.remove(i);
+                        s.copies[i] = s.copies[i].saturating_sub(1);
+                        if s.copies[i] == 0 {
+                            s.since[i] = None;
+                        }
+                        match &s.results[i] {
+                            None => {
+                                s.results[i] = Some(e);
+                                s.booked_by[i] = Some(self.worker.id);
+                                s.remaining -= 1;
+                                if let Some(sent) = sent {
+                                    s.answered_after.push(now - sent);
+                                    if s.answered_after.len() == REISSUE_MIN_ANSWERED {
+                                        // Idle feeders may now look for stragglers.
+                                        batch.wake.notify_waiters();
+                                    }
+                                }
+                            }
+                            // A copy that comes after the batch is complete is not compared.
+                            Some(_) if s.remaining == 0 => {}
+                            Some(first) if first.is_identical(&e) => {}
+                            Some(_) => disagree(&batch, &mut s, i, &self.worker),
                         }
                     }
                     if s.remaining == 0 {
@@ -665,8 +818,38 @@ impl<L: Link> Feeder<L> {
                 }
                 _ = self.gone.wait_for(|g| *g) => return Ended::Gone,
                 () = woken => {}
+                () = sleep_until(next) => {}
+                // What is still held are copies whose results are booked already.
+                () = batch.done.stopped() => return Ended::Finished,
             }
         }
+    }
+}
+
+/// Job `i`'s second result, from `worker`, differs from its first: neither is trusted. Both
+/// workers are quarantined, the booked result is withdrawn, and the job is evaluated again.
+fn disagree<L>(batch: &Batch, s: &mut State, i: usize, worker: &Worker<L>) {
+    let other = s.booked_by[i].take();
+    s.results[i] = None;
+    s.remaining += 1;
+    s.quarantined.insert(worker.id);
+    s.quarantined.extend(other);
+    if s.copies[i] == 0 {
+        s.pending.push_back(i);
+    }
+    tracing::error!(
+        "job {i}: workers {} and {} returned different results; both are quarantined and the job is evaluated again",
+        s.name(other),
+        worker.address
+    );
+    batch.wake.notify_waiters();
+}
+
+/// Sleeps until `at`, or forever without one.
+async fn sleep_until(at: Option<Instant>) {
+    match at {
+        Some(at) => tokio::time::sleep_until(at.into()).await,
+        None => std::future::pending().await,
     }
 }
 
@@ -711,17 +894,33 @@ mod tests {
         /// Results left before the session closes (for a flaky worker).
         left: Option<usize>,
         gate: Option<Arc<tokio::sync::Semaphore>>,
+        /// How long every answer takes, and whether it is a wrong one.
+        delay: Duration,
+        lie: bool,
+        /// A job that takes this long on any worker.
+        hold: Option<(usize, Duration)>,
     }
 
     impl Session for Channelled {
         fn send(&mut self, jobs: &[Job<'_>]) -> Result<(), Lost> {
             for job in jobs {
-                let (tx, gate, result) = (self.tx.clone(), self.gate.clone(), answer(job.genome));
+                let (tx, gate, mut result) =
+                    (self.tx.clone(), self.gate.clone(), answer(job.genome));
                 let index = job.index;
+                if self.lie {
+                    result.fitness = result.fitness.map(|f| f + 1.0);
+                }
+                let delay = match self.hold {
+                    Some((held, long)) if held == index => long.max(self.delay),
+                    _ => self.delay,
+                };
                 if self.answer {
                     tokio::spawn(async move {
                         if let Some(gate) = gate {
                             let _permit = gate.acquire().await.expect("the gate stays open");
+                        }
+                        if !delay.is_zero() {
+                            tokio::time::sleep(delay).await;
                         }
                         let _ = tx.send((index, result));
                     });
@@ -758,6 +957,10 @@ mod tests {
         Hang,
         /// Answers every job with a result for a job it was not sent.
         Garbage,
+        /// Answers every job after this long.
+        Slow(Duration),
+        /// Answers every job after this long, with a wrong (well-formed) result.
+        SlowLiar(Duration),
     }
 
     /// A test link: counts the jobs sent per batch (told by `controller_steps`) and behaves as
@@ -767,6 +970,8 @@ mod tests {
         behaviour: Behaviour,
         gate: Option<Arc<tokio::sync::Semaphore>>,
         sent: Arc<Mutex<HashMap<u32, usize>>>,
+        /// A job that takes this long on this worker.
+        hold: Option<(usize, Duration)>,
     }
 
     impl TestLink {
@@ -775,6 +980,7 @@ mod tests {
                 behaviour,
                 gate: None,
                 sent: Arc::default(),
+                hold: None,
             }
         }
     }
@@ -822,6 +1028,12 @@ mod tests {
                     _ => None,
                 },
                 gate: self.gate.clone(),
+                delay: match self.behaviour {
+                    Behaviour::Slow(d) | Behaviour::SlowLiar(d) => d,
+                    _ => Duration::ZERO,
+                },
+                lie: matches!(self.behaviour, Behaviour::SlowLiar(_)),
+                hold: self.hold,
             };
             Ok(TestSession {
                 inner,
@@ -987,5 +1199,78 @@ mod tests {
                 .unwrap();
             assert_eq!(results, genomes.iter().map(answer).collect::<Vec<_>>());
         });
+    }
+
+    /// A worker that takes jobs and never answers holds its generation up only until its jobs
+    /// are stragglers, not until the (hour-long) deadline: they are dispatched again elsewhere.
+    #[test]
+    fn a_stalled_workers_jobs_are_dispatched_again_long_before_the_deadline() {
+        let runtime = tokio::runtime::Runtime::new().unwrap();
+        runtime.block_on(async {
+            let links = vec![
+                ("hang".into(), TestLink::new(Behaviour::Hang), 2),
+                ("good".into(), TestLink::new(Behaviour::Good), 2),
+            ];
+            let pool = WorkerPool::with_links(links, Duration::from_secs(3600)).unwrap();
+            let genomes = genomes(40);
+            let results = tokio::time::timeout(
+                Duration::from_secs(60),
+                pool.evaluate_batch(genomes.clone(), EvalSettings::default(), &Stop::new(), 1),
+            )
+            .await
+            .expect("the stalled worker's jobs are re-issued")
+            .unwrap();
+            assert_eq!(results, genomes.iter().map(answer).collect::<Vec<_>>());
+        });
+    }
+
+    /// Two workers, one slow: its jobs are dispatched again to the fast one, and its own
+    /// results come while job 9 (slow everywhere) keeps the batch going, so the two copies are
+    /// compared. Equal, the batch ends with every result; different, neither is trusted: both
+    /// workers are quarantined and, with no worker left, the batch fails instead of choosing.
+    #[test]
+    fn a_straggler_s_two_results_are_compared() {
+        let run = |slow: Behaviour| {
+            let runtime = tokio::runtime::Runtime::new().unwrap();
+            runtime.block_on(async {
+                let hold = Some((9, Duration::from_millis(1500)));
+                // The fast worker takes 20 ms a job, so that the slow one has its first jobs
+                // before the fast one has taken them all; it has a thread to spare for
+                // re-issues while it runs job 9.
+                let fast = Behaviour::Slow(Duration::from_millis(20));
+                let links = vec![
+                    (
+                        "slow".into(),
+                        TestLink {
+                            hold,
+                            ..TestLink::new(slow)
+                        },
+                        1,
+                    ),
+                    (
+                        "fast".into(),
+                        TestLink {
+                            hold,
+                            ..TestLink::new(fast)
+                        },
+                        2,
+                    ),
+                ];
+                let pool = WorkerPool::with_links(links, Duration::from_secs(3600)).unwrap();
+                let genomes = genomes(10);
+                let results = tokio::time::timeout(
+                    Duration::from_secs(60),
+                    pool.evaluate_batch(genomes.clone(), EvalSettings::default(), &Stop::new(), 1),
+                )
+                .await
+                .expect("the batch ends");
+                results.map(|r| assert_eq!(r, genomes.iter().map(answer).collect::<Vec<_>>()))
+            })
+        };
+        run(Behaviour::Slow(Duration::from_millis(400))).expect("equal copies: every result");
+        let e = run(Behaviour::SlowLiar(Duration::from_millis(400)))
+            .expect_err("different copies: no result is chosen")
+            .to_string();
+        assert!(e.starts_with("every worker was quarantined"), "{e}");
     }
 }
