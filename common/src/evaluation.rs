@@ -60,9 +60,12 @@ pub struct Evaluation {
 }
 
 impl Evaluation {
-    /// Whether `other` is the same result, bit for bit (floats by their bits, so that a
-    /// re-dispatched job's two results are compared exactly, as the model promises).
-    pub fn is_identical(&self, other: &Evaluation) -> bool {
+    /// What differs between this result and `other`, one phrase per field ("… here, … there");
+    /// empty when they are the same result bit for bit (floats compared by their bits). The
+    /// status is compared by kind; `sim_steps` only when both record it (a stored result does
+    /// not). `replay` reports these against a stored result, and the scheduler compares a
+    /// re-dispatched job's two results with them.
+    pub fn differences(&self, other: &Evaluation) -> Vec<String> {
         let Evaluation {
             status,
             fitness,
@@ -72,13 +75,45 @@ impl Evaluation {
             stop_time,
             sim_steps,
         } = self;
-        *status == other.status
-            && fitness.map(f64::to_bits) == other.fitness.map(f64::to_bits)
-            && *expressed == other.expressed
-            && *genome_modules == other.genome_modules
-            && *early_stopped == other.early_stopped
-            && stop_time.to_bits() == other.stop_time.to_bits()
-            && *sim_steps == other.sim_steps
+        let mut out = Vec::new();
+        if status.name() != other.status.name() {
+            out.push(format!(
+                "status {} stored, {} now",
+                status.name(),
+                other.status.name()
+            ));
+        }
+        if fitness.map(f64::to_bits) != other.fitness.map(f64::to_bits) {
+            out.push(format!(
+                "fitness {fitness:?} stored, {:?} now",
+                other.fitness
+            ));
+        }
+        if *expressed != other.expressed {
+            out.push(format!(
+                "expressed modules {expressed:?} stored, {:?} now",
+                other.expressed
+            ));
+        }
+        if *genome_modules != other.genome_modules {
+            out.push(format!(
+                "{genome_modules} genome modules stored, {} now",
+                other.genome_modules
+            ));
+        }
+        if *early_stopped != other.early_stopped || stop_time.to_bits() != other.stop_time.to_bits()
+        {
+            out.push(format!(
+                "stop at {stop_time} s (early {early_stopped}) stored, {} s (early {}) now",
+                other.stop_time, other.early_stopped
+            ));
+        }
+        if let (Some(mine), Some(theirs)) = (sim_steps, other.sim_steps)
+            && *mine != theirs
+        {
+            out.push(format!("{mine} physics steps stored, {theirs} now"));
+        }
+        out
     }
 }
 

@@ -16,6 +16,35 @@ fn user_version(path: &Path) -> i64 {
         .unwrap()
 }
 
+/// A fresh run of the given controller, seed, population and generations on one thread.
+fn fresh_run(out: &Path, controller: &str, seed: u64, population: usize, generations: u64) {
+    let (seed, population, generations) = (
+        seed.to_string(),
+        population.to_string(),
+        generations.to_string(),
+    );
+    let out = run(
+        "modbots",
+        &[
+            "run",
+            "--controller",
+            controller,
+            "--seed",
+            &seed,
+            "--population",
+            &population,
+            "--generations",
+            &generations,
+            "--threads",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+}
+
 #[test]
 fn a_store_of_the_last_fingerprinted_build_is_read_replayed_and_resumed() {
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("golden/v1/runs");
@@ -63,26 +92,7 @@ fn a_store_of_the_last_fingerprinted_build_is_read_replayed_and_resumed() {
     );
     assert!(out.status.success(), "{}", stderr(&out));
     let fresh = root.join("fresh");
-    let out = run(
-        "modbots",
-        &[
-            "run",
-            "--controller",
-            "copy",
-            "--seed",
-            "2",
-            "--population",
-            "4",
-            "--generations",
-            "4",
-            "--threads",
-            "1",
-            "--out",
-            fresh.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(out.status.success(), "{}", stderr(&out));
+    fresh_run(&fresh, "copy", 2, 4, 4);
     assert_eq!(stored_results(&dir), stored_results(&fresh));
     assert_eq!(user_version(&store), 2);
     assert_eq!(user_version(&root.join("index.sqlite")), 0);
@@ -212,26 +222,7 @@ fn a_schema_version_1_store_reads_the_same_after_migration_and_resumes_like_a_fr
         assert_eq!(user_version(&dir.join("run.sqlite")), 2);
     }
     let fresh = root.join("fresh");
-    let out = run(
-        "modbots",
-        &[
-            "run",
-            "--controller",
-            "decentralized",
-            "--seed",
-            "3",
-            "--population",
-            "6",
-            "--generations",
-            "5",
-            "--threads",
-            "1",
-            "--out",
-            fresh.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(out.status.success(), "{}", stderr(&out));
+    fresh_run(&fresh, "decentralized", 3, 6, 5);
     let expected = stored_results(&fresh);
     assert_eq!(stored_results(&resumed), expected);
     assert_eq!(stored_results(&migrated), expected);

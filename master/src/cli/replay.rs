@@ -12,7 +12,7 @@ use crate::store::{RunStore, STORE_FILE};
 use anyhow::{Context, bail};
 use clap::Args;
 #[cfg(feature = "simulator")]
-use modbots_common::{Evaluation, Genome};
+use modbots_common::Genome;
 #[cfg(feature = "simulator")]
 use modbots_worker::episode::{Probes, evaluate_with};
 #[cfg(feature = "simulator")]
@@ -139,7 +139,7 @@ pub(crate) fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
 
-    let differences = differences(&stored.evaluation, &replayed);
+    let differences = stored.evaluation.differences(&replayed);
     let report = ReplayReport {
         early_stopped: replayed.early_stopped,
         error: replayed.status.reason(),
@@ -176,54 +176,4 @@ struct ReplayReport<'a> {
     status: &'static str,
     stop_time: f64,
     stored_fitness: Option<f64>,
-}
-
-/// What differs between the stored and the replayed result (empty: identical, bit for bit).
-/// Every stored field is compared; `sim_steps` is not stored.
-#[cfg(feature = "simulator")]
-fn differences(stored: &Evaluation, replayed: &Evaluation) -> Vec<String> {
-    let Evaluation {
-        status,
-        fitness,
-        expressed,
-        genome_modules,
-        early_stopped,
-        stop_time,
-        sim_steps: _,
-    } = stored;
-    let mut out = Vec::new();
-    if status.name() != replayed.status.name() {
-        out.push(format!(
-            "status {} stored, {} now",
-            status.name(),
-            replayed.status.name()
-        ));
-    }
-    if fitness.map(f64::to_bits) != replayed.fitness.map(f64::to_bits) {
-        out.push(format!(
-            "fitness {fitness:?} stored, {:?} now",
-            replayed.fitness
-        ));
-    }
-    if *expressed != replayed.expressed {
-        out.push(format!(
-            "expressed modules {expressed:?} stored, {:?} now",
-            replayed.expressed
-        ));
-    }
-    if *genome_modules != replayed.genome_modules {
-        out.push(format!(
-            "{genome_modules} genome modules stored, {} now",
-            replayed.genome_modules
-        ));
-    }
-    if *early_stopped != replayed.early_stopped
-        || stop_time.to_bits() != replayed.stop_time.to_bits()
-    {
-        out.push(format!(
-            "stop at {stop_time} s (early {early_stopped}) stored, {} s (early {}) now",
-            replayed.stop_time, replayed.early_stopped
-        ));
-    }
-    out
 }

@@ -800,7 +800,7 @@ impl<L: Link> Feeder<L> {
                             }
                             // A copy that comes after the batch is complete is not compared.
                             Some(_) if s.remaining == 0 => {}
-                            Some(first) if first.is_identical(&e) => {}
+                            Some(first) if first.differences(&e).is_empty() => {}
                             Some(_) => disagree(&batch, &mut s, i, &self.worker),
                         }
                     }
