@@ -3,7 +3,8 @@
 //! Every job is `Pending → InFlight { worker } → Done`. For each batch, every worker is fed by
 //! one task over one session of its link (batched dispatch: one gRPC call, many jobs per
 //! message; see [`Feeder`]). It keeps as many jobs in flight as the worker has slots, plus a
-//! lookahead of queued ones. A worker whose session disconnects, errs, misses the deadline or
+//! lookahead of queued ones, and the worker holds no more than that over all batches together
+//! (its capacity, see [`WorkerPool::evaluate_batch`]). A worker whose session disconnects, errs, misses the deadline or
 //! sends a malformed result has produced no result for its jobs in flight: they go back to
 //! `Pending` for any worker, so timing never decides a result. A worker that sends a malformed
 //! result is quarantined; one that fails is retried with exponential backoff. A
@@ -11,7 +12,8 @@
 //! is recorded at once. A job that loses its workers three times is reported, and still only
 //! re-dispatched. While no worker is usable an open pool (a service's) waits and says so.
 //!
-//! **Stragglers.** Once no job is queued, a feeder with an idle slot dispatches again a job
+//! **Stragglers.** Once no job is queued and the batch waits on a few jobs ([`REISSUE_FEW`], or
+//! an eighth of the batch), a feeder with an idle slot dispatches again a job
 //! that has been in flight elsewhere for [`REISSUE_AFTER_MEDIANS`] times the batch's median
 //! (and at least [`REISSUE_MIN_AGE`]): a slow or stalled worker then holds its generation up
 //! for little longer than a typical job. A job has at most two copies in flight, never two on
@@ -40,7 +42,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::runtime::Handle;
-use tokio::sync::{Notify, watch};
+use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore, TryAcquireError, watch};
 
 /// One connected worker.
 #[derive(Clone)]
@@ -52,6 +54,17 @@ struct Worker<L> {
     threads: usize,
     /// Set when the worker is removed from the pool.
     gone: Arc<watch::Sender<bool>>,
+    /// The jobs it may hold at once over every batch: [`capacity_of`] its threads. Each job
+    /// sent holds a permit until it is answered or given back, so that a worker shared by many
+    /// experiments queues no more than one experiment alone would give it, and the rest wait
+    /// in the master, for whichever worker frees a thread first.
+    capacity: Arc<Semaphore>,
+}
+
+/// The jobs a worker of `threads` threads may hold at once: one per thread, plus a lookahead
+/// of as many (at most [`MAX_LOOKAHEAD`]).
+fn capacity_of(threads: usize) -> usize {
+    threads + threads.min(MAX_LOOKAHEAD)
 }
 
 /// A worker as the pool lists it.
@@ -146,7 +159,13 @@ impl State {
     /// With nothing queued: the stragglers a feeder holding `held` may take now (oldest first,
     /// at most `room`), and when the next one will be old enough.
     fn stragglers(&self, held: &Held, room: usize, now: Instant) -> (Vec<usize>, Option<Instant>) {
-        if room == 0 || !self.pending.is_empty() {
+        // Only a generation waiting on a few jobs has stragglers. When many are late at once,
+        // the cause is not a slow worker (the master itself lagging behind its results, or a
+        // lost node, which the deadline and the heartbeats handle), and copies would only add
+        // load: `modbots bench-cluster` with an overloaded master ran 32 % more jobs than
+        // individuals before this rule.
+        let few = REISSUE_FEW.max(self.results.len() / 8);
+        if room == 0 || !self.pending.is_empty() || self.remaining > few {
             return (Vec::new(), None);
         }
         let Some(age) = self.straggler_age() else {
@@ -247,6 +266,7 @@ impl<L: Link> WorkerPool<L> {
     }
 
     fn insert(&self, address: String, link: L, threads: usize) -> u64 {
+        let threads = threads.max(1);
         let id = {
             let mut m = self.members.lock().expect("members lock");
             let id = m.next_id;
@@ -255,8 +275,9 @@ impl<L: Link> WorkerPool<L> {
                 id,
                 address,
                 link,
-                threads: threads.max(1),
+                threads,
                 gone: Arc::new(watch::channel(false).0),
+                capacity: Arc::new(Semaphore::new(capacity_of(threads))),
             });
             id
         };
@@ -307,11 +328,13 @@ impl<L: Link> WorkerPool<L> {
     /// once `stop` is requested (the episodes in flight end first).
     ///
     /// Several experiments may call this at once on one pool; this is how `modbots serve` shares
-    /// workers. Every call gets `weight` slots on every worker thread (and a lookahead of as
-    /// many queued jobs, at most [`MAX_LOOKAHEAD`]), and a worker takes queued jobs in arrival
-    /// order, so experiments take turns job by job in proportion to their weights, whatever
-    /// their population sizes: a large experiment cannot starve a small one. The weight never
-    /// changes a result.
+    /// workers. A worker holds at most its threads plus a lookahead of jobs over all calls
+    /// (its capacity); a call that finds it full queues for its next free permits, and calls
+    /// take turns, `weight` jobs a turn (at most the worker's capacity), so experiments share
+    /// in proportion to their weights, whatever their population sizes: a large experiment
+    /// cannot starve a small one, and jobs wait in the master for the first free thread rather
+    /// than in one worker's queue. A call alone on the pool uses every worker's whole capacity.
+    /// The weight never changes a result.
     pub async fn evaluate_batch(
         &self,
         genomes: Vec<Genome>,
@@ -343,8 +366,7 @@ impl<L: Link> WorkerPool<L> {
             batch.slots.store(slots, Ordering::Relaxed);
             for worker in workers {
                 if started.insert(worker.id) {
-                    let slots = weight * worker.threads;
-                    let feeder = Feeder::new(worker, slots, batch.clone(), deadline, stop.clone());
+                    let feeder = Feeder::new(worker, weight, batch.clone(), deadline, stop.clone());
                     tasks.spawn(feeder.run());
                 }
             }
@@ -449,11 +471,16 @@ pub const REISSUE_AFTER_MEDIANS: u32 = 2;
 pub const REISSUE_MIN_AGE: Duration = Duration::from_millis(100);
 /// Answered jobs needed before the median is trusted.
 const REISSUE_MIN_ANSWERED: usize = 5;
+/// Stragglers are re-issued only while a batch waits on at most this many jobs (or an eighth
+/// of it, if more).
+pub const REISSUE_FEW: usize = 4;
 
 /// What ended a session.
 enum Ended {
     /// The batch is done, stopped, or the worker was quarantined: the feeder ends.
     Finished,
+    /// The session holds nothing and has nothing to send: the feeder waits for work.
+    Idle,
     /// The worker was removed from the pool.
     Gone,
     /// The session produced no result for its jobs in flight; why, and whether the worker is
@@ -473,6 +500,75 @@ impl From<Lost> for Ended {
     }
 }
 
+/// Permits of a worker's capacity ([`Worker::capacity`]): one for every job a session holds,
+/// and those a feeder has acquired and not used yet. Dropped permits go back to the worker's
+/// capacity, to the feeder (of any batch) that has waited longest.
+#[derive(Default)]
+struct Permits(Option<OwnedSemaphorePermit>);
+
+impl Permits {
+    fn count(&self) -> usize {
+        self.0.as_ref().map_or(0, OwnedSemaphorePermit::num_permits)
+    }
+
+    fn add(&mut self, more: Permits) {
+        match (&mut self.0, more.0) {
+            (Some(p), Some(q)) => p.merge(q),
+            (held @ None, q) => *held = q,
+            (Some(_), None) => {}
+        }
+    }
+
+    /// Splits `n` permits off (all of them if fewer are held).
+    fn take(&mut self, n: usize) -> Permits {
+        if n == 0 {
+            Permits::default()
+        } else if n >= self.count() {
+            Permits(self.0.take())
+        } else {
+            Permits(self.0.as_mut().and_then(|p| p.split(n)))
+        }
+    }
+
+    /// Up to `n` of `capacity`'s free permits, without waiting. Free means not owed to a
+    /// waiting feeder: a permit given back goes to the longest waiter first.
+    fn try_acquire(capacity: &Arc<Semaphore>, n: usize) -> Permits {
+        loop {
+            let free = capacity.available_permits().min(n);
+            if free == 0 {
+                return Permits::default();
+            }
+            match capacity.clone().try_acquire_many_owned(free as u32) {
+                Ok(p) => return Permits(Some(p)),
+                // Another feeder took some in between: look again.
+                Err(TryAcquireError::NoPermits) => {}
+                Err(TryAcquireError::Closed) => return Permits::default(),
+            }
+        }
+    }
+}
+
+/// A feeder's place in the queue for a full worker's capacity. It is kept across the feeder's
+/// other wake-ups, so that the feeder keeps its turn.
+type Acquiring = std::pin::Pin<Box<dyn std::future::Future<Output = Permits> + Send>>;
+
+/// Queues for `n` permits of `capacity`.
+fn acquire(capacity: &Arc<Semaphore>, n: usize) -> Acquiring {
+    let capacity = capacity.clone();
+    Box::pin(async move { Permits(capacity.acquire_many_owned(n as u32).await.ok()) })
+}
+
+/// The permits `waiting` was queued for, once they are there (never without a queued request).
+/// Cancel-safe: dropped early, the request keeps its place.
+async fn acquired(waiting: &mut Option<Acquiring>) -> Permits {
+    let Some(request) = waiting.as_mut() else {
+        return std::future::pending().await;
+    };
+    let permits = request.await;
+    *waiting = None;
+    permits
+}
+
 /// The jobs a session holds, and the order they were sent in, so that the oldest (whose
 /// deadline comes first) is found without scanning them all on every result.
 #[derive(Default)]
@@ -481,6 +577,8 @@ struct Held {
     jobs: HashMap<usize, Instant>,
     /// In the order sent; answered jobs are dropped from the front lazily.
     sent: VecDeque<(usize, Instant)>,
+    /// One permit of the worker's capacity per job held.
+    permits: Permits,
 }
 
 impl Held {
@@ -488,14 +586,20 @@ impl Held {
         self.jobs.len()
     }
 
-    fn insert(&mut self, job: usize, at: Instant) {
+    /// Holds `job`, sent `at`, with its `permit`.
+    fn insert(&mut self, job: usize, at: Instant, permit: Permits) {
         self.jobs.insert(job, at);
         self.sent.push_back((job, at));
+        self.permits.add(permit);
     }
 
-    /// Drops an answered job; when it was sent.
+    /// Drops an answered job and gives its permit back; when it was sent.
     fn remove(&mut self, job: usize) -> Option<Instant> {
-        self.jobs.remove(&job)
+        let sent = self.jobs.remove(&job);
+        if sent.is_some() {
+            drop(self.permits.take(1));
+        }
+        sent
     }
 
     /// When the oldest job still held was sent.
@@ -510,6 +614,16 @@ impl Held {
     }
 }
 
+/// What a feeder takes from its batch at one time.
+struct Taken {
+    /// The jobs to send now.
+    jobs: Vec<usize>,
+    /// When the next straggler will be old enough to re-issue.
+    next: Option<Instant>,
+    /// How many more it would have taken had the worker had room for them.
+    short: usize,
+}
+
 /// Feeds one worker a batch's jobs over one session at a time, until no job is left for it.
 ///
 /// Keeps `slots` jobs in flight, plus a lookahead of up to `slots` (at most [`MAX_LOOKAHEAD`])
@@ -517,12 +631,21 @@ impl Held {
 /// generation go to idle threads rather than queue behind busy ones. An idle slot is filled at
 /// once; over a link that packs jobs into messages, the lookahead is topped up once half of it
 /// has been taken by the worker, so jobs go out several to a message while the worker always has
-/// some queued. When a session is lost, its unanswered jobs go back to the queue, and the worker
-/// is tried again after a backoff (doubling from 100 ms to 30 s) unless quarantined.
+/// some queued.
+///
+/// Every job sent also holds a permit of the worker's capacity, which all batches share (see
+/// [`Worker::capacity`]): with many experiments, a worker holds no more than its threads plus a
+/// lookahead, and the batches waiting for it take turns, `weight` jobs a turn. A session is
+/// opened only when there is a job and room for it, and closed when it holds nothing.
+///
+/// When a session is lost, its unanswered jobs go back to the queue, and the worker is tried
+/// again after a backoff (doubling from 100 ms to 30 s) unless quarantined.
 struct Feeder<L: Link> {
     worker: Worker<L>,
     slots: usize,
     lookahead: usize,
+    /// Permits asked for at a time while the worker is full.
+    weight: usize,
     batch: Arc<Batch>,
     deadline: Duration,
     stop: Stop,
@@ -533,7 +656,7 @@ struct Feeder<L: Link> {
 impl<L: Link> Feeder<L> {
     fn new(
         worker: Worker<L>,
-        slots: usize,
+        weight: usize,
         batch: Arc<Batch>,
         deadline: Duration,
         stop: Stop,
@@ -544,11 +667,13 @@ impl<L: Link> Feeder<L> {
             .expect("batch lock")
             .names
             .insert(worker.id, worker.address.clone());
+        let slots = weight * worker.threads;
         Feeder {
             gone: worker.gone.subscribe(),
             worker,
             slots,
             lookahead: slots.min(MAX_LOOKAHEAD),
+            weight,
             batch,
             deadline,
             stop,
@@ -556,11 +681,24 @@ impl<L: Link> Feeder<L> {
         }
     }
 
+    /// The most jobs a session holding `held` may still take.
+    fn room(&self, held: usize) -> usize {
+        (self.slots + self.lookahead).saturating_sub(held)
+    }
+
+    /// Permits to queue for when `short` more are wanted and the worker is full.
+    fn turn(&self, short: usize) -> usize {
+        short
+            .min(self.weight)
+            .min(capacity_of(self.worker.threads))
+            .max(1)
+    }
+
     async fn run(mut self) {
         loop {
-            if !self.wait_for_a_job().await {
+            let Some(permits) = self.wait_for_work().await else {
                 return;
-            }
+            };
             let opened = tokio::select! {
                 opened = self.worker.link.open() => opened,
                 () = self.stop.stopped() => return,
@@ -570,11 +708,17 @@ impl<L: Link> Feeder<L> {
             let mut held = Held::default();
             // Dropping the session at the end of the arm abandons what the worker still holds.
             let ended = match opened {
-                Ok(mut session) => self.converse(&mut session, &mut held).await,
+                Ok(mut session) => self.converse(&mut session, &mut held, permits).await,
                 Err(lost) => lost.into(),
             };
-            if !self.give_back(&held, &ended) {
+            let again = self.give_back(&held, &ended);
+            // Its permits go back to the worker's capacity before any backoff.
+            drop(held);
+            if !again {
                 return;
+            }
+            if matches!(ended, Ended::Idle) {
+                continue;
             }
             // Back off before trying this worker again (tonic re-dials a lost connection
             // lazily).
@@ -588,9 +732,13 @@ impl<L: Link> Feeder<L> {
         }
     }
 
-    /// Waits until a job is pending (a session is opened only then). False when the feeder
-    /// should end instead.
-    async fn wait_for_a_job(&mut self) -> bool {
+    /// Waits until a job is pending (or a straggler is ripe) and the worker has room for it;
+    /// returns the permits for it (a session is opened only then). None when the feeder should
+    /// end instead.
+    async fn wait_for_work(&mut self) -> Option<Permits> {
+        let capacity = self.worker.capacity.clone();
+        let mut waiting: Option<Acquiring> = None;
+        let mut permits = Permits::default();
         loop {
             let woken = self.batch.wake.notified();
             tokio::pin!(woken);
@@ -602,23 +750,33 @@ impl<L: Link> Feeder<L> {
                     || self.stop.requested()
                     || *self.gone.borrow()
                 {
-                    return false;
-                }
-                if !s.pending.is_empty() {
-                    return true;
+                    return None;
                 }
                 let (ripe, next) = s.stragglers(&Held::default(), self.slots, Instant::now());
-                if !ripe.is_empty() {
-                    return true;
+                let work = (s.pending.len() + ripe.len()).min(self.room(0));
+                if work == 0 {
+                    // Nothing to wait for room for.
+                    waiting = None;
+                    permits = Permits::default();
+                } else {
+                    let more = work.saturating_sub(permits.count());
+                    permits.add(Permits::try_acquire(&capacity, more));
+                    if permits.count() > 0 {
+                        return Some(permits);
+                    }
+                    if waiting.is_none() {
+                        waiting = Some(acquire(&capacity, self.turn(work)));
+                    }
                 }
                 next
             };
             tokio::select! {
                 () = woken => {}
                 () = sleep_until(next) => {}
-                () = self.stop.stopped() => return false,
-                () = self.batch.done.stopped() => return false,
-                _ = self.gone.wait_for(|g| *g) => return false,
+                p = acquired(&mut waiting) => permits.add(p),
+                () = self.stop.stopped() => return None,
+                () = self.batch.done.stopped() => return None,
+                _ = self.gone.wait_for(|g| *g) => return None,
             }
         }
     }
@@ -658,6 +816,7 @@ impl<L: Link> Feeder<L> {
         let address = &self.worker.address;
         match ended {
             Ended::Finished => false,
+            Ended::Idle => true,
             Ended::Gone => {
                 tracing::warn!("worker {address} left the pool{jobs}");
                 false
@@ -673,22 +832,29 @@ impl<L: Link> Feeder<L> {
         }
     }
 
-    /// Takes the jobs to send now: every idle slot's, and the lookahead's when enough of it is
-    /// free (`group`); with nothing queued, stragglers for the idle slots. None are taken once
-    /// the batch is done or stopped. Also returns when the next straggler will be old enough.
-    fn take(&self, s: &mut State, held: &Held, group: usize) -> (Vec<usize>, Option<Instant>) {
+    /// Takes the jobs to send now, at most `limit` (the permits at hand): every idle slot's,
+    /// and the lookahead's when enough of it is free (`group`); with nothing queued,
+    /// stragglers for the idle slots. None are taken once the batch is done or stopped.
+    fn take(&self, s: &mut State, held: &Held, group: usize, limit: usize) -> Taken {
         if s.remaining == 0 || self.stop.requested() {
-            return (Vec::new(), None);
+            return Taken {
+                jobs: Vec::new(),
+                next: None,
+                short: 0,
+            };
         }
         let now = Instant::now();
-        let mut taken = self.take_queued(s, held.len(), group);
-        for &i in &taken {
+        let (mut jobs, mut short) = self.take_queued(s, held.len(), group, limit);
+        for &i in &jobs {
             s.copies[i] += 1;
             s.since[i].get_or_insert(now);
             s.holder[i] = Some(self.worker.id);
         }
-        let room = self.slots.saturating_sub(held.len() + taken.len());
-        let (ripe, next) = s.stragglers(held, room, now);
+        let room = self.slots.saturating_sub(held.len() + jobs.len());
+        let (mut ripe, next) = s.stragglers(held, room, now);
+        let left = limit - jobs.len();
+        short += ripe.len().saturating_sub(left);
+        ripe.truncate(left);
         for &i in &ripe {
             s.copies[i] += 1;
             let age = now - s.since[i].expect("a job in flight has a send time");
@@ -699,12 +865,19 @@ impl<L: Link> Feeder<L> {
                 self.worker.address
             );
         }
-        taken.extend(ripe);
-        (taken, next)
+        jobs.extend(ripe);
+        Taken { jobs, next, short }
     }
 
-    /// The queued jobs [`Feeder::take`] sends now.
-    fn take_queued(&self, s: &mut State, held: usize, group: usize) -> Vec<usize> {
+    /// The queued jobs [`Feeder::take`] sends now (at most `limit`), and how many more it
+    /// would send had it the permits.
+    fn take_queued(
+        &self,
+        s: &mut State,
+        held: usize,
+        group: usize,
+        limit: usize,
+    ) -> (Vec<usize>, usize) {
         let idle = self.slots.saturating_sub(held);
         // Lookahead jobs come only from the jobs beyond what the pool's slots would take.
         let spare = s
@@ -715,41 +888,51 @@ impl<L: Link> Feeder<L> {
             .saturating_sub(held.max(self.slots))
             .min(spare);
         if idle == 0 && ahead < group {
-            return Vec::new();
+            return (Vec::new(), 0);
         }
-        let n = (idle + ahead).min(s.pending.len());
-        s.pending.drain(..n).collect()
+        let wanted = (idle + ahead).min(s.pending.len());
+        let n = wanted.min(limit);
+        (s.pending.drain(..n).collect(), wanted - n)
     }
 
-    /// One session: sends jobs as there is room, books results as they come, until the batch
-    /// has nothing left for this worker or the session is lost. `held` is left with the jobs
-    /// sent and not answered, for the caller to requeue.
-    async fn converse<S: Session>(&mut self, session: &mut S, held: &mut Held) -> Ended {
+    /// One session: sends jobs as there is room (`permits` to start with), books results as
+    /// they come, until the batch has nothing left for this worker or the session is lost.
+    /// `held` is left with the jobs sent and not answered, for the caller to requeue.
+    async fn converse<S: Session>(
+        &mut self,
+        session: &mut S,
+        held: &mut Held,
+        mut permits: Permits,
+    ) -> Ended {
         let batch = self.batch.clone();
+        let capacity = self.worker.capacity.clone();
         // How many lookahead jobs are worth a send.
         let group = if session.packs_jobs() {
             (self.lookahead / 2).max(1)
         } else {
             1
         };
+        let mut waiting: Option<Acquiring> = None;
         loop {
             // Registered before looking at the queue, so a requeue in between is not missed.
             let woken = batch.wake.notified();
             tokio::pin!(woken);
             woken.as_mut().enable();
-            let (taken, next) = {
+            let Taken { jobs, next, short } = {
                 let mut s = batch.state.lock().expect("batch lock");
                 if s.quarantined.contains(&self.worker.id) {
                     return Ended::Finished;
                 }
-                self.take(&mut s, held, group)
+                let more = self.room(held.len()).saturating_sub(permits.count());
+                permits.add(Permits::try_acquire(&capacity, more));
+                self.take(&mut s, held, group, permits.count())
             };
-            if !taken.is_empty() {
+            if !jobs.is_empty() {
                 let now = Instant::now();
-                for &i in &taken {
-                    held.insert(i, now);
+                for &i in &jobs {
+                    held.insert(i, now, permits.take(1));
                 }
-                let jobs: Vec<Job<'_>> = taken
+                let jobs: Vec<Job<'_>> = jobs
                     .iter()
                     .map(|&i| Job {
                         index: i,
@@ -761,15 +944,29 @@ impl<L: Link> Feeder<L> {
                     return lost.into();
                 }
             }
+            // What was not used goes back at once.
+            drop(permits.take(permits.count()));
+            if short == 0 {
+                waiting = None;
+            } else if waiting.is_none() {
+                waiting = Some(acquire(&capacity, self.turn(short)));
+            }
             let Some(oldest) = held.oldest() else {
-                // Nothing held: wait for a requeue, or end with the batch.
+                if short == 0 {
+                    // Nothing held and nothing to send: the session ends, and the feeder waits
+                    // for work.
+                    return Ended::Idle;
+                }
+                // Jobs wait for room on the worker.
                 tokio::select! {
-                    () = woken => continue,
-                    () = sleep_until(next) => continue,
+                    p = acquired(&mut waiting) => permits.add(p),
+                    () = woken => {}
+                    () = sleep_until(next) => {}
                     () = self.stop.stopped() => return Ended::Finished,
                     () = batch.done.stopped() => return Ended::Finished,
                     _ = self.gone.wait_for(|g| *g) => return Ended::Gone,
                 }
+                continue;
             };
             tokio::select! {
                 answers = session.receive() => {
@@ -816,6 +1013,7 @@ impl<L: Link> Feeder<L> {
                         quarantine: false,
                     };
                 }
+                p = acquired(&mut waiting) => permits.add(p),
                 _ = self.gone.wait_for(|g| *g) => return Ended::Gone,
                 () = woken => {}
                 () = sleep_until(next) => {}
@@ -917,7 +1115,8 @@ mod tests {
                 if self.answer {
                     tokio::spawn(async move {
                         if let Some(gate) = gate {
-                            let _permit = gate.acquire().await.expect("the gate stays open");
+                            // Each permit of the gate lets one answer through.
+                            gate.acquire().await.expect("the gate stays open").forget();
                         }
                         if !delay.is_zero() {
                             tokio::time::sleep(delay).await;
@@ -964,7 +1163,7 @@ mod tests {
     }
 
     /// A test link: counts the jobs sent per batch (told by `controller_steps`) and behaves as
-    /// told; a gate, if any, holds every answer.
+    /// told; a gate, if any, lets one answer through per permit.
     #[derive(Clone)]
     struct TestLink {
         behaviour: Behaviour,
@@ -1054,11 +1253,11 @@ mod tests {
             .collect()
     }
 
-    /// Two experiments share one single-threaded worker: the one of weight 3 keeps three times
-    /// the jobs in flight (3 running and 3 queued against 1 and 1), and both still get every
-    /// result.
+    /// Two experiments share one worker of 4 threads, which holds at most 8 jobs over both. While
+    /// it is full, each answer frees one permit, and the one of weight 3 gets three jobs out
+    /// for every one of the one of weight 1; both still get every result.
     #[test]
-    fn a_batch_of_weight_w_keeps_w_times_the_jobs_in_flight() {
+    fn batches_waiting_for_a_full_worker_take_turns_by_weight() {
         let runtime = tokio::runtime::Runtime::new().unwrap();
         runtime.block_on(async {
             let gate = Arc::new(tokio::sync::Semaphore::new(0));
@@ -1068,7 +1267,7 @@ mod tests {
             };
             let pool = Arc::new(
                 WorkerPool::with_links(
-                    vec![("gate".into(), link.clone(), 1)],
+                    vec![("gate".into(), link.clone(), 4)],
                     Duration::from_secs(30),
                 )
                 .unwrap(),
@@ -1080,24 +1279,46 @@ mod tests {
                         controller_steps: steps,
                         ..EvalSettings::default()
                     };
-                    pool.evaluate_batch(genomes(20), settings, &Stop::new(), weight)
+                    pool.evaluate_batch(genomes(60), settings, &Stop::new(), weight)
                         .await
                 })
             };
             let (heavy, light) = (batch(100, 3), batch(90, 1));
-            let counts = || link.sent.lock().unwrap().clone();
+            let sent = |steps: u32| link.sent.lock().unwrap().get(&steps).copied().unwrap_or(0);
+            let total = || sent(100) + sent(90);
             for _ in 0..500 {
-                if counts().values().sum::<usize>() >= 8 {
+                if total() >= 8 {
                     break;
                 }
                 tokio::time::sleep(Duration::from_millis(5)).await;
             }
-            // Nothing more arrives while the gate is shut.
+            // Nothing more goes out while the worker is full.
             tokio::time::sleep(Duration::from_millis(50)).await;
-            assert_eq!(counts(), HashMap::from([(100, 6), (90, 2)]));
+            assert_eq!(
+                total(),
+                8,
+                "the worker's capacity is 8 jobs over both batches"
+            );
+            let (heavy_before, light_before) = (sent(100), sent(90));
+            for _ in 0..40 {
+                gate.add_permits(1);
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+            for _ in 0..500 {
+                if total() >= 48 {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+            let (more_heavy, more_light) = (sent(100) - heavy_before, sent(90) - light_before);
+            assert_eq!(more_heavy + more_light, 40, "one job out per answer");
+            assert!(
+                (28..=32).contains(&more_heavy),
+                "weight 3 against 1: {more_heavy} jobs against {more_light}"
+            );
             gate.add_permits(1_000);
-            assert_eq!(heavy.await.unwrap().unwrap().len(), 20);
-            assert_eq!(light.await.unwrap().unwrap().len(), 20);
+            assert_eq!(heavy.await.unwrap().unwrap().len(), 60);
+            assert_eq!(light.await.unwrap().unwrap().len(), 60);
         });
     }
 

@@ -1,8 +1,8 @@
 //! `modbots serve`: a long-running master that gRPC clients submit experiments to.
 //!
 //! Every experiment runs the ordinary GA loop on its own thread with its own run store
-//! (`<data>/runs/<id>/run.sqlite`), and all of them share one pool of workers, which gives each
-//! experiment the same dispatch slots (see [`WorkerPool::evaluate_batch`]). The experiment
+//! (`<data>/runs/<id>/run.sqlite`), and all of them share one pool of workers, on which they
+//! take turns in proportion to their weights (see [`WorkerPool::evaluate_batch`]). The experiment
 //! table (`<data>/experiments.sqlite`) outlives the process: a restarted `serve` resumes every
 //! experiment that was queued or running, from its last committed generation, with results
 //! identical to an uninterrupted run.
