@@ -99,10 +99,14 @@ impl GenomeCodec {
         parent: Option<&StoredGenome>,
     ) -> anyhow::Result<StoredGenome> {
         let key = key(text);
-        let candidates: Vec<i64> = conn
-            .prepare_cached("SELECT id FROM genomes WHERE key = ?1 ORDER BY id")?
+        // Sorted here, not by `ORDER BY id`: with that clause SQLite (built with STAT4)
+        // prepares the statement again on every new key, which was 7 % of the master's CPU in
+        // `modbots bench-cluster`.
+        let mut candidates: Vec<i64> = conn
+            .prepare_cached("SELECT id FROM genomes WHERE key = ?1")?
             .query_map([key], |r| r.get(0))?
             .collect::<Result<_, _>>()?;
+        candidates.sort_unstable();
         for id in candidates {
             let candidate = match parent {
                 Some(p) if p.id == id => p.clone(),

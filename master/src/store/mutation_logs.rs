@@ -11,8 +11,11 @@ use anyhow::Context;
 /// text still compresses against it); a different dictionary would be a new schema version.
 const DICTIONARY: &[u8] = br#"{"body":{"visited":0,"angle":{"fired":0,"applied":0},"remove":{"fired":0,"applied":0},"add":{"fired":0,"applied":0},"copy":{"fired":0,"applied":0},"capped":0},"sine":{"amplitude":0,"phase":0,"offset":0},"neat":{"add_node":0,"delete_node":0,"add_connection":0,"delete_connection":0,"weight_perturb":0,"weight_replace":0,"bias_perturb":0,"bias_replace":0,"response_perturb":0,"response_replace":0,"activation":0,"aggregation":0,"enabled":0},"networks_mutated":0,"clone_switches":0}"#;
 
-/// The zstd level of a log frame (a log is tiny: the level costs nothing).
-const LEVEL: i32 = 19;
+/// The zstd level of a log frame. Level 6 gives the smallest frames for these logs (33 bytes
+/// for a typical one, against 38 at levels 1 to 3 and 35 at 19), and level 19 costs several
+/// times as much per frame: 17 % of the master's CPU in `modbots bench-cluster` before this
+/// was lowered. Frames of any level read alike.
+const LEVEL: i32 = 6;
 
 /// The longest log text read back; a frame claiming more is damaged.
 const MAX_TEXT: usize = 1 << 20;
