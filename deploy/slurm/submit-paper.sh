@@ -8,6 +8,12 @@
 #
 #   MODBOTS_SERVER=login-1:50051 MODBOTS_TOKEN=$(cat ~/.modbots-token) deploy/slurm/submit-paper.sh 10
 #
+# The paper's campaign (4 × 64 seeds) on a service run as a Slurm job (service.sbatch):
+#
+#   MODBOTS_SERVER=$(cat $MODBOTS_DATA/service.address) deploy/slurm/submit-paper.sh 64
+#
+# POPULATION and GENERATIONS, if set, override the paper's 50 and 500 (both ways).
+#
 # Otherwise as Slurm jobs, one per run (deploy/slurm/modbots.sbatch), each in its own run
 # directory under runs/; extra arguments go to sbatch. Running it again after jobs were stopped
 # at their walltime resumes the unfinished runs; finished ones exit at once.
@@ -25,6 +31,8 @@ if [ -n "${MODBOTS_SERVER:-}" ]; then
     for seed in $(seq 1 "${seeds}"); do
       spec="${specs}/${controller}-seed${seed}.toml"
       printf 'controller = "%s"\nseed = %s\n' "${controller}" "${seed}" > "${spec}"
+      [ -n "${POPULATION:-}" ] && printf 'population = %s\n' "${POPULATION}" >> "${spec}"
+      [ -n "${GENERATIONS:-}" ] && printf 'generations = %s\n' "${GENERATIONS}" >> "${spec}"
       id="$("${bin}modbots" submit "${spec}" --name "paper ${controller} seed ${seed}")"
       echo "${controller} seed ${seed}: ${id}"
     done

@@ -3,11 +3,14 @@
 //! heartbeats, or the master restarted) answers NOT_FOUND, and the worker registers again; an
 //! unreachable master is retried with backoff. Only a refusal of the worker itself (a different
 //! model version, a wrong token) ends the worker, with the master's message.
+//!
+//! It lives here, beside the messages, because anything that serves `Evaluator` joins the same
+//! way: the real worker, and the simulated workers of `modbots bench-cluster`.
 
+use crate::auth::{PresentToken, Token};
+use crate::pb;
+use crate::pb::workers_client::WorkersClient;
 use modbots_common::ModelVersion;
-use modbots_proto::auth::{PresentToken, Token};
-use modbots_proto::pb;
-use modbots_proto::pb::workers_client::WorkersClient;
 use std::time::Duration;
 
 /// Registers with `master` as `advertise` and heartbeats until refused; returns why.
@@ -17,7 +20,7 @@ pub async fn join(
     threads: usize,
     token: Option<Token>,
 ) -> String {
-    let uri = modbots_proto::uri(&master);
+    let uri = crate::uri(&master);
     let mut backoff = Duration::from_millis(200);
     loop {
         let session = async {

@@ -32,6 +32,7 @@ pub fn uri(address: &str) -> String {
 
 pub mod auth;
 mod convert;
+pub mod join;
 
 pub use convert::{
     Job, MAX_WIRE_GENES, MAX_WIRE_MODULES, WireError, evaluation_from_proto, evaluation_to_proto,

@@ -2,8 +2,10 @@
 //! makes one on this machine; CI does): a job runs an experiment to the end with results
 //! identical to a local run, and a job stopped by the pre-walltime signal (USR1, delivered with
 //! `scancel --signal=USR1 --batch`, and by a real one-minute time limit) checkpoints, exits 3,
-//! and a resubmission finishes it, identical to an uninterrupted run; and a job array of
-//! workers joins a running `modbots serve`.
+//! and a resubmission finishes it, identical to an uninterrupted run; a job array of
+//! workers joins a running `modbots serve`; and a campaign on the service as a Slurm job
+//! (`service.sbatch`) survives the end of the service's allocation: the resubmitted service
+//! resumes every experiment, on a new address that the workers follow.
 //!
 //! They need a Slurm cluster, so they are ignored by default; `cargo test -- --include-ignored`
 //! runs them (CI does), and then a missing cluster is a failure.
@@ -347,4 +349,199 @@ fn a_slurm_job_that_reaches_its_time_limit_stops_cleanly_and_resumes_identically
     assert!(out.status.success(), "job {id}: {}", job_output(&dir));
     let local = reference("slurm-walltime-local", generations);
     assert_eq!(stored_results(&dir), stored_results(&local));
+}
+
+/// Submits `script` (under `deploy/slurm/`) with `options`; returns the job id.
+fn sbatch(script: &str, options: &[String]) -> String {
+    let out = Command::new("sbatch")
+        .arg("--parsable")
+        .args(options)
+        .arg(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../deploy/slurm")
+                .join(script),
+        )
+        .output()
+        .expect("sbatch");
+    assert!(
+        out.status.success(),
+        "sbatch {script}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .trim()
+        .split(';')
+        .next()
+        .unwrap()
+        .to_string()
+}
+
+/// Waits (up to `limit`) until `done` holds, with `what` in the failure.
+fn wait_until(limit: Duration, what: &str, mut done: impl FnMut() -> bool) {
+    let deadline = Instant::now() + limit;
+    while !done() {
+        assert!(Instant::now() < deadline, "{what}");
+        std::thread::sleep(Duration::from_millis(250));
+    }
+}
+
+#[test]
+#[ignore = "needs a Slurm cluster (deploy/slurm/local-cluster.sh start)"]
+fn a_campaign_service_resubmitted_after_its_allocation_resumes_and_its_workers_follow() {
+    let _turn = slurm();
+    let root = scratch_dir("slurm-campaign");
+    let data = root.join("data");
+    // Slurm writes the jobs' output files there.
+    std::fs::create_dir_all(&root).unwrap();
+    let token = "slurm-campaign-token-0123456789";
+    let bin = binary("modbots");
+    let bin_dir = bin.parent().unwrap().display().to_string();
+    let service = |n: u32| {
+        let port = modbots_tests::free_port();
+        let id = sbatch(
+            "service.sbatch",
+            &[
+                "--cpus-per-task=1".into(),
+                "--mem=1G".into(),
+                "--time=20".into(),
+                format!("--output={}/service-{n}.out", root.display()),
+                format!(
+                    "--export=ALL,MODBOTS_DATA={},MODBOTS_TOKEN={token},MODBOTS_BIN={bin_dir},MODBOTS_PORT={port}",
+                    data.display()
+                ),
+            ],
+        );
+        let address_file = data.join("service.address");
+        wait_until(
+            Duration::from_secs(120),
+            "the service did not publish its address",
+            || {
+                std::fs::read_to_string(&address_file)
+                    .is_ok_and(|a| a.trim().ends_with(&format!(":{port}")))
+            },
+        );
+        (
+            id,
+            std::fs::read_to_string(&address_file)
+                .unwrap()
+                .trim()
+                .to_string(),
+        )
+    };
+    let cli = |address: &str, args: &[&str]| {
+        Command::new(&bin)
+            .args(args)
+            .args(["--server", address])
+            .env("MODBOTS_TOKEN", token)
+            .output()
+            .unwrap()
+    };
+    let list = |address: &str| -> Vec<serde_json::Value> {
+        let out = cli(address, &["list", "--json"]);
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect()
+    };
+
+    let (first, address) = service(1);
+    let workers = sbatch(
+        "workers.sbatch",
+        &[
+            "--array=0-0".into(),
+            "--cpus-per-task=1".into(),
+            "--time=20".into(),
+            format!("--output={}/worker-%a.out", root.display()),
+            format!(
+                "--export=ALL,MODBOTS_MASTER_FILE={}/service.address,MODBOTS_FOLLOW_SECONDS=1,MODBOTS_TOKEN={token},MODBOTS_BIN={bin_dir}",
+                data.display()
+            ),
+        ],
+    );
+    // The campaign: the four controllers × 1 seed, small.
+    let submitted =
+        Command::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/slurm/submit-paper.sh"))
+            .arg("1")
+            .env("MODBOTS_SERVER", &address)
+            .env("MODBOTS_TOKEN", token)
+            .env("MODBOTS_BIN", &bin_dir)
+            .env("POPULATION", "6")
+            .env("GENERATIONS", "8")
+            .output()
+            .unwrap();
+    assert!(submitted.status.success(), "{}", stderr(&submitted));
+
+    // The allocation ends once some generations are committed: the service pauses everything.
+    wait_until(
+        Duration::from_secs(120),
+        "no generation was committed",
+        || {
+            list(&address)
+                .iter()
+                .any(|e| e["generation"].as_u64().is_some_and(|g| g >= 1))
+        },
+    );
+    Command::new("scancel")
+        .args(["--signal=USR1", "--batch", &first])
+        .status()
+        .unwrap();
+    wait_until(
+        Duration::from_secs(120),
+        "the first service job did not end",
+        || job_state(&first).0 == "COMPLETED",
+    );
+    let paused = std::fs::read_to_string(data.join("serve.log")).unwrap();
+    assert!(paused.contains("paused for shutdown"), "{paused}");
+
+    // A new allocation: another port, and the workers move to it.
+    let (second, address) = service(2);
+    let ids: Vec<String> = list(&address)
+        .iter()
+        .map(|e| e["id"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(ids.len(), 4, "the four experiments are still there");
+    for id in &ids {
+        let watched = cli(&address, &["watch", id]);
+        assert!(watched.status.success(), "{id}: {}", stderr(&watched));
+    }
+    let log = std::fs::read_to_string(root.join("worker-0.out")).unwrap_or_default();
+    assert!(log.contains("the service moved to"), "{log}");
+    for e in list(&address) {
+        let (controller, id) = (e["controller"].as_str().unwrap(), e["id"].as_str().unwrap());
+        let local = scratch_dir(&format!("slurm-campaign-{controller}"));
+        let out = run(
+            "modbots",
+            &[
+                "run",
+                "--controller",
+                controller,
+                "--seed",
+                "1",
+                "--population",
+                "6",
+                "--generations",
+                "8",
+                "--threads",
+                "2",
+                "--out",
+                local.to_str().unwrap(),
+            ],
+            None,
+        );
+        assert!(out.status.success(), "{}", stderr(&out));
+        assert!(
+            stored_results(&data.join("runs").join(id)) == stored_results(&local),
+            "{controller}: the campaign's run differs from an uninterrupted local run"
+        );
+    }
+    Command::new("scancel").arg(&workers).status().unwrap();
+    Command::new("scancel")
+        .args(["--signal=USR1", "--batch", &second])
+        .status()
+        .unwrap();
+    wait_until(
+        Duration::from_secs(120),
+        "the second service job did not end",
+        || job_state(&second).0 == "COMPLETED",
+    );
 }

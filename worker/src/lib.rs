@@ -9,7 +9,7 @@ pub mod cli;
 pub mod episode;
 pub mod geometry;
 pub mod golden;
-pub mod join;
+pub use modbots_proto::join;
 pub mod layout;
 pub mod model;
 pub mod motion;

@@ -6,8 +6,15 @@
 //!   job is encoded by the master in the timed part and decoded (and validated) by the null
 //!   worker. Over gRPC it measures batched dispatch and one call per job alternately in one
 //!   run, since this machine's speed drifts. The store is not involved.
+//! * `modbots bench-cluster`: a campaign of many experiments on `modbots serve` with simulated
+//!   workers whose jobs sleep ([`cluster`]): slot utilization, the master's jobs per second and
+//!   its CPU per job, and the makespan against its bounds.
 //! * `modbots bench-distribution`: the same short run on 2 local worker processes (1 thread
 //!   each) and on 2 threads in one process, to show what distribution costs.
+
+mod cluster;
+
+pub use cluster::{ClusterOptions, ClusterReport, cluster};
 
 use crate::scheduler::{Dispatch, Job, Link, Lost, MAX_LOOKAHEAD, Session, WorkerPool, dial};
 use crate::stop::Stop;

@@ -15,6 +15,7 @@ mod sweep;
 use crate::stop::Stop;
 use clap::{Parser, Subcommand};
 use modbots_common::logging::LogFile;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// modbots: co-evolution of bodies and brains of modular robots.
@@ -51,11 +52,15 @@ impl Cli {
 
     /// The runtime threads the command wants. The scheduler only waits on links, and a local
     /// worker's gRPC side only hands jobs to its evaluation threads, so one thread leaves the
-    /// cores to the episodes (local workers share this machine); the service answers clients
-    /// too and gets two.
+    /// cores to the episodes (local workers share this machine). The service answers clients
+    /// too, and a campaign's service feeds a whole allocation: its transport and scheduling
+    /// take about 30 % of its CPU in `modbots bench-cluster` (`docs/campaign.md`), so it gets
+    /// one thread per core, at least two and at most 16.
     pub fn runtime_threads(&self) -> usize {
         match self.command {
-            Command::Serve(_) => 2,
+            Command::Serve(_) => std::thread::available_parallelism()
+                .map_or(2, usize::from)
+                .clamp(2, 16),
             _ => 1,
         }
     }
@@ -119,6 +124,11 @@ enum Command {
         #[arg(long)]
         controller: Option<modbots_common::ControllerKind>,
     },
+    /// Simulate a campaign on a cluster: this build's `modbots serve` runs many experiments on
+    /// simulated workers whose jobs sleep for episode lengths drawn from a stored run; reports
+    /// slot utilization, the master's jobs per second, CPU per job and peak memory, and the
+    /// makespan against its bounds.
+    BenchCluster(BenchClusterArgs),
     /// Measure distribution's cost: the same short run on 2 local worker processes (1 thread
     /// each) and on 2 in-process threads, alternating.
     BenchDistribution {
@@ -208,6 +218,10 @@ pub fn run(cli: Cli, cx: &Context) -> ExitCode {
                 controller,
             ))
             .map(print_report),
+        Command::BenchCluster(args) => cx
+            .runtime
+            .block_on(crate::bench::cluster(args.resolve()))
+            .map(print_report),
         Command::BenchDistribution {
             controller,
             generations,
@@ -255,4 +269,80 @@ fn bench_distribution(
     _: &Context,
 ) -> anyhow::Result<ExitCode> {
     run::invalid(needs_simulator("bench-distribution"))
+}
+
+/// `modbots bench-cluster`'s arguments; the defaults are the documented campaign.
+#[derive(Debug, clap::Args)]
+struct BenchClusterArgs {
+    /// A run directory whose evaluated individuals' episode lengths the sleeps are drawn from.
+    #[arg(long, value_name = "RUN_DIR")]
+    lengths_from: PathBuf,
+    /// Experiments, the four controllers in turn (seeds 1, 2, ... per controller).
+    #[arg(long, default_value_t = 256)]
+    experiments: usize,
+    /// Only experiments of this controller (seeds 1, 2, ...).
+    #[arg(long)]
+    controller: Option<modbots_common::ControllerKind>,
+    /// Population of every experiment.
+    #[arg(long, default_value_t = 50)]
+    population: usize,
+    /// Offspring generations of every experiment.
+    #[arg(long, default_value_t = 20)]
+    generations: u64,
+    /// Simulated workers.
+    #[arg(long, default_value_t = 64)]
+    workers: usize,
+    /// Slots per simulated worker.
+    #[arg(long, default_value_t = 32)]
+    threads: u32,
+    /// Mean sleep of a job, ms.
+    #[arg(long, default_value_t = 100.0)]
+    mean_ms: f64,
+    /// Make one worker in this many slow.
+    #[arg(long)]
+    slow_every: Option<usize>,
+    /// How many times slower a slow worker is.
+    #[arg(long, default_value_t = 10.0)]
+    slow_factor: f64,
+    /// Scratch directory for the service's data (`service/` and `service.stderr` in it;
+    /// default: a fresh directory under the system's temporary one), removed afterwards unless
+    /// --keep.
+    #[arg(long)]
+    scratch: Option<PathBuf>,
+    /// Keep the scratch directory.
+    #[arg(long)]
+    keep: bool,
+}
+
+impl BenchClusterArgs {
+    fn resolve(self) -> crate::bench::ClusterOptions {
+        let BenchClusterArgs {
+            lengths_from,
+            experiments,
+            controller,
+            population,
+            generations,
+            workers,
+            threads,
+            mean_ms,
+            slow_every,
+            slow_factor,
+            scratch,
+            keep,
+        } = self;
+        crate::bench::ClusterOptions {
+            experiments,
+            controller,
+            population,
+            generations,
+            workers,
+            threads,
+            mean: std::time::Duration::from_secs_f64(mean_ms.max(0.0) / 1e3),
+            slow_every,
+            slow_factor,
+            lengths_from,
+            scratch,
+            keep,
+        }
+    }
 }

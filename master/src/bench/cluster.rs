@@ -1,0 +1,751 @@
+//! `modbots bench-cluster`: a campaign on a simulated cluster, to see whether one master keeps
+//! a large allocation busy.
+//!
+//! The master is the real one: this binary's `modbots serve` in a child process, with its
+//! scheduler, its run stores and its experiment table in a scratch directory. The experiments
+//! are submitted to it over gRPC as a client would, and the workers join it as
+//! `modbots-worker serve --master` does. Only the workers are simulated: each serves the real
+//! `Evaluator` service on loopback and has a number of slots (threads); a job waits for a free
+//! slot in arrival order, as on a real worker, and then *sleeps* instead of simulating, so the
+//! workers cost this machine almost no CPU and the master's cost per job is what is measured.
+//!
+//! How long a job sleeps is drawn from a stored run: every evaluated individual's simulated
+//! episode length (`stop_time`, settle included; with early stop most are short), which is
+//! proportional to its simulated steps, scaled so that the mean is the chosen one. The draw is
+//! a hash of the genome's wire message, so a genome sleeps as long wherever and whenever it
+//! runs, and the fitness a simulated worker returns is another part of that hash: the GA then
+//! selects and mutates as usual, and the makespan's bounds can be computed afterwards from the
+//! stores.
+//!
+//! The report gives slot utilization (busy slot-seconds ÷ slots × makespan), the jobs per
+//! second the master sustained, its CPU per job and its peak resident memory, and the makespan
+//! against its two lower bounds: the total work ÷ slots, and the longest chain of generations
+//! (each generation waits for its longest job).
+
+use crate::service::client::ServiceClient;
+use crate::store::ExperimentState;
+use modbots_common::experiment::ExperimentConfig;
+use modbots_common::{ControllerKind, Genome, ModelVersion, Status};
+use modbots_proto::pb;
+use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+use tokio::sync::{Semaphore, mpsc};
+use tokio_stream::StreamExt;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Streaming};
+
+/// What to simulate.
+#[derive(Debug, Clone)]
+pub struct ClusterOptions {
+    /// Experiments, the four controllers in turn (seeds 1, 2, … per controller).
+    pub experiments: usize,
+    /// Only experiments of this controller (seeds 1, 2, …) instead of the four in turn.
+    pub controller: Option<ControllerKind>,
+    /// Population of every experiment.
+    pub population: usize,
+    /// Offspring generations of every experiment.
+    pub generations: u64,
+    /// Simulated workers.
+    pub workers: usize,
+    /// Slots per simulated worker.
+    pub threads: u32,
+    /// The mean time a job sleeps.
+    pub mean: Duration,
+    /// Every this many workers, one is slow (None: none is).
+    pub slow_every: Option<usize>,
+    /// How many times slower a slow worker is.
+    pub slow_factor: f64,
+    /// The run whose episode lengths the sleeps are drawn from.
+    pub lengths_from: PathBuf,
+    /// Where the service's data goes (`service/` and `service.stderr` in it; a fresh directory
+    /// under the system's temporary one if None); removed afterwards unless `keep`.
+    pub scratch: Option<PathBuf>,
+    /// Keep the scratch directory.
+    pub keep: bool,
+}
+
+/// What the cluster simulation measured.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ClusterReport {
+    /// Experiments run.
+    pub experiments: usize,
+    /// Their controllers.
+    pub controllers: String,
+    /// Population of each.
+    pub population: usize,
+    /// Offspring generations of each.
+    pub generations: u64,
+    /// Simulated workers × slots.
+    pub workers: usize,
+    /// Slots per worker.
+    pub threads_per_worker: u32,
+    /// All slots.
+    pub slots: usize,
+    /// Mean sleep asked for, ms.
+    pub mean_ms: f64,
+    /// Mean sleep of the jobs run, ms (on a worker of normal speed).
+    pub drawn_mean_ms: f64,
+    /// Slow workers, and how many times slower they are.
+    pub slow_workers: usize,
+    /// How many times slower.
+    pub slow_factor: f64,
+    /// Where the episode lengths came from, and how many there were.
+    pub lengths_from: String,
+    /// Episode lengths drawn from.
+    pub lengths: usize,
+    /// Wall seconds from the first submission until every experiment had finished.
+    pub makespan_s: f64,
+    /// Lower bound: the work of every job evaluated ÷ slots.
+    pub work_bound_s: f64,
+    /// Lower bound: the longest experiment's sum over generations of its longest job.
+    pub chain_bound_s: f64,
+    /// Makespan ÷ the larger bound.
+    pub makespan_over_bound: f64,
+    /// Busy slot-seconds ÷ (slots × makespan): every job run counts, straggler copies too.
+    pub utilization: f64,
+    /// The work of the individuals evaluated ÷ (slots × makespan): copies not counted.
+    pub useful_utilization: f64,
+    /// Jobs the workers ran (straggler copies included).
+    pub jobs_run: u64,
+    /// Individuals evaluated (the fitness cache's hits excluded).
+    pub individuals_evaluated: u64,
+    /// Jobs run per wall second of the makespan.
+    pub jobs_per_second: f64,
+    /// The master's CPU seconds over the makespan (user + system).
+    pub master_cpu_s: f64,
+    /// The master's CPU per job run, µs.
+    pub master_cpu_us_per_job: f64,
+    /// The master's peak resident memory, MiB.
+    pub master_peak_mib: f64,
+    /// This process's CPU seconds over the makespan (the simulated workers and the client).
+    pub workers_cpu_s: f64,
+    /// `EvaluateStream` calls the workers were sent, and job messages on them.
+    pub calls: u64,
+    /// Messages of jobs.
+    pub messages: u64,
+    /// Mean jobs per message.
+    pub jobs_per_message: f64,
+}
+
+/// Simulated episode lengths, drawn by a genome's hash.
+struct Lengths {
+    /// Every evaluated individual's `stop_time` of the source run, sorted.
+    stop_times: Vec<f64>,
+    /// Sleep seconds per simulated second.
+    scale: f64,
+}
+
+impl Lengths {
+    /// The episode lengths of every evaluated (not cached, not failed) individual of the run in
+    /// `dir`, scaled to a mean sleep of `mean`.
+    fn from_run(dir: &Path, mean: Duration) -> anyhow::Result<Lengths> {
+        let path = dir.join(crate::store::STORE_FILE);
+        anyhow::ensure!(
+            path.exists(),
+            "{} is not a run directory (no {})",
+            dir.display(),
+            crate::store::STORE_FILE
+        );
+        let store = crate::store::RunStore::open_read_only(&path)?;
+        let mut stop_times = Vec::new();
+        for g in store.generations()? {
+            for i in store.individuals(g.generation)? {
+                if !i.cached && i.evaluation.status == Status::Ok {
+                    stop_times.push(i.evaluation.stop_time);
+                }
+            }
+        }
+        store.close()?;
+        anyhow::ensure!(
+            !stop_times.is_empty(),
+            "the run in {} has no evaluated individual to draw episode lengths from",
+            dir.display()
+        );
+        stop_times.sort_by(f64::total_cmp);
+        let mean_stop = stop_times.iter().sum::<f64>() / stop_times.len() as f64;
+        anyhow::ensure!(
+            mean_stop > 0.0,
+            "the run in {} has only empty episodes",
+            dir.display()
+        );
+        Ok(Lengths {
+            scale: mean.as_secs_f64() / mean_stop,
+            stop_times,
+        })
+    }
+
+    /// The longest episode length drawn from.
+    fn longest(&self) -> f64 {
+        self.stop_times.last().copied().unwrap_or(0.0)
+    }
+
+    /// The episode length (simulated seconds) and the sleep for a genome of hash `key`.
+    fn draw(&self, key: u64) -> (f64, Duration) {
+        let at = ((u128::from(key) * self.stop_times.len() as u128) >> 64) as usize;
+        let stop = self.stop_times[at];
+        (stop, Duration::from_secs_f64(stop * self.scale))
+    }
+}
+
+/// FNV-1a of a genome's wire message: what a simulated job's length and fitness come from.
+/// Stable across builds and machines, unlike the standard library's hasher.
+fn genome_key(genome: &pb::Genome) -> u64 {
+    use prost::Message;
+    genome
+        .encode_to_vec()
+        .iter()
+        .fold(0xcbf2_9ce4_8422_2325, |h: u64, &b| {
+            (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+        })
+}
+
+/// The simulated fitness of a genome of hash `key`: in [0, 10), from bits the length does not
+/// use.
+fn simulated_fitness(key: u64) -> f64 {
+    (key & ((1 << 53) - 1)) as f64 / (1u64 << 53) as f64 * 10.0
+}
+
+/// What the simulated workers did, together.
+#[derive(Default)]
+struct Tally {
+    jobs: AtomicU64,
+    busy_ns: AtomicU64,
+    calls: AtomicU64,
+    messages: AtomicU64,
+}
+
+/// A simulated worker: the real `Evaluator` service, whose jobs sleep.
+struct SimWorker {
+    threads: u32,
+    /// Its slots: a job runs once it has one, in arrival order over all calls.
+    slots: Arc<Semaphore>,
+    /// How many times the drawn length a job takes here.
+    factor: f64,
+    lengths: Arc<Lengths>,
+    tally: Arc<Tally>,
+}
+
+impl SimWorker {
+    /// Queues every job of a message; each sends its result on `results` when it has slept.
+    fn enqueue(
+        &self,
+        message: &pb::EvaluateRequest,
+        results: &mpsc::Sender<Result<pb::EvaluateReply, tonic::Status>>,
+    ) -> Result<(), tonic::Status> {
+        self.tally.messages.fetch_add(1, Ordering::Relaxed);
+        for job in &message.jobs {
+            let genome = job
+                .genome
+                .as_ref()
+                .ok_or_else(|| tonic::Status::invalid_argument("a job without a genome"))?;
+            let key = genome_key(genome);
+            let (stop_time, sleep) = self.lengths.draw(key);
+            let modules = genome.modules.len();
+            let evaluation = modbots_common::Evaluation {
+                status: Status::Ok,
+                fitness: Some(simulated_fitness(key)),
+                expressed: (0..modules).collect(),
+                genome_modules: modules,
+                // The source run's longest episode is its full one.
+                early_stopped: stop_time < self.lengths.longest(),
+                stop_time,
+                sim_steps: None,
+            };
+            let sleep = sleep.mul_f64(self.factor);
+            let reply = pb::EvaluateReply {
+                results: vec![modbots_proto::evaluation_to_proto(
+                    &job.job_id,
+                    &evaluation,
+                    sleep.as_secs_f64() * 1e3,
+                )],
+            };
+            let (slots, tally, results) = (self.slots.clone(), self.tally.clone(), results.clone());
+            tokio::spawn(async move {
+                let Ok(_slot) = slots.acquire_owned().await else {
+                    return;
+                };
+                // A job whose call was dropped before it started is skipped, as a real worker
+                // skips it.
+                if results.is_closed() {
+                    return;
+                }
+                tokio::time::sleep(sleep).await;
+                tally.jobs.fetch_add(1, Ordering::Relaxed);
+                tally
+                    .busy_ns
+                    .fetch_add(sleep.as_nanos() as u64, Ordering::Relaxed);
+                let _ = results.send(Ok(reply)).await;
+            });
+        }
+        Ok(())
+    }
+}
+
+#[tonic::async_trait]
+impl Evaluator for SimWorker {
+    type EvaluateStream = ReceiverStream<Result<pb::EvalResult, tonic::Status>>;
+    type EvaluateStreamStream = ReceiverStream<Result<pb::EvaluateReply, tonic::Status>>;
+
+    async fn evaluate(
+        &self,
+        _: Request<pb::EvaluateRequest>,
+    ) -> Result<Response<Self::EvaluateStream>, tonic::Status> {
+        Err(tonic::Status::unimplemented(
+            "a simulated worker takes jobs on EvaluateStream only",
+        ))
+    }
+
+    async fn evaluate_stream(
+        &self,
+        request: Request<Streaming<pb::EvaluateRequest>>,
+    ) -> Result<Response<Self::EvaluateStreamStream>, tonic::Status> {
+        self.tally.calls.fetch_add(1, Ordering::Relaxed);
+        let mut requests = request.into_inner();
+        let (tx, rx) = mpsc::channel(1024);
+        let worker = SimWorker {
+            threads: self.threads,
+            slots: self.slots.clone(),
+            factor: self.factor,
+            lengths: self.lengths.clone(),
+            tally: self.tally.clone(),
+        };
+        tokio::spawn(async move {
+            while let Some(message) = requests.next().await {
+                let queued = message.and_then(|m| worker.enqueue(&m, &tx));
+                if let Err(status) = queued {
+                    let _ = tx.send(Err(status)).await;
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(ReceiverStream::new(rx)))
+    }
+
+    async fn info(
+        &self,
+        _: Request<pb::InfoRequest>,
+    ) -> Result<Response<pb::InfoResponse>, tonic::Status> {
+        Ok(Response::new(pb::InfoResponse {
+            version: "simulated".into(),
+            threads: self.threads,
+            engine_fingerprint: ModelVersion::CURRENT.identity(),
+        }))
+    }
+}
+
+/// The `modbots serve` child: killed if the benchmark ends early.
+struct Master {
+    child: std::process::Child,
+}
+
+impl Master {
+    /// Starts `modbots serve` on a loopback port of the system's choosing with `data`, with no
+    /// local workers; it logs to `data/serve.log`, and its standard error goes to
+    /// `data.stderr`.
+    fn start(data: &Path) -> anyhow::Result<Master> {
+        let stderr = std::fs::File::create(data.with_extension("stderr"))?;
+        let child = std::process::Command::new(std::env::current_exe()?)
+            .args([
+                "serve",
+                "--local-workers",
+                "0",
+                "--listen",
+                "127.0.0.1:0",
+                "--data",
+            ])
+            .arg(data)
+            .env_remove("MODBOTS_TOKEN")
+            .stdout(std::process::Stdio::null())
+            .stderr(stderr)
+            .spawn()
+            .map_err(|e| anyhow::anyhow!("cannot start modbots serve: {e}"))?;
+        Ok(Master { child })
+    }
+
+    /// User + system CPU seconds so far, and the peak resident memory in MiB.
+    fn usage(&self) -> anyhow::Result<(f64, f64)> {
+        let pid = self.child.id();
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .map_err(|e| anyhow::anyhow!("cannot read the master's CPU time (Linux only): {e}"))?;
+        // Fields after the command name (which may hold spaces) in parentheses.
+        let fields: Vec<&str> = stat
+            .rsplit_once(')')
+            .map(|(_, rest)| rest.split_whitespace().collect())
+            .unwrap_or_default();
+        let ticks = |i: usize| -> anyhow::Result<f64> {
+            Ok(fields
+                .get(i)
+                .ok_or_else(|| anyhow::anyhow!("short /proc/{pid}/stat"))?
+                .parse::<f64>()?)
+        };
+        // SAFETY: sysconf has no preconditions.
+        let per_second = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+        // utime and stime are the 14th and 15th fields; the 3rd is the first after the name.
+        let cpu = (ticks(11)? + ticks(12)?) / per_second;
+        let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
+        let peak_kib = status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmHWM:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+            .ok_or_else(|| anyhow::anyhow!("no VmHWM in /proc/{pid}/status"))?;
+        Ok((cpu, peak_kib / 1024.0))
+    }
+
+    /// Asks the master to stop (SIGTERM) and waits for it.
+    fn stop(mut self) -> anyhow::Result<()> {
+        // SAFETY: signalling our own child by its pid.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let status = self.child.wait()?;
+        anyhow::ensure!(status.success(), "modbots serve exited with {status}");
+        Ok(())
+    }
+}
+
+impl Drop for Master {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// This process's user + system CPU seconds.
+fn own_cpu() -> f64 {
+    // SAFETY: getrusage writes into the struct it is given.
+    let usage = unsafe {
+        let mut u: libc::rusage = std::mem::zeroed();
+        libc::getrusage(libc::RUSAGE_SELF, &mut u);
+        u
+    };
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    seconds(usage.ru_utime) + seconds(usage.ru_stime)
+}
+
+/// Serves the simulated workers on loopback and joins each to `master`. Their servers and
+/// heartbeats run on tasks of the current runtime until the tasks returned are aborted.
+async fn start_workers(
+    options: &ClusterOptions,
+    lengths: Arc<Lengths>,
+    tally: Arc<Tally>,
+    master: &str,
+) -> anyhow::Result<tokio::task::JoinSet<()>> {
+    let mut tasks = tokio::task::JoinSet::new();
+    for w in 0..options.workers {
+        let slow = options.slow_every.is_some_and(|k| w % k == k - 1);
+        let worker = SimWorker {
+            threads: options.threads,
+            slots: Arc::new(Semaphore::new(options.threads as usize)),
+            factor: if slow { options.slow_factor } else { 1.0 },
+            lengths: lengths.clone(),
+            tally: tally.clone(),
+        };
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+        let address = listener.local_addr()?.to_string();
+        let server = tonic::transport::Server::builder()
+            .add_service(EvaluatorServer::new(worker).max_decoding_message_size(256 << 20))
+            .serve_with_incoming(tokio_stream::wrappers::TcpListenerStream::new(listener));
+        tasks.spawn(async move {
+            let _ = server.await;
+        });
+        let (master, threads) = (master.to_string(), options.threads as usize);
+        tasks.spawn(async move {
+            let refused = modbots_proto::join::join(master, address, threads, None).await;
+            tracing::error!("a simulated worker was refused: {refused}");
+        });
+    }
+    Ok(tasks)
+}
+
+/// Runs the campaign on the simulated cluster and measures it.
+pub async fn cluster(options: ClusterOptions) -> anyhow::Result<ClusterReport> {
+    anyhow::ensure!(
+        options.experiments > 0 && options.workers > 0 && options.threads > 0,
+        "experiments, workers and threads must be at least 1"
+    );
+    anyhow::ensure!(
+        options.slow_factor >= 1.0 && options.slow_factor.is_finite(),
+        "--slow-factor must be at least 1, got {}",
+        options.slow_factor
+    );
+    anyhow::ensure!(
+        options.slow_every != Some(0),
+        "--slow-every must be at least 1"
+    );
+    let lengths = Arc::new(Lengths::from_run(&options.lengths_from, options.mean)?);
+    let scratch = match &options.scratch {
+        Some(dir) => dir.clone(),
+        None => std::env::temp_dir().join(format!("modbots-bench-cluster-{}", std::process::id())),
+    };
+    if scratch.join("service").exists() {
+        anyhow::bail!(
+            "{} already holds a service's data; give an empty --scratch",
+            scratch.display()
+        );
+    }
+    std::fs::create_dir_all(&scratch)?;
+    let outcome = campaign(&options, lengths.clone(), &scratch).await;
+    if !options.keep {
+        // Only what this benchmark wrote: a given directory may hold other things.
+        let _ = std::fs::remove_dir_all(scratch.join("service"));
+        let _ = std::fs::remove_file(scratch.join("service.stderr"));
+        if options.scratch.is_none() {
+            let _ = std::fs::remove_dir(&scratch);
+        }
+    }
+    outcome
+}
+
+/// The part of [`cluster`] that uses the scratch directory.
+async fn campaign(
+    options: &ClusterOptions,
+    lengths: Arc<Lengths>,
+    scratch: &Path,
+) -> anyhow::Result<ClusterReport> {
+    let data = scratch.join("service");
+    let master = Master::start(&data)?;
+    let log = data.join("serve.log");
+    let listen = wait_for_log(&log, Duration::from_secs(30), |text| {
+        let (_, rest) = text.split_once("serving experiments on ")?;
+        rest.split_once(',').map(|(address, _)| address.to_string())
+    })
+    .await
+    .map_err(|e| {
+        e.context(format!(
+            "modbots serve did not start serving (see {})",
+            data.with_extension("stderr").display()
+        ))
+    })?;
+    let mut client = ServiceClient::connect(Some(&listen), None).await?;
+    let tally = Arc::new(Tally::default());
+    let mut workers = start_workers(options, lengths.clone(), tally.clone(), &listen).await?;
+    wait_for_log(&log, Duration::from_secs(60), |text| {
+        (text.matches(" joined (").count() >= options.workers).then_some(())
+    })
+    .await
+    .map_err(|e| {
+        e.context(format!(
+            "not every one of {} simulated workers joined",
+            options.workers
+        ))
+    })?;
+
+    let (cpu_before, _) = master.usage()?;
+    let own_before = own_cpu();
+    let started = Instant::now();
+    let kinds = options
+        .controller
+        .map_or(ControllerKind::ALL.to_vec(), |k| vec![k]);
+    for k in 0..options.experiments {
+        let kind = kinds[k % kinds.len()];
+        let seed = (k / kinds.len()) as u64 + 1;
+        let mut config = ExperimentConfig::paper(kind, seed);
+        config.population = options.population;
+        config.generations = options.generations;
+        client
+            .submit(
+                format!("bench-cluster-{k}"),
+                format!("{kind}-seed{seed}"),
+                config.to_toml(),
+                1,
+            )
+            .await
+            .map_err(|s| anyhow::anyhow!("submitting experiment {k}: {}", s.message()))?;
+    }
+    let ids = loop {
+        let list = client
+            .list()
+            .await
+            .map_err(|s| anyhow::anyhow!("listing the experiments: {}", s.message()))?;
+        if let Some(failed) = list
+            .iter()
+            .find(|e| e.state == Some(ExperimentState::Failed))
+        {
+            anyhow::bail!("experiment {} failed: {}", failed.id, failed.error);
+        }
+        if list.len() == options.experiments
+            && list
+                .iter()
+                .all(|e| e.state == Some(ExperimentState::Finished))
+        {
+            break list.into_iter().map(|e| e.id).collect::<Vec<_>>();
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    let makespan = started.elapsed().as_secs_f64();
+    let (cpu_after, peak_mib) = master.usage()?;
+    let workers_cpu = own_cpu() - own_before;
+    workers.abort_all();
+    while workers.join_next().await.is_some() {}
+    master.stop()?;
+
+    let Bounds {
+        work,
+        chain,
+        evaluated,
+    } = bounds(&data, &ids, &lengths)?;
+    let slots = options.workers * options.threads as usize;
+    let jobs_run = tally.jobs.load(Ordering::Relaxed);
+    let busy = tally.busy_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+    let messages = tally.messages.load(Ordering::Relaxed);
+    let slow_workers = options.slow_every.map_or(0, |k| {
+        (0..options.workers).filter(|w| w % k == k - 1).count()
+    });
+    let master_cpu = cpu_after - cpu_before;
+    Ok(ClusterReport {
+        experiments: options.experiments,
+        controllers: options
+            .controller
+            .map_or("the four in turn".into(), |k| k.to_string()),
+        population: options.population,
+        generations: options.generations,
+        workers: options.workers,
+        threads_per_worker: options.threads,
+        slots,
+        mean_ms: options.mean.as_secs_f64() * 1e3,
+        drawn_mean_ms: work / evaluated.max(1) as f64 * 1e3,
+        slow_workers,
+        slow_factor: if slow_workers > 0 {
+            options.slow_factor
+        } else {
+            1.0
+        },
+        lengths_from: options.lengths_from.display().to_string(),
+        lengths: lengths.stop_times.len(),
+        makespan_s: makespan,
+        work_bound_s: work / slots as f64,
+        chain_bound_s: chain,
+        makespan_over_bound: makespan / (work / slots as f64).max(chain),
+        utilization: busy / (slots as f64 * makespan),
+        useful_utilization: work / (slots as f64 * makespan),
+        jobs_run,
+        individuals_evaluated: evaluated,
+        jobs_per_second: jobs_run as f64 / makespan,
+        master_cpu_s: master_cpu,
+        master_cpu_us_per_job: master_cpu / jobs_run.max(1) as f64 * 1e6,
+        master_peak_mib: peak_mib,
+        workers_cpu_s: workers_cpu,
+        calls: tally.calls.load(Ordering::Relaxed),
+        messages,
+        jobs_per_message: jobs_run as f64 / messages.max(1) as f64,
+    })
+}
+
+/// Waits until `found` finds what it looks for in the log file `log`, for at most `patience`.
+async fn wait_for_log<T>(
+    log: &Path,
+    patience: Duration,
+    found: impl Fn(&str) -> Option<T>,
+) -> anyhow::Result<T> {
+    let until = Instant::now() + patience;
+    loop {
+        if let Some(t) = std::fs::read_to_string(log)
+            .ok()
+            .as_deref()
+            .and_then(&found)
+        {
+            return Ok(t);
+        }
+        anyhow::ensure!(
+            Instant::now() < until,
+            "not within {} s (see {})",
+            patience.as_secs(),
+            log.display()
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// The makespan's lower bounds, from what the stores hold.
+struct Bounds {
+    /// Seconds of work of every individual evaluated, on workers of normal speed.
+    work: f64,
+    /// The longest experiment's sum over its generations of its longest job, seconds.
+    chain: f64,
+    /// Individuals evaluated.
+    evaluated: u64,
+}
+
+/// Reads every experiment's store and draws each evaluated individual's sleep again (the
+/// stores split over the machine's cores).
+fn bounds(data: &Path, ids: &[String], lengths: &Lengths) -> anyhow::Result<Bounds> {
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    let per_thread = ids.len().div_ceil(cores).max(1);
+    let parts: Vec<anyhow::Result<Bounds>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = ids
+            .chunks(per_thread)
+            .map(|chunk| scope.spawn(move || experiments_bounds(data, chunk, lengths)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("a bounds thread panicked"))
+            .collect()
+    });
+    let mut all = Bounds {
+        work: 0.0,
+        chain: 0.0,
+        evaluated: 0,
+    };
+    for part in parts {
+        let part = part?;
+        all.work += part.work;
+        all.chain = all.chain.max(part.chain);
+        all.evaluated += part.evaluated;
+    }
+    Ok(all)
+}
+
+/// [`bounds`] over some of the experiments.
+fn experiments_bounds(data: &Path, ids: &[String], lengths: &Lengths) -> anyhow::Result<Bounds> {
+    let (mut work, mut chain, mut evaluated) = (0.0, 0.0_f64, 0);
+    for id in ids {
+        let path = data.join("runs").join(id).join(crate::store::STORE_FILE);
+        let store = crate::store::RunStore::open_read_only(&path)?;
+        let mut longest_chain = 0.0;
+        for g in store.generations()? {
+            let mut longest = 0.0_f64;
+            for i in store.individuals(g.generation)? {
+                if i.cached {
+                    continue;
+                }
+                let genome = Genome::from_json(&i.genome)
+                    .map_err(|e| anyhow::anyhow!("{id}: a stored genome does not read: {e}"))?;
+                let (_, sleep) = lengths.draw(genome_key(&modbots_proto::genome_to_proto(&genome)));
+                work += sleep.as_secs_f64();
+                longest = longest.max(sleep.as_secs_f64());
+                evaluated += 1;
+            }
+            longest_chain += longest;
+        }
+        store.close()?;
+        chain = chain.max(longest_chain);
+    }
+    Ok(Bounds {
+        work,
+        chain,
+        evaluated,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Draws cover the sorted lengths from the first to the last, and the fitness stays in
+    /// [0, 10).
+    #[test]
+    fn draws_span_the_lengths() {
+        let lengths = Lengths {
+            stop_times: vec![1.0, 2.0, 3.0, 4.0],
+            scale: 0.5,
+        };
+        assert_eq!(lengths.draw(0), (1.0, Duration::from_secs_f64(0.5)));
+        assert_eq!(lengths.draw(u64::MAX), (4.0, Duration::from_secs(2)));
+        assert_eq!(lengths.draw(1 << 63).0, 3.0);
+        assert!(simulated_fitness(u64::MAX) < 10.0);
+        assert_eq!(simulated_fitness(0), 0.0);
+    }
+}
