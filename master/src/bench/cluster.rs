@@ -25,7 +25,7 @@
 use crate::service::client::ServiceClient;
 use crate::store::ExperimentState;
 use modbots_common::experiment::ExperimentConfig;
-use modbots_common::{ControllerKind, Genome, ModelVersion, Status};
+use modbots_common::{ControllerKind, Genome, Status};
 use modbots_proto::pb;
 use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
 use std::path::{Path, PathBuf};
@@ -328,11 +328,7 @@ impl Evaluator for SimWorker {
         &self,
         _: Request<pb::InfoRequest>,
     ) -> Result<Response<pb::InfoResponse>, tonic::Status> {
-        Ok(Response::new(pb::InfoResponse {
-            version: "simulated".into(),
-            threads: self.threads,
-            engine_fingerprint: ModelVersion::CURRENT.identity(),
-        }))
+        Ok(super::info_response("simulated", self.threads))
     }
 }
 

@@ -138,12 +138,18 @@ impl Evaluator for NullWorker {
         &self,
         _: Request<pb::InfoRequest>,
     ) -> Result<Response<pb::InfoResponse>, tonic::Status> {
-        Ok(Response::new(pb::InfoResponse {
-            version: "null".into(),
-            threads: self.threads,
-            engine_fingerprint: ModelVersion::CURRENT.identity(),
-        }))
+        Ok(info_response("null", self.threads))
     }
+}
+
+/// A benchmark worker's answer to `Info`: this build's model version, so that the master takes
+/// it, and what it is instead of a version number.
+pub(crate) fn info_response(what: &str, threads: u32) -> Response<pb::InfoResponse> {
+    Response::new(pb::InfoResponse {
+        version: what.into(),
+        threads,
+        engine_fingerprint: ModelVersion::CURRENT.identity(),
+    })
 }
 
 /// Serves `count` instances of an `Evaluator` (made by `make`) on loopback ports from a
