@@ -130,6 +130,20 @@ fn committed_generations(dir: &Path) -> i64 {
         .unwrap_or(0)
 }
 
+/// The states a Slurm job ends in.
+const ENDED: [&str; 10] = [
+    "COMPLETED",
+    "FAILED",
+    "CANCELLED",
+    "TIMEOUT",
+    "NODE_FAIL",
+    "PREEMPTED",
+    "OUT_OF_MEMORY",
+    "BOOT_FAIL",
+    "DEADLINE",
+    "SPECIAL_EXIT",
+];
+
 fn job_state(id: &str) -> (String, String) {
     let out = Command::new("scontrol")
         .args(["show", "job", id])
@@ -150,7 +164,9 @@ fn job_state(id: &str) -> (String, String) {
 fn expect_stopped(id: &str, dir: &Path, started: Instant, limit: Duration) {
     loop {
         let (state, code) = job_state(id);
-        if !["PENDING", "RUNNING", "COMPLETING"].contains(&state.as_str()) {
+        // Wait through every passing state (PENDING, RUNNING, SIGNALING at the time limit,
+        // COMPLETING, ...) until one a job ends in.
+        if ENDED.contains(&state.as_str()) {
             assert_eq!(code, "3:0", "job {id} ended {state}: {}", job_output(dir));
             break;
         }
