@@ -118,8 +118,8 @@ fn a_simulated_campaign_s_results_do_not_depend_on_the_cluster() {
     }
 }
 
-/// A lengths source that is not a run, and a scratch directory already used, are refused with
-/// a message naming them.
+/// A lengths source that is not a run, a mean that is not positive, and a scratch directory
+/// already used, are refused with a message naming them.
 #[test]
 fn bench_cluster_refuses_bad_input_by_name() {
     let missing = scratch_dir("cluster-no-run");
@@ -135,6 +135,23 @@ fn bench_cluster_refuses_bad_input_by_name() {
     assert!(!out.status.success());
     assert!(
         stderr(&out).contains("is not a run directory"),
+        "{}",
+        stderr(&out)
+    );
+    let out = run(
+        "modbots",
+        &[
+            "bench-cluster",
+            "--lengths-from",
+            &lengths(),
+            "--mean-ms",
+            "0",
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("--mean-ms must be a positive"),
         "{}",
         stderr(&out)
     );

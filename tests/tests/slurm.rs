@@ -94,18 +94,23 @@ fn job_output(dir: &Path) -> String {
 
 /// The same experiment run locally, as the reference.
 fn reference(name: &str, generations: u32) -> PathBuf {
+    local_run(name, "sine", 5, generations)
+}
+
+/// A local run of `controller` with `seed`, population 6 and `generations`, on 2 threads.
+fn local_run(name: &str, controller: &str, seed: u64, generations: u32) -> PathBuf {
     let dir = scratch_dir(name);
-    let g = generations.to_string();
+    let (seed, generations) = (seed.to_string(), generations.to_string());
     let out = run(
         "modbots",
         &[
             "run",
             "--controller",
-            "sine",
+            controller,
             "--seed",
-            "5",
+            &seed,
             "--generations",
-            &g,
+            &generations,
             "--population",
             "6",
             "--threads",
@@ -524,27 +529,7 @@ fn a_campaign_service_resubmitted_after_its_allocation_resumes_and_its_workers_f
     assert!(log.contains("the service moved to"), "{log}");
     for e in list(&address) {
         let (controller, id) = (e["controller"].as_str().unwrap(), e["id"].as_str().unwrap());
-        let local = scratch_dir(&format!("slurm-campaign-{controller}"));
-        let out = run(
-            "modbots",
-            &[
-                "run",
-                "--controller",
-                controller,
-                "--seed",
-                "1",
-                "--population",
-                "6",
-                "--generations",
-                "8",
-                "--threads",
-                "2",
-                "--out",
-                local.to_str().unwrap(),
-            ],
-            None,
-        );
-        assert!(out.status.success(), "{}", stderr(&out));
+        let local = local_run(&format!("slurm-campaign-{controller}"), controller, 1, 8);
         assert!(
             stored_results(&data.join("runs").join(id)) == stored_results(&local),
             "{controller}: the campaign's run differs from an uninterrupted local run"

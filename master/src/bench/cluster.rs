@@ -150,14 +150,12 @@ impl Lengths {
             crate::store::STORE_FILE
         );
         let store = crate::store::RunStore::open_read_only(&path)?;
-        let mut stop_times = Vec::new();
-        for g in store.generations()? {
-            for i in store.individuals(g.generation)? {
-                if !i.cached && i.evaluation.status == Status::Ok {
-                    stop_times.push(i.evaluation.stop_time);
-                }
-            }
-        }
+        let mut stop_times: Vec<f64> = store
+            .all_individuals()?
+            .into_iter()
+            .filter(|i| !i.cached && i.evaluation.status == Status::Ok)
+            .map(|i| i.evaluation.stop_time)
+            .collect();
         store.close()?;
         anyhow::ensure!(
             !stop_times.is_empty(),
@@ -217,7 +215,9 @@ struct Tally {
     messages: AtomicU64,
 }
 
-/// A simulated worker: the real `Evaluator` service, whose jobs sleep.
+/// A simulated worker: the real `Evaluator` service, whose jobs sleep. Its clones share its
+/// slots and tally (one per call).
+#[derive(Clone)]
 struct SimWorker {
     threads: u32,
     /// Its slots: a job runs once it has one, in arrival order over all calls.
@@ -305,13 +305,7 @@ impl Evaluator for SimWorker {
         self.tally.calls.fetch_add(1, Ordering::Relaxed);
         let mut requests = request.into_inner();
         let (tx, rx) = mpsc::channel(1024);
-        let worker = SimWorker {
-            threads: self.threads,
-            slots: self.slots.clone(),
-            factor: self.factor,
-            lengths: self.lengths.clone(),
-            tally: self.tally.clone(),
-        };
+        let worker = self.clone();
         tokio::spawn(async move {
             while let Some(message) = requests.next().await {
                 let queued = message.and_then(|m| worker.enqueue(&m, &tx));

@@ -218,10 +218,13 @@ pub fn run(cli: Cli, cx: &Context) -> ExitCode {
                 controller,
             ))
             .map(print_report),
-        Command::BenchCluster(args) => cx
-            .runtime
-            .block_on(crate::bench::cluster(args.resolve()))
-            .map(print_report),
+        Command::BenchCluster(args) => match args.resolve() {
+            Ok(options) => cx
+                .runtime
+                .block_on(crate::bench::cluster(options))
+                .map(print_report),
+            Err(why) => run::invalid(why),
+        },
         Command::BenchDistribution {
             controller,
             generations,
@@ -315,7 +318,8 @@ struct BenchClusterArgs {
 }
 
 impl BenchClusterArgs {
-    fn resolve(self) -> crate::bench::ClusterOptions {
+    /// The options, or what is wrong with the arguments.
+    fn resolve(self) -> Result<crate::bench::ClusterOptions, String> {
         let BenchClusterArgs {
             lengths_from,
             experiments,
@@ -330,19 +334,24 @@ impl BenchClusterArgs {
             scratch,
             keep,
         } = self;
-        crate::bench::ClusterOptions {
+        if !(mean_ms.is_finite() && mean_ms > 0.0) {
+            return Err(format!(
+                "--mean-ms must be a positive number of milliseconds, got {mean_ms}"
+            ));
+        }
+        Ok(crate::bench::ClusterOptions {
             experiments,
             controller,
             population,
             generations,
             workers,
             threads,
-            mean: std::time::Duration::from_secs_f64(mean_ms.max(0.0) / 1e3),
+            mean: std::time::Duration::from_secs_f64(mean_ms / 1e3),
             slow_every,
             slow_factor,
             lengths_from,
             scratch,
             keep,
-        }
+        })
     }
 }

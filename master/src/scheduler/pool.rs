@@ -832,10 +832,11 @@ impl<L: Link> Feeder<L> {
         }
     }
 
-    /// Takes the jobs to send now, at most `limit` (the permits at hand): every idle slot's,
-    /// and the lookahead's when enough of it is free (`group`); with nothing queued,
-    /// stragglers for the idle slots. None are taken once the batch is done or stopped.
-    fn take(&self, s: &mut State, held: &Held, group: usize, limit: usize) -> Taken {
+    /// Takes the jobs to send now, each with a permit from `permits` (topped up from the
+    /// worker's free capacity by just what is wanted): every idle slot's, and the lookahead's
+    /// when enough of it is free (`group`); with nothing queued, stragglers for the idle slots.
+    /// None are taken once the batch is done or stopped.
+    fn take(&self, s: &mut State, held: &Held, group: usize, permits: &mut Permits) -> Taken {
         if s.remaining == 0 || self.stop.requested() {
             return Taken {
                 jobs: Vec::new(),
@@ -844,7 +845,7 @@ impl<L: Link> Feeder<L> {
             };
         }
         let now = Instant::now();
-        let (mut jobs, mut short) = self.take_queued(s, held.len(), group, limit);
+        let (mut jobs, mut short) = self.take_queued(s, held.len(), group, permits);
         for &i in &jobs {
             s.copies[i] += 1;
             s.since[i].get_or_insert(now);
@@ -852,7 +853,12 @@ impl<L: Link> Feeder<L> {
         }
         let room = self.slots.saturating_sub(held.len() + jobs.len());
         let (mut ripe, next) = s.stragglers(held, room, now);
-        let left = limit - jobs.len();
+        let wanted = jobs.len() + ripe.len();
+        permits.add(Permits::try_acquire(
+            &self.worker.capacity,
+            wanted.saturating_sub(permits.count()),
+        ));
+        let left = permits.count().saturating_sub(jobs.len());
         short += ripe.len().saturating_sub(left);
         ripe.truncate(left);
         for &i in &ripe {
@@ -869,14 +875,14 @@ impl<L: Link> Feeder<L> {
         Taken { jobs, next, short }
     }
 
-    /// The queued jobs [`Feeder::take`] sends now (at most `limit`), and how many more it
-    /// would send had it the permits.
+    /// The queued jobs [`Feeder::take`] sends now (at most as many as it has or gets
+    /// permits for), and how many more it would send had it the permits.
     fn take_queued(
         &self,
         s: &mut State,
         held: usize,
         group: usize,
-        limit: usize,
+        permits: &mut Permits,
     ) -> (Vec<usize>, usize) {
         let idle = self.slots.saturating_sub(held);
         // Lookahead jobs come only from the jobs beyond what the pool's slots would take.
@@ -891,7 +897,11 @@ impl<L: Link> Feeder<L> {
             return (Vec::new(), 0);
         }
         let wanted = (idle + ahead).min(s.pending.len());
-        let n = wanted.min(limit);
+        permits.add(Permits::try_acquire(
+            &self.worker.capacity,
+            wanted.saturating_sub(permits.count()),
+        ));
+        let n = wanted.min(permits.count());
         (s.pending.drain(..n).collect(), wanted - n)
     }
 
@@ -923,9 +933,7 @@ impl<L: Link> Feeder<L> {
                 if s.quarantined.contains(&self.worker.id) {
                     return Ended::Finished;
                 }
-                let more = self.room(held.len()).saturating_sub(permits.count());
-                permits.add(Permits::try_acquire(&capacity, more));
-                self.take(&mut s, held, group, permits.count())
+                self.take(&mut s, held, group, &mut permits)
             };
             if !jobs.is_empty() {
                 let now = Instant::now();
