@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod cli;
 pub mod episode;
+pub mod export;
 pub mod geometry;
 pub mod golden;
 pub use modbots_proto::join;

@@ -70,6 +70,22 @@ pub(crate) enum GenomeCommand {
         #[command(flatten)]
         settings: EvalSettingsArgs,
     },
+    /// Write a genome's expressed body (pruned as an evaluation prunes it, at neutral pose) for
+    /// other simulators: MJCF for MuJoCo, URDF for ROS and Isaac (docs/export.md).
+    #[command(group(clap::ArgGroup::new("format").required(true).multiple(true).args(["mjcf", "urdf"])))]
+    Export {
+        /// Genome file (exactly one genome), or - for standard input.
+        file: PathBuf,
+        /// Write the MJCF here.
+        #[arg(long, value_name = "OUT.xml")]
+        mjcf: Option<PathBuf>,
+        /// Write the URDF here.
+        #[arg(long, value_name = "OUT.urdf")]
+        urdf: Option<PathBuf>,
+        /// The time step and speed cap written into the files come from these settings.
+        #[command(flatten)]
+        settings: EvalSettingsArgs,
+    },
 }
 
 pub(crate) fn run(cmd: GenomeCommand) -> anyhow::Result<ExitCode> {
@@ -135,6 +151,12 @@ pub(crate) fn run(cmd: GenomeCommand) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        GenomeCommand::Export {
+            file,
+            mjcf,
+            urdf,
+            settings,
+        } => export(&file, mjcf.as_deref(), urdf.as_deref(), settings),
         GenomeCommand::Activate {
             file,
             inputs,
@@ -152,18 +174,10 @@ pub(crate) fn run(cmd: GenomeCommand) -> anyhow::Result<ExitCode> {
                 eprintln!("modbots: the genome and --inputs cannot both be standard input");
                 return Ok(ExitCode::from(EXIT_INVALID));
             }
-            let mut genomes = match decode_all(&read_text(&file)?) {
+            let genome = match one_genome(&file, "activate")? {
                 Ok(g) => g,
                 Err(code) => return Ok(code),
             };
-            if genomes.len() != 1 {
-                eprintln!(
-                    "modbots: activate takes exactly one genome, the file has {}",
-                    genomes.len()
-                );
-                return Ok(ExitCode::from(EXIT_INVALID));
-            }
-            let genome = genomes.remove(0);
             let csv = read_text(&inputs)?;
             let table = match SensorTable::parse(&csv) {
                 Ok(t) => t,
@@ -188,6 +202,77 @@ pub(crate) fn run(cmd: GenomeCommand) -> anyhow::Result<ExitCode> {
             }
         }
     }
+}
+
+/// `genome export`: in a build with the simulator, which prunes and lays out the body.
+#[cfg(feature = "simulator")]
+fn export(
+    file: &std::path::Path,
+    mjcf: Option<&std::path::Path>,
+    urdf: Option<&std::path::Path>,
+    settings: EvalSettingsArgs,
+) -> anyhow::Result<ExitCode> {
+    let settings = match settings.resolve() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("modbots: {e}");
+            return Ok(ExitCode::from(EXIT_INVALID));
+        }
+    };
+    let genome = match one_genome(file, "export")? {
+        Ok(g) => g,
+        Err(code) => return Ok(code),
+    };
+    write_body_files(&genome, &settings, mjcf, urdf)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Without the simulator there is no body to export; `genome export` says so.
+#[cfg(not(feature = "simulator"))]
+fn export(
+    _: &std::path::Path,
+    _: Option<&std::path::Path>,
+    _: Option<&std::path::Path>,
+    _: EvalSettingsArgs,
+) -> anyhow::Result<ExitCode> {
+    super::run::invalid(super::needs_simulator("genome export"))
+}
+
+/// Writes `genome`'s expressed body as MJCF and URDF where asked (`genome export`, `replay`).
+#[cfg(feature = "simulator")]
+pub(crate) fn write_body_files(
+    genome: &Genome,
+    settings: &modbots_common::EvalSettings,
+    mjcf: Option<&std::path::Path>,
+    urdf: Option<&std::path::Path>,
+) -> anyhow::Result<()> {
+    use modbots_worker::export;
+    if let Some(path) = mjcf {
+        std::fs::write(path, export::mjcf(genome, settings))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if let Some(path) = urdf {
+        std::fs::write(path, export::urdf(genome, settings))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// The one genome of a file, or the exit status after saying what is wrong (`what` names the
+/// command).
+fn one_genome(file: &std::path::Path, what: &str) -> anyhow::Result<Result<Genome, ExitCode>> {
+    let mut genomes = match decode_all(&read_text(file)?) {
+        Ok(g) => g,
+        Err(code) => return Ok(Err(code)),
+    };
+    if genomes.len() != 1 {
+        eprintln!(
+            "modbots: {what} takes exactly one genome, the file has {}",
+            genomes.len()
+        );
+        return Ok(Err(ExitCode::from(EXIT_INVALID)));
+    }
+    Ok(Ok(genomes.remove(0)))
 }
 
 /// Decodes every genome of a text, or prints all errors and returns the exit status.

@@ -1,5 +1,5 @@
 //! `modbots replay RUN [--generation G] [--best | --individual I] [--trace FILE.csv]
-//! [--gltf FILE.glb] [--svg FILE.svg]`:
+//! [--gltf FILE.glb] [--svg FILE.svg] [--mjcf OUT.xml] [--urdf OUT.urdf]`:
 //! re-simulates a stored genome with the run's stored settings and checks that the result is
 //! the stored one bit for bit. A result that does not reproduce is an error that says what
 //! differs: it means the store, the build or the machine cannot be trusted for this run.
@@ -40,6 +40,12 @@ pub(crate) struct ReplayArgs {
     /// physics step) here.
     #[arg(long)]
     gltf: Option<PathBuf>,
+    /// Write the expressed body as MJCF, for MuJoCo, here (docs/export.md).
+    #[arg(long, value_name = "OUT.xml")]
+    mjcf: Option<PathBuf>,
+    /// Write the expressed body as URDF, for ROS and Isaac, here (docs/export.md).
+    #[arg(long, value_name = "OUT.urdf")]
+    urdf: Option<PathBuf>,
     /// Write a diagram of the body tree (drawn without simulation; pruned modules marked) here.
     #[arg(long)]
     svg: Option<PathBuf>,
@@ -134,6 +140,12 @@ pub(crate) fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         std::fs::write(path, crate::viz::body_diagram(&shape, &expressed, &title))
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
+    super::genome::write_body_files(
+        &genome,
+        &config.eval,
+        args.mjcf.as_deref(),
+        args.urdf.as_deref(),
+    )?;
     if let Some(path) = &args.gltf {
         std::fs::write(path, crate::viz::glb(&motion))
             .with_context(|| format!("cannot write {}", path.display()))?;
