@@ -82,3 +82,36 @@ fn a_trace_fed_back_through_activate_reproduces_its_outputs() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `eval --module-friction` (a model variant for `docs/engines.md`): the model's own value gives
+/// the model's result, and a value that is not a friction is refused by name.
+#[test]
+fn eval_takes_a_module_friction_and_refuses_one_that_is_not_a_friction() {
+    let genome = stdout(&run(
+        "modbots",
+        &["genome", "random", "--controller", "sine", "--seed", "8"],
+        None,
+    ));
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", "-", "--early-stop", "false"];
+        args.extend_from_slice(extra);
+        run("modbots-worker", &args, Some(&genome))
+    };
+    let fitness = |out: &std::process::Output| {
+        assert!(out.status.success(), "{}", stderr(out));
+        let v: serde_json::Value = serde_json::from_str(stdout(out).trim()).unwrap();
+        v["fitness"].as_f64().unwrap()
+    };
+    let model = fitness(&eval(&[]));
+    assert_eq!(fitness(&eval(&["--module-friction", "0.6"])), model);
+    assert_ne!(fitness(&eval(&["--module-friction", "0.606"])), model);
+    for bad in ["-1", "NaN", "inf"] {
+        let out = eval(&["--module-friction", bad]);
+        assert_eq!(out.status.code(), Some(2), "{bad}: {}", stderr(&out));
+        assert!(
+            stderr(&out).contains("--module-friction must be a finite number of at least 0"),
+            "{bad}: {}",
+            stderr(&out)
+        );
+    }
+}

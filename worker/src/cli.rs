@@ -39,6 +39,11 @@ enum Command {
         /// Write a per-module, per-control-step CSV trace of the (single) genome's episode.
         #[arg(long, value_name = "FILE.csv")]
         trace: Option<PathBuf>,
+        /// Simulate with this module friction instead of the model's 0.6, to measure how much
+        /// results depend on it (docs/engines.md). The results are then not the model
+        /// version's: nothing stores or serves them.
+        #[arg(long, value_name = "F", allow_hyphen_values = true)]
+        module_friction: Option<f32>,
         #[command(flatten)]
         settings: EvalSettingsArgs,
     },
@@ -117,8 +122,9 @@ pub fn run(
         Command::Eval {
             file,
             trace,
+            module_friction,
             settings,
-        } => eval(&file, trace.as_deref(), &settings),
+        } => eval(&file, trace.as_deref(), module_friction, &settings),
         Command::Bench {
             count,
             seed,
@@ -249,9 +255,19 @@ fn read_input(path: &Path) -> Result<String, String> {
 fn eval(
     file: &Path,
     trace_path: Option<&Path>,
+    module_friction: Option<f32>,
     args: &EvalSettingsArgs,
 ) -> Result<ExitCode, String> {
     let settings = args.resolve()?;
+    let variant = match module_friction {
+        None => crate::model::Variant::MODEL,
+        Some(f) if f.is_finite() && f >= 0.0 => crate::model::Variant { module_friction: f },
+        Some(f) => {
+            return Err(format!(
+                "--module-friction must be a finite number of at least 0, got {f}"
+            ));
+        }
+    };
     let docs = decode_documents(&read_input(file)?);
     if trace_path.is_some() && docs.len() != 1 {
         return Err(format!(
@@ -275,6 +291,7 @@ fn eval(
                 let started = Instant::now();
                 let probes = Probes {
                     trace: trace_path.map(|_| &mut rows),
+                    variant,
                     ..Probes::default()
                 };
                 let r = evaluate_with(&genome, &settings, probes);

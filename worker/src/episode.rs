@@ -13,7 +13,7 @@
 //! `failed` result with its reason, never into a fitness.
 
 use crate::layout::Layout;
-use crate::model::{DAMPING, Robot, STIFFNESS};
+use crate::model::{DAMPING, Robot, STIFFNESS, Variant};
 use crate::prune;
 use crate::sensors::FaceRays;
 use modbots_common::controller::robot::{ModuleAction, RobotController, Sensors};
@@ -76,6 +76,9 @@ pub struct Probes<'a> {
     pub accuracy: Option<&'a mut Accuracy>,
     /// Receives the bodies' boxes and their poses after every physics step.
     pub motion: Option<&'a mut crate::motion::Motion>,
+    /// The model to simulate: [`Variant::MODEL`] unless a study asks for another
+    /// (`docs/engines.md`), whose results are then not the model version's.
+    pub variant: Variant,
     #[doc(hidden)]
     pub fault: Option<Fault>,
 }
@@ -114,17 +117,22 @@ pub struct Prepared {
 
 /// Lays out, prunes and builds the robot of `genome`.
 pub fn prepare(genome: &Genome, settings: &EvalSettings) -> Prepared {
+    prepare_variant(genome, settings, Variant::MODEL)
+}
+
+/// [`prepare`] for a variant of the model.
+pub fn prepare_variant(genome: &Genome, settings: &EvalSettings, variant: Variant) -> Prepared {
     let layout = Layout::new(&genome.shape());
     let expressed = prune::expressed(&layout);
     Prepared {
-        robot: Robot::build(&layout, &expressed, settings),
+        robot: Robot::build_variant(&layout, &expressed, settings, variant),
         genome_modules: genome.module_count(),
     }
 }
 
 /// Evaluates a genome, recording what `probes` asks for.
 pub fn evaluate_with(genome: &Genome, settings: &EvalSettings, probes: Probes) -> Evaluation {
-    let prepared = prepare(genome, settings);
+    let prepared = prepare_variant(genome, settings, probes.variant);
     run_prepared(prepared, genome, settings, probes)
 }
 

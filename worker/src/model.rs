@@ -71,6 +71,29 @@ pub const MAX_CORRECTIVE_VELOCITY: f32 = 10.0;
 /// engine, through Unity) leaves them off unless asked, so they are off here too.
 pub const GYROSCOPIC: bool = false;
 
+/// A variation of the model, for studies of how much results depend on it (`docs/engines.md`).
+/// [`Variant::MODEL`] is the model itself. Any other variant's results are not the model
+/// version's, so only `modbots-worker eval` takes one; nothing that stores, caches or serves
+/// results does.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Variant {
+    /// Module friction, combined with the floor's by the mean (the model's: [`MODULE_FRICTION`]).
+    pub module_friction: f32,
+}
+
+impl Variant {
+    /// The model itself.
+    pub const MODEL: Variant = Variant {
+        module_friction: MODULE_FRICTION,
+    };
+}
+
+impl Default for Variant {
+    fn default() -> Variant {
+        Variant::MODEL
+    }
+}
+
 /// What a collider is, stored in its `user_data` (0 for the floor; otherwise
 /// `(module + 1) << 4 | part`): sensor rays use it to skip their own module's face plates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -172,12 +195,12 @@ fn distal_frame(layout: &Layout, m: usize) -> (V3, Rot) {
 /// A collider for a box given in its body's frame. Colliders carry no mass: each body's mass
 /// properties are set from the original boxes (see [`mass_properties`]), so merging boxes for
 /// contact changes no inertia.
-fn cuboid(b: &BoxShape, part: Part, groups: InteractionGroups) -> ColliderBuilder {
+fn cuboid(b: &BoxShape, part: Part, groups: InteractionGroups, friction: f32) -> ColliderBuilder {
     ColliderBuilder::cuboid(b.half[0] as f32, b.half[1] as f32, b.half[2] as f32)
         .translation(v(b.centre))
         .collision_groups(groups)
         .density(0.0)
-        .friction(MODULE_FRICTION)
+        .friction(friction)
         .friction_combine_rule(CoefficientCombineRule::Average)
         .restitution(0.0)
         .user_data(part.encode())
@@ -221,6 +244,17 @@ fn mass_properties(pieces: &[(BoxShape, f64)]) -> MassProperties {
 impl Robot {
     /// Builds the world for the expressed modules of a laid-out body.
     pub fn build(layout: &Layout, expressed: &[bool], settings: &EvalSettings) -> Robot {
+        Robot::build_variant(layout, expressed, settings, Variant::MODEL)
+    }
+
+    /// [`Robot::build`] for a variant of the model (`docs/engines.md`).
+    pub fn build_variant(
+        layout: &Layout,
+        expressed: &[bool],
+        settings: &EvalSettings,
+        variant: Variant,
+    ) -> Robot {
+        let Variant { module_friction } = variant;
         let n = layout.len();
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, GRAVITY, 0.0);
@@ -274,7 +308,12 @@ impl Robot {
                 .gyroscopic_forces_enabled(GYROSCOPIC),
         );
         for b in [&PARENT_PLATE, &CUBE] {
-            let c = cuboid(b, Part::Proximal(0), groups.root_proximal());
+            let c = cuboid(
+                b,
+                Part::Proximal(0),
+                groups.root_proximal(),
+                module_friction,
+            );
             world
                 .colliders
                 .insert_with_parent(c, root_proximal, &mut world.bodies);
@@ -330,7 +369,7 @@ impl Robot {
                 })
                 .chain(cubes.into_iter().map(|(c, cube)| (cube, Part::Proximal(c))));
             for (b, part) in colliders {
-                let col = cuboid(&b, part, groups.distal(m));
+                let col = cuboid(&b, part, groups.distal(m), module_friction);
                 world
                     .colliders
                     .insert_with_parent(col, body, &mut world.bodies);
