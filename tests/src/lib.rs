@@ -261,6 +261,17 @@ impl ServiceProcess {
     /// Starts `modbots serve --listen 127.0.0.1:0 --data DATA` with more arguments and with
     /// `token` as its `MODBOTS_TOKEN`, and waits until it serves.
     pub fn start(data: &std::path::Path, args: &[&str], token: Option<&str>) -> ServiceProcess {
+        ServiceProcess::start_at(data, "127.0.0.1:0", args, token)
+    }
+
+    /// [`ServiceProcess::start`] on a given address (a restart on the same data directory and
+    /// port, which joined workers find again).
+    pub fn start_at(
+        data: &std::path::Path,
+        listen: &str,
+        args: &[&str],
+        token: Option<&str>,
+    ) -> ServiceProcess {
         use std::io::BufRead;
         let mut command = Command::new(binary("modbots"));
         match token {
@@ -268,7 +279,7 @@ impl ServiceProcess {
             None => command.env_remove("MODBOTS_TOKEN"),
         };
         let mut child = command
-            .args(["serve", "--listen", "127.0.0.1:0", "--data"])
+            .args(["serve", "--listen", listen, "--data"])
             .arg(data)
             .args(args)
             .stdout(Stdio::null())
@@ -301,6 +312,16 @@ impl ServiceProcess {
             log,
             reader: Some(reader),
         }
+    }
+
+    /// Sends SIGKILL and waits for the process; returns what it wrote to stderr.
+    pub fn kill(mut self) -> String {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
+        self.log()
     }
 
     /// What the service wrote to stderr so far.
