@@ -314,6 +314,24 @@ impl ServiceProcess {
         }
     }
 
+    /// Waits up to `timeout` for the service to exit by itself; its status, or None if it still
+    /// runs.
+    pub fn wait_exit(&mut self, timeout: std::time::Duration) -> Option<std::process::ExitStatus> {
+        let deadline = std::time::Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("wait for modbots serve") {
+                if let Some(r) = self.reader.take() {
+                    let _ = r.join();
+                }
+                return Some(status);
+            }
+            if std::time::Instant::now() > deadline {
+                return None;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+
     /// Sends SIGKILL and waits for the process; returns what it wrote to stderr.
     pub fn kill(mut self) -> String {
         let _ = self.child.kill();

@@ -316,6 +316,7 @@ pub async fn run(
     let served = tokio::select! {
         ended = &mut server => Some(ended),
         () = shutdown => None,
+        () = service.failed() => None,
     };
     // No new generation starts from here on, whatever the connections do.
     service.pause_all();
@@ -335,8 +336,12 @@ pub async fn run(
         }
     };
     tracing::info!("stopping; experiments in progress resume on the next `modbots serve`");
-    tokio::task::spawn_blocking(move || service.shut_down()).await?;
+    let stopping = service.clone();
+    tokio::task::spawn_blocking(move || stopping.shut_down()).await?;
     reaping.request();
     let _ = reaper.await;
-    result
+    match service.take_fatal() {
+        Some(fatal) => Err(fatal),
+        None => result,
+    }
 }

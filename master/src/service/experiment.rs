@@ -196,9 +196,16 @@ impl Experiment {
     /// Runs the experiment to its end (or until stopped) on `pool`. Called on its own thread.
     /// A stop that is not a Cancel (the service shutting down) leaves its state as it is, and
     /// the next `modbots serve` resumes it.
-    pub(crate) fn run(&self, pool: &dyn Evaluate, table: &Mutex<ExperimentTable>) {
+    /// Runs the experiment to its end, a stop or a failure, and records which. A full file
+    /// system is not the experiment's failure: it is returned instead, for the service to stop
+    /// on, and the experiment stays running in the table, to resume once there is space.
+    pub(crate) fn run(
+        &self,
+        pool: &dyn Evaluate,
+        table: &Mutex<ExperimentTable>,
+    ) -> Result<(), anyhow::Error> {
         if self.stop.requested() {
-            return;
+            return Ok(());
         }
         self.set_state(table, State::Running, "");
         tracing::info!(id = %self.id, controller = %self.config.controller, seed = self.config.seed, "experiment started");
@@ -234,10 +241,15 @@ impl Experiment {
                     tracing::info!(id = %self.id, "experiment paused for shutdown");
                 }
             }
+            Err(e) if e.is::<crate::store::DiskFull>() => {
+                tracing::error!(id = %self.id, "experiment stopped: {e:#}");
+                return Err(e);
+            }
             Err(e) => {
                 tracing::error!(id = %self.id, "experiment failed: {e:#}");
                 self.set_state(table, State::Failed, &format!("{e:#}"));
             }
         }
+        Ok(())
     }
 }

@@ -70,6 +70,10 @@ pub(crate) struct Service {
     /// Experiments whose threads run now.
     running: Mutex<usize>,
     threads: Mutex<Vec<std::thread::JoinHandle<()>>>,
+    /// Requested when an experiment meets an error the service cannot go on with (a full file
+    /// system); the service then stops with [`Service::fatal`].
+    fatal_stop: Stop,
+    fatal: Mutex<Option<anyhow::Error>>,
 }
 
 impl Service {
@@ -94,6 +98,8 @@ impl Service {
             max_running,
             running: Mutex::new(0),
             threads: Mutex::new(Vec::new()),
+            fatal_stop: Stop::new(),
+            fatal: Mutex::new(None),
         });
         for row in rows {
             let config = ExperimentConfig::from_toml(&row.config_toml).map_err(|e| {
@@ -163,13 +169,26 @@ impl Service {
                 .name(experiment.id.clone())
                 .spawn(move || {
                     let pool = Weighted(&*service.pool, experiment.weight);
-                    experiment.run(&pool, &service.table);
+                    if let Err(e) = experiment.run(&pool, &service.table) {
+                        service.fatal.lock().expect("fatal lock").get_or_insert(e);
+                        service.fatal_stop.request();
+                    }
                     *service.running.lock().expect("admission lock") -= 1;
                     service.admit();
                 })
                 .expect("spawn an experiment thread");
             self.threads.lock().expect("threads lock").push(handle);
         }
+    }
+
+    /// Completes once an experiment met an error the service cannot go on with.
+    pub(crate) async fn failed(&self) {
+        self.fatal_stop.stopped().await;
+    }
+
+    /// That error, taken (the first one, if several experiments met one).
+    pub(crate) fn take_fatal(&self) -> Option<anyhow::Error> {
+        self.fatal.lock().expect("fatal lock").take()
     }
 
     fn find(&self, id: &str) -> Result<Arc<Experiment>, Refusal> {

@@ -20,7 +20,7 @@ mod run_store;
 pub use experiments::{EXPERIMENT_TABLE_FILE, ExperimentRow, ExperimentState, ExperimentTable};
 pub use run_index::{RUN_INDEX_FILE, RunEntry};
 pub use run_store::{
-    Best, FitnessStats, GenerationRow, IndividualRow, Outcome, RunStore, SCHEMA_VERSION,
+    Best, DiskFull, FitnessStats, GenerationRow, IndividualRow, Outcome, RunStore, SCHEMA_VERSION,
     STORE_FILE, StoredRun,
 };
 

@@ -18,7 +18,7 @@ use modbots_common::experiment::ExperimentConfig;
 use modbots_common::{Evaluation, Status};
 use rusqlite::{Connection, OptionalExtension, params};
 use std::cell::RefCell;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The store's file name inside a run directory.
 pub const STORE_FILE: &str = "run.sqlite";
@@ -594,7 +594,10 @@ impl RunStore {
             Err(e) => {
                 // The rolled-back genomes' ids will be given out again.
                 self.codecs.get_mut().genomes.forget();
-                Err(e)
+                Err(match self.conn.path().filter(|_| disk_full(&e)) {
+                    Some(path) => full_disk(Path::new(path), stats.generation, e),
+                    None => e,
+                })
             }
         }
     }
@@ -884,6 +887,57 @@ impl RunStore {
         }
         Ok(out)
     }
+}
+
+/// Whether `e` says the file system (or SQLite's size limit) is full.
+fn disk_full(e: &anyhow::Error) -> bool {
+    e.chain().any(|cause| {
+        cause
+            .downcast_ref::<rusqlite::Error>()
+            .is_some_and(|e| e.sqlite_error_code() == Some(rusqlite::ErrorCode::DiskFull))
+            || cause
+                .downcast_ref::<std::io::Error>()
+                .is_some_and(|e| e.kind() == std::io::ErrorKind::StorageFull)
+    })
+}
+
+/// The error of a commit that found its file system full. It names the file system, and says
+/// that nothing stored is lost: the generation's transaction was rolled back, so the store
+/// holds every generation before it, and the run resumes from there once there is space. The
+/// service stops on it rather than fail the experiment, which is not at fault.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct DiskFull(String);
+
+fn full_disk(store: &Path, generation: u64, cause: anyhow::Error) -> anyhow::Error {
+    let dir = store.parent().unwrap_or(store);
+    let mount = mount_point(dir)
+        .map(|m| format!(" (the file system mounted at {})", m.display()))
+        .unwrap_or_default();
+    let kept = match generation.checked_sub(1) {
+        Some(last) => format!("generations 0 to {last} are stored and intact"),
+        None => "nothing had been stored yet".to_string(),
+    };
+    anyhow::Error::new(DiskFull(format!(
+        "the file system holding {}{mount} is full: generation {generation} was not stored, \
+         {kept}; free space there, then resume (`modbots resume`, or start `modbots serve` \
+         again) ({cause:#})",
+        dir.display()
+    )))
+}
+
+/// The mount point of the file system holding `dir`: the longest mount path in
+/// `/proc/self/mounts` that contains it (None where that file is missing).
+fn mount_point(dir: &Path) -> Option<PathBuf> {
+    let dir = dir.canonicalize().ok()?;
+    let mounts = std::fs::read_to_string("/proc/self/mounts").ok()?;
+    mounts
+        .lines()
+        .filter_map(|line| line.split(' ').nth(1))
+        // Spaces and other bytes in mount paths are octal escapes (\040).
+        .map(|m| PathBuf::from(m.replace("\\040", " ")))
+        .filter(|m| dir.starts_with(m))
+        .max_by_key(|m| m.components().count())
 }
 
 #[cfg(test)]
