@@ -1,7 +1,10 @@
-//! Chaos, the process faults: one seeded scenario of faults at random times over 8 experiments
-//! of all four controllers, on `modbots serve` with workers that join it. Workers are killed
-//! (SIGKILL), stopped and continued (SIGSTOP, SIGCONT) and started; the master is killed
-//! (SIGKILL) and restarted on the same data directory and port. Every kind happens at least once.
+//! Chaos: one seeded scenario of faults at random times over 8 experiments of all four
+//! controllers, on `modbots serve` with workers that join it. Workers are killed (SIGKILL),
+//! stopped and continued (SIGSTOP, SIGCONT) and started; the master is killed (SIGKILL) and
+//! restarted on the same data directory and port. The master reaches every worker through a
+//! fault-injecting TCP proxy of this test's own (each worker advertises its proxy), which delays
+//! every chunk for a while, resets every connection, or holds all traffic for a few seconds (a
+//! partition) and then lets it through. Every kind happens at least once.
 //!
 //! After the scenario:
 //! * every experiment has finished, and its stored individuals are bit-identical to the same
@@ -19,7 +22,135 @@ use modbots_tests::{
     ServiceProcess, WorkerProcess, free_port, run, scratch_dir, stderr, stored_results,
 };
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// A fault-injecting TCP proxy in front of one worker: what the master dials.
+#[derive(Clone)]
+struct Link {
+    /// host:port the master dials (the worker advertises it).
+    address: String,
+    state: Arc<Mutex<LinkState>>,
+}
+
+#[derive(Default)]
+struct LinkState {
+    /// The worker's own address, once it listens.
+    target: Option<String>,
+    /// Every chunk waits this long, until `delay_until`.
+    delay: Duration,
+    delay_until: Option<Instant>,
+    /// Nothing passes until then (a partition).
+    held_until: Option<Instant>,
+    /// Bumped by a reset: connections of an older epoch are closed.
+    epoch: u64,
+}
+
+impl Link {
+    /// Starts the proxy on `rt`, listening on a free loopback port.
+    fn start(rt: &tokio::runtime::Runtime) -> Link {
+        let listener = rt
+            .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+            .unwrap();
+        let link = Link {
+            address: listener.local_addr().unwrap().to_string(),
+            state: Arc::default(),
+        };
+        let accepting = link.clone();
+        rt.spawn(async move {
+            while let Ok((inbound, _)) = listener.accept().await {
+                let link = accepting.clone();
+                tokio::spawn(async move { link.carry(inbound).await });
+            }
+        });
+        link
+    }
+
+    fn set_target(&self, target: &str) {
+        self.state.lock().unwrap().target = Some(target.to_string());
+    }
+
+    fn delay(&self, delay: Duration, lasting: Duration) {
+        let mut s = self.state.lock().unwrap();
+        s.delay = delay;
+        s.delay_until = Some(Instant::now() + lasting);
+    }
+
+    fn partition(&self, lasting: Duration) {
+        self.state.lock().unwrap().held_until = Some(Instant::now() + lasting);
+    }
+
+    fn reset(&self) {
+        self.state.lock().unwrap().epoch += 1;
+    }
+
+    /// One connection: both directions, chunk by chunk, as the faults say.
+    async fn carry(self, inbound: tokio::net::TcpStream) {
+        let (target, epoch) = loop {
+            let (target, epoch) = {
+                let s = self.state.lock().unwrap();
+                (s.target.clone(), s.epoch)
+            };
+            match target {
+                Some(t) => break (t, epoch),
+                None => tokio::time::sleep(Duration::from_millis(20)).await,
+            }
+        };
+        let Ok(outbound) = tokio::net::TcpStream::connect(&target).await else {
+            return;
+        };
+        let (a_read, a_write) = inbound.into_split();
+        let (b_read, b_write) = outbound.into_split();
+        tokio::select! {
+            () = self.pipe(a_read, b_write, epoch) => {}
+            () = self.pipe(b_read, a_write, epoch) => {}
+        }
+    }
+
+    async fn pipe(
+        &self,
+        mut from: tokio::net::tcp::OwnedReadHalf,
+        mut to: tokio::net::tcp::OwnedWriteHalf,
+        epoch: u64,
+    ) {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let mut buffer = vec![0u8; 64 * 1024];
+        loop {
+            let n = match from.read(&mut buffer).await {
+                Ok(0) | Err(_) => return,
+                Ok(n) => n,
+            };
+            loop {
+                let (held, delay) = {
+                    let s = self.state.lock().unwrap();
+                    if s.epoch != epoch {
+                        return;
+                    }
+                    let now = Instant::now();
+                    (
+                        s.held_until.filter(|u| *u > now).map(|u| u - now),
+                        s.delay_until.filter(|u| *u > now).map(|_| s.delay),
+                    )
+                };
+                if let Some(h) = held {
+                    // Checked again after each wait: a reset during a partition closes it.
+                    tokio::time::sleep(h.min(Duration::from_millis(200))).await;
+                    continue;
+                }
+                if let Some(d) = delay {
+                    tokio::time::sleep(d).await;
+                }
+                break;
+            }
+            if self.state.lock().unwrap().epoch != epoch {
+                return;
+            }
+            if to.write_all(&buffer[..n]).await.is_err() {
+                return;
+            }
+        }
+    }
+}
 
 const CONTROLLERS: [&str; 4] = ["sine", "centralized", "decentralized", "copy"];
 /// The longest a scenario may take before the test fails.
@@ -112,10 +243,13 @@ enum Fault {
     StopWorker,
     NewWorker,
     KillMaster,
+    Delay,
+    Reset,
+    Partition,
 }
 
 #[test]
-fn a_seeded_scenario_of_kills_stops_joins_and_master_restarts_loses_nothing() {
+fn a_seeded_scenario_of_process_and_network_faults_loses_nothing() {
     let seed: u64 = std::env::var("MODBOTS_CHAOS_SEED")
         .ok()
         .map_or(1, |s| s.parse().expect("MODBOTS_CHAOS_SEED is a number"));
@@ -133,10 +267,31 @@ fn a_seeded_scenario_of_kills_stops_joins_and_master_restarts_loses_nothing() {
     let address = format!("127.0.0.1:{}", free_port());
     let serve =
         |data: &Path| ServiceProcess::start_at(data, &address, &["--local-workers", "0"], None);
-    let join = || WorkerProcess::start_with(&["--threads", "1", "--master", &address], None);
+    // The proxies run on a runtime of their own, beside the test's.
+    let net = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let join = || {
+        let link = Link::start(&net);
+        let worker = WorkerProcess::start_with(
+            &[
+                "--threads",
+                "1",
+                "--master",
+                &address,
+                "--advertise",
+                &link.address,
+            ],
+            None,
+        );
+        link.set_target(&worker.address);
+        (worker, link)
+    };
     let mut service = Some(serve(&data));
     let mut logs = String::new();
-    let mut workers: Vec<WorkerProcess> = (0..2).map(|_| join()).collect();
+    let mut workers: Vec<(WorkerProcess, Link)> = (0..2).map(|_| join()).collect();
     let rt = runtime();
     rt.block_on(async {
         let mut c = ExperimentsClient::connect(format!("http://{address}"))
@@ -169,6 +324,9 @@ fn a_seeded_scenario_of_kills_stops_joins_and_master_restarts_loses_nothing() {
         Fault::StopWorker,
         Fault::NewWorker,
         Fault::KillMaster,
+        Fault::Delay,
+        Fault::Reset,
+        Fault::Partition,
     ];
     rng.shuffle(&mut first);
     let mut injected: Vec<Fault> = Vec::new();
@@ -193,7 +351,7 @@ fn a_seeded_scenario_of_kills_stops_joins_and_master_restarts_loses_nothing() {
         let now = Instant::now();
         stopped.retain(|&(w, at)| {
             if at <= now {
-                workers[w].signal("-CONT");
+                workers[w].0.signal("-CONT");
                 false
             } else {
                 true
@@ -208,6 +366,9 @@ fn a_seeded_scenario_of_kills_stops_joins_and_master_restarts_loses_nothing() {
                 Fault::NewWorker,
                 Fault::NewWorker,
                 Fault::KillMaster,
+                Fault::Delay,
+                Fault::Reset,
+                Fault::Partition,
             ])
         };
         let running: Vec<usize> = (0..workers.len())
@@ -217,7 +378,7 @@ fn a_seeded_scenario_of_kills_stops_joins_and_master_restarts_loses_nothing() {
             // Always keep one worker that is neither stopped nor about to be killed.
             Fault::KillWorker if running.len() > 1 => {
                 let w = running[rng.below(running.len())];
-                workers[w].kill();
+                workers[w].0.kill();
                 workers.remove(w);
                 for s in &mut stopped {
                     if s.0 > w {
@@ -227,7 +388,7 @@ fn a_seeded_scenario_of_kills_stops_joins_and_master_restarts_loses_nothing() {
             }
             Fault::StopWorker if running.len() > 1 => {
                 let w = running[rng.below(running.len())];
-                workers[w].signal("-STOP");
+                workers[w].0.signal("-STOP");
                 let pause = Duration::from_millis(500 + rng.below(2500) as u64);
                 stopped.push((w, now + pause));
             }
@@ -239,6 +400,16 @@ fn a_seeded_scenario_of_kills_stops_joins_and_master_restarts_loses_nothing() {
                 integrity(&data, &format!("seed {seed}, after master kill"));
                 service = Some(serve(&data));
             }
+            Fault::Delay => {
+                let link = &workers[rng.below(workers.len())].1;
+                let delay = Duration::from_millis(20 + rng.below(130) as u64);
+                link.delay(delay, Duration::from_millis(1000 + rng.below(3000) as u64));
+            }
+            Fault::Reset => workers[rng.below(workers.len())].1.reset(),
+            Fault::Partition => {
+                let link = &workers[rng.below(workers.len())].1;
+                link.partition(Duration::from_millis(1000 + rng.below(3000) as u64));
+            }
             // Not possible now (too few workers, or enough of it): the kind is tried later.
             _ if injected.len() < first.len() => {
                 workers.push(join());
@@ -249,7 +420,7 @@ fn a_seeded_scenario_of_kills_stops_joins_and_master_restarts_loses_nothing() {
         injected.push(fault);
     }
     for (w, _) in stopped.drain(..) {
-        workers[w].signal("-CONT");
+        workers[w].0.signal("-CONT");
     }
 
     let experiments = states(&rt, &address).expect("the service answers");
@@ -266,13 +437,18 @@ fn a_seeded_scenario_of_kills_stops_joins_and_master_restarts_loses_nothing() {
     logs += &service.log();
     assert!(service.terminate().success());
     assert!(!logs.contains("panicked"), "seed {seed}: {logs}");
+    let count = |kind: Fault| injected.iter().filter(|f| **f == kind).count();
     eprintln!(
-        "seed {seed}: {} faults in {:.0?} ({} worker kills, {} stops, {} joins, {} master kills)",
+        "seed {seed}: {} faults in {:.0?} ({} worker kills, {} stops, {} joins, {} master kills, \
+         {} delays, {} resets, {} partitions)",
         injected.len(),
         started.elapsed(),
-        injected.iter().filter(|f| **f == Fault::KillWorker).count(),
-        injected.iter().filter(|f| **f == Fault::StopWorker).count(),
-        injected.iter().filter(|f| **f == Fault::NewWorker).count(),
-        injected.iter().filter(|f| **f == Fault::KillMaster).count(),
+        count(Fault::KillWorker),
+        count(Fault::StopWorker),
+        count(Fault::NewWorker),
+        count(Fault::KillMaster),
+        count(Fault::Delay),
+        count(Fault::Reset),
+        count(Fault::Partition),
     );
 }
