@@ -246,14 +246,70 @@ enum Fault {
     Delay,
     Reset,
     Partition,
+    FillDisk,
+}
+
+/// A tmpfs mounted at a scratch directory for the data, unmounted on drop.
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    fn mount(dir: PathBuf) -> Tmpfs {
+        std::fs::create_dir_all(&dir).unwrap();
+        let status = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", "size=64m", "tmpfs"])
+            .arg(&dir)
+            .status()
+            .expect("run mount");
+        assert!(
+            status.success(),
+            "cannot mount a tmpfs at {} (needs root)",
+            dir.display()
+        );
+        Tmpfs(dir)
+    }
+
+    /// Fills it with zeros until the file system refuses; returns the filler.
+    fn fill(&self) -> PathBuf {
+        use std::io::Write;
+        let filler = self.0.join("filler");
+        let mut f = std::fs::File::create(&filler).unwrap();
+        let block = vec![0u8; 64 * 1024];
+        while f.write_all(&block).is_ok() {}
+        let _ = f.write_all(&[0u8; 512]);
+        filler
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount")
+            .arg("-l")
+            .arg(&self.0)
+            .status();
+    }
+}
+
+fn seed() -> u64 {
+    std::env::var("MODBOTS_CHAOS_SEED")
+        .ok()
+        .map_or(1, |s| s.parse().expect("MODBOTS_CHAOS_SEED is a number"))
 }
 
 #[test]
 fn a_seeded_scenario_of_process_and_network_faults_loses_nothing() {
-    let seed: u64 = std::env::var("MODBOTS_CHAOS_SEED")
-        .ok()
-        .map_or(1, |s| s.parse().expect("MODBOTS_CHAOS_SEED is a number"));
-    let root = scratch_dir("chaos");
+    scenario(seed(), false);
+}
+
+/// The same scenario with the data directory on a small tmpfs, which is also filled to ENOSPC
+/// at random times: the master must stop naming it, and resume once space is freed.
+#[test]
+#[ignore = "needs root (mounts a tmpfs)"]
+fn a_seeded_scenario_with_a_full_disk_too_loses_nothing() {
+    scenario(seed(), true);
+}
+
+fn scenario(seed: u64, disk: bool) {
+    let root = scratch_dir(if disk { "chaos-disk" } else { "chaos" });
     std::fs::create_dir_all(&root).unwrap();
     let specs = specs();
     let baselines: Vec<PathBuf> = (0..specs.len())
@@ -263,7 +319,10 @@ fn a_seeded_scenario_of_process_and_network_faults_loses_nothing() {
         baseline(spec, dir);
     }
 
-    let data = root.join("data");
+    let fs = disk.then(|| Tmpfs::mount(root.join("fs")));
+    let data = fs
+        .as_ref()
+        .map_or(root.join("data"), |fs| fs.0.join("data"));
     let address = format!("127.0.0.1:{}", free_port());
     let serve =
         |data: &Path| ServiceProcess::start_at(data, &address, &["--local-workers", "0"], None);
@@ -328,8 +387,13 @@ fn a_seeded_scenario_of_process_and_network_faults_loses_nothing() {
         Fault::Reset,
         Fault::Partition,
     ];
+    if disk {
+        first.push(Fault::FillDisk);
+    }
     rng.shuffle(&mut first);
     let mut injected: Vec<Fault> = Vec::new();
+    // Full disks that stopped the master (the others came when it had nothing to commit).
+    let mut disk_stops = 0;
     // Stopped workers (by index into `workers`) and when they continue.
     let mut stopped: Vec<(usize, Instant)> = Vec::new();
     let started = Instant::now();
@@ -369,6 +433,11 @@ fn a_seeded_scenario_of_process_and_network_faults_loses_nothing() {
                 Fault::Delay,
                 Fault::Reset,
                 Fault::Partition,
+                if disk {
+                    Fault::FillDisk
+                } else {
+                    Fault::NewWorker
+                },
             ])
         };
         let running: Vec<usize> = (0..workers.len())
@@ -410,6 +479,31 @@ fn a_seeded_scenario_of_process_and_network_faults_loses_nothing() {
                 let link = &workers[rng.below(workers.len())].1;
                 link.partition(Duration::from_millis(1000 + rng.below(3000) as u64));
             }
+            Fault::FillDisk if injected.iter().filter(|f| **f == Fault::FillDisk).count() < 2 => {
+                let fs = fs.as_ref().expect("a tmpfs");
+                let filler = fs.fill();
+                // The master stops at its next commit; with nothing left to commit it goes on.
+                let mut running = service.take().expect("the service runs");
+                match running.wait_exit(Duration::from_secs(30)) {
+                    Some(status) => {
+                        disk_stops += 1;
+                        let log = running.log();
+                        assert!(!status.success(), "seed {seed}: {log}");
+                        assert!(
+                            log.contains(&format!("mounted at {}) is full", fs.0.display())),
+                            "seed {seed}, after the disk filled: {log}"
+                        );
+                        logs += &log;
+                        std::fs::remove_file(filler).unwrap();
+                        integrity(&data, &format!("seed {seed}, after a full disk"));
+                        service = Some(serve(&data));
+                    }
+                    None => {
+                        std::fs::remove_file(filler).unwrap();
+                        service = Some(running);
+                    }
+                }
+            }
             // Not possible now (too few workers, or enough of it): the kind is tried later.
             _ if injected.len() < first.len() => {
                 workers.push(join());
@@ -440,7 +534,8 @@ fn a_seeded_scenario_of_process_and_network_faults_loses_nothing() {
     let count = |kind: Fault| injected.iter().filter(|f| **f == kind).count();
     eprintln!(
         "seed {seed}: {} faults in {:.0?} ({} worker kills, {} stops, {} joins, {} master kills, \
-         {} delays, {} resets, {} partitions)",
+         {} delays, {} resets, {} partitions, {} full disks of which {disk_stops} stopped the \
+         master)",
         injected.len(),
         started.elapsed(),
         count(Fault::KillWorker),
@@ -450,5 +545,6 @@ fn a_seeded_scenario_of_process_and_network_faults_loses_nothing() {
         count(Fault::Delay),
         count(Fault::Reset),
         count(Fault::Partition),
+        count(Fault::FillDisk),
     );
 }
