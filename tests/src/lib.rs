@@ -368,3 +368,49 @@ impl Drop for ServiceProcess {
         let _ = self.child.wait();
     }
 }
+
+/// A tmpfs of a given size mounted at a directory (created if missing), unmounted on drop: a
+/// small file system to fill to ENOSPC. Mounting needs root.
+pub struct Tmpfs(pub PathBuf);
+
+impl Tmpfs {
+    /// Mounts a tmpfs of `size` (as `mount -o size=`, e.g. `16m`) at `dir`.
+    pub fn mount(dir: &Path, size: &str) -> Tmpfs {
+        std::fs::create_dir_all(dir).expect("create the mount point");
+        let status = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir)
+            .status()
+            .expect("run mount");
+        assert!(
+            status.success(),
+            "cannot mount a tmpfs at {} (needs root)",
+            dir.display()
+        );
+        Tmpfs(dir.to_path_buf())
+    }
+
+    /// Fills it with zeros until the file system refuses; returns the filler, whose removal
+    /// frees the space again.
+    pub fn fill(&self) -> PathBuf {
+        let filler = self.0.join("filler");
+        let mut f = std::fs::File::create(&filler).expect("create the filler");
+        let block = vec![0u8; 64 * 1024];
+        loop {
+            match f.write_all(&block) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::StorageFull => break,
+                Err(e) => panic!("filling {}: {e}", self.0.display()),
+            }
+        }
+        // Whatever is left below a block.
+        let _ = f.write_all(&[0u8; 512]);
+        filler
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg("-l").arg(&self.0).status();
+    }
+}

@@ -19,7 +19,7 @@ use modbots_common::rng::{Rng, Stream};
 use modbots_proto::pb;
 use modbots_proto::pb::experiments_client::ExperimentsClient;
 use modbots_tests::{
-    ServiceProcess, WorkerProcess, free_port, run, scratch_dir, stderr, stored_results,
+    ServiceProcess, Tmpfs, WorkerProcess, free_port, run, scratch_dir, stderr, stored_results,
 };
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -249,46 +249,6 @@ enum Fault {
     FillDisk,
 }
 
-/// A tmpfs mounted at a scratch directory for the data, unmounted on drop.
-struct Tmpfs(PathBuf);
-
-impl Tmpfs {
-    fn mount(dir: PathBuf) -> Tmpfs {
-        std::fs::create_dir_all(&dir).unwrap();
-        let status = std::process::Command::new("mount")
-            .args(["-t", "tmpfs", "-o", "size=64m", "tmpfs"])
-            .arg(&dir)
-            .status()
-            .expect("run mount");
-        assert!(
-            status.success(),
-            "cannot mount a tmpfs at {} (needs root)",
-            dir.display()
-        );
-        Tmpfs(dir)
-    }
-
-    /// Fills it with zeros until the file system refuses; returns the filler.
-    fn fill(&self) -> PathBuf {
-        use std::io::Write;
-        let filler = self.0.join("filler");
-        let mut f = std::fs::File::create(&filler).unwrap();
-        let block = vec![0u8; 64 * 1024];
-        while f.write_all(&block).is_ok() {}
-        let _ = f.write_all(&[0u8; 512]);
-        filler
-    }
-}
-
-impl Drop for Tmpfs {
-    fn drop(&mut self) {
-        let _ = std::process::Command::new("umount")
-            .arg("-l")
-            .arg(&self.0)
-            .status();
-    }
-}
-
 fn seed() -> u64 {
     std::env::var("MODBOTS_CHAOS_SEED")
         .ok()
@@ -319,7 +279,7 @@ fn scenario(seed: u64, disk: bool) {
         baseline(spec, dir);
     }
 
-    let fs = disk.then(|| Tmpfs::mount(root.join("fs")));
+    let fs = disk.then(|| Tmpfs::mount(&root.join("fs"), "64m"));
     let data = fs
         .as_ref()
         .map_or(root.join("data"), |fs| fs.0.join("data"));

@@ -8,59 +8,13 @@
 
 use modbots_proto::pb;
 use modbots_proto::pb::experiments_client::ExperimentsClient;
-use modbots_tests::{ServiceProcess, binary, run, scratch_dir, stderr, stored_results};
-use std::io::{BufRead, Write};
-use std::path::{Path, PathBuf};
+use modbots_tests::{ServiceProcess, Tmpfs, binary, run, scratch_dir, stderr, stored_results};
+use std::io::BufRead;
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const SPEC: &str = "controller = \"sine\"\nseed = 3\npopulation = 10\ngenerations = 30\n";
-const NEEDS: &str = "needs root (mounts a tmpfs)";
-
-/// A tmpfs of `size` mounted at a scratch directory, unmounted on drop.
-struct Tmpfs(PathBuf);
-
-impl Tmpfs {
-    fn mount(name: &str, size: &str) -> Tmpfs {
-        let dir = scratch_dir(name);
-        std::fs::create_dir_all(&dir).unwrap();
-        let status = Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
-            .arg(&dir)
-            .status()
-            .expect("run mount");
-        assert!(
-            status.success(),
-            "cannot mount a tmpfs at {}: {NEEDS}",
-            dir.display()
-        );
-        Tmpfs(dir)
-    }
-
-    /// Fills it with zeros until the file system refuses; returns the filler.
-    fn fill(&self) -> PathBuf {
-        let filler = self.0.join("filler");
-        let mut f = std::fs::File::create(&filler).unwrap();
-        let block = vec![0u8; 64 * 1024];
-        loop {
-            match f.write_all(&block) {
-                Ok(()) => {}
-                Err(e) if e.kind() == std::io::ErrorKind::StorageFull => break,
-                Err(e) => panic!("filling {}: {e}", self.0.display()),
-            }
-        }
-        // Whatever is left below a block.
-        let _ = f.write_all(&[0u8; 512]);
-        let _ = f.sync_all();
-        filler
-    }
-}
-
-impl Drop for Tmpfs {
-    fn drop(&mut self) {
-        let _ = Command::new("umount").arg("-l").arg(&self.0).status();
-    }
-}
 
 /// The undisturbed run of `SPEC`.
 fn baseline(dir: &Path) -> Vec<(i64, i64, String, Option<u64>)> {
@@ -118,7 +72,7 @@ fn a_run_that_fills_its_disk_stops_naming_it_keeps_what_it_committed_and_resumes
     let root = scratch_dir("disk-full-run");
     std::fs::create_dir_all(&root).unwrap();
     let want = baseline(&root.join("baseline"));
-    let disk = Tmpfs::mount("disk-full-run-fs", "16m");
+    let disk = Tmpfs::mount(&scratch_dir("disk-full-run-fs"), "16m");
     let dir = disk.0.join("run");
     let spec = root.join("spec.toml");
     std::fs::write(&spec, SPEC).unwrap();
@@ -185,7 +139,7 @@ fn a_service_whose_disk_fills_stops_naming_it_and_a_restart_resumes() {
     let root = scratch_dir("disk-full-serve");
     std::fs::create_dir_all(&root).unwrap();
     let want = baseline(&root.join("baseline"));
-    let disk = Tmpfs::mount("disk-full-serve-fs", "16m");
+    let disk = Tmpfs::mount(&scratch_dir("disk-full-serve-fs"), "16m");
     let data = disk.0.join("data");
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
