@@ -78,15 +78,21 @@ def prepare(args, eval_settings, workdir):
         # A `failed` episode (the health guard) is still timed by the worker's bench; its
         # trace ends where the guard stopped it, and the targets after that stay 0.
         model = mujoco.MjModel.from_xml_path(str(xml))
-        order = {model.actuator(a).name: a for a in range(model.nu)}
-        steps = eval_settings["controller_steps"]
-        targets = np.zeros((steps, model.nu))
-        for row in csv.DictReader(io.StringIO(trace.read_text())):
-            step = int(row["step"])
-            if step >= 1:
-                targets[step - 1, order[f"m{row['module']}_hinge"]] = float(row["target_angle"])
+        targets = trace_targets(trace, model, eval_settings["controller_steps"])
         bodies.append(Body(xml.read_text(), targets, result))
     return bodies
+
+
+def trace_targets(trace, model, steps):
+    """The hinge targets of a worker trace (`target_angle` from step 1 on), one row per
+    control step and one column per actuator of `model` (actuator `m{i}_hinge` for module i)."""
+    order = {model.actuator(a).name: a for a in range(model.nu)}
+    targets = np.zeros((steps, model.nu))
+    for row in csv.DictReader(io.StringIO(pathlib.Path(trace).read_text())):
+        step = int(row["step"])
+        if step >= 1:
+            targets[step - 1, order[f"m{row['module']}_hinge"]] = float(row["target_angle"])
+    return targets
 
 
 def episode(model, data, body, s):

@@ -85,12 +85,7 @@ def evaluate(args, s, work, group, label, genome, k):
     other = rapier(args, g, friction=FRICTION)
     peer.run([args.modbots, "genome", "export", g, "--mjcf", xml])
     model = mujoco.MjModel.from_xml_path(str(xml))
-    order = {model.actuator(a).name: a for a in range(model.nu)}
-    targets = np.zeros((s["controller_steps"], model.nu))
-    with open(trace, newline="") as f:
-        for row in csv.DictReader(f):
-            if int(row["step"]) >= 1:
-                targets[int(row["step"]) - 1, order[f"m{row['module']}_hinge"]] = float(row["target_angle"])
+    targets = peer.trace_targets(trace, model, s["controller_steps"])
     data = mujoco.MjData(model)
     mj = peer.episode(model, data, peer.Body(None, targets, ours), s)
     warnings = sum(int(data.warning[w].number) for w in range(len(data.warning)))
@@ -126,8 +121,10 @@ def compare(rows, a, b):
         keep = (dx != 0) & (dy != 0)
         counted += int(keep.sum())
         concordant += int((np.sign(dx[keep]) == np.sign(dy[keep])).sum())
-    return dict(bodies=len(pairs), spearman=rho, median_relative_difference=float(np.median(rel)),
-                same_better=concordant / counted, pairs=counted)
+    # Too few bodies (or no untied pair) leave a figure undefined: None, not a division by 0.
+    return dict(bodies=len(pairs), spearman=rho if len(pairs) > 1 else None,
+                median_relative_difference=float(np.median(rel)) if rel else None,
+                same_better=concordant / counted if counted else None, pairs=counted)
 
 
 def main():
@@ -176,8 +173,10 @@ def main():
     for group, v in summary.items():
         for name, key in (("rapier vs MuJoCo", "mujoco"), ("rapier vs rapier, friction +1 %", "friction")):
             c = v[key]
-            print(f"| {group} | {name} | {c['bodies']} | {c['spearman']:.3f} | "
-                  f"{100 * c['median_relative_difference']:.1f} % | {100 * c['same_better']:.1f} % |")
+            cell = lambda x, scale, unit, digits: "—" if x is None else f"{scale * x:.{digits}f}{unit}"
+            print(f"| {group} | {name} | {c['bodies']} | {cell(c['spearman'], 1, '', 3)} | "
+                  f"{cell(c['median_relative_difference'], 100, ' %', 1)} | "
+                  f"{cell(c['same_better'], 100, ' %', 1)} |")
 
 
 if __name__ == "__main__":

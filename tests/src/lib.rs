@@ -231,6 +231,28 @@ impl Drop for WorkerProcess {
     }
 }
 
+/// Runs the experiment `spec` (TOML) alone and undisturbed with `modbots run --config` on 2
+/// in-process threads into `dir` (the spec is written beside it): the reference that the
+/// service, chaos and fault tests compare their runs with.
+pub fn run_alone(spec: &str, dir: &Path) {
+    let file = dir.with_extension("toml");
+    std::fs::write(&file, spec).expect("write the spec");
+    let out = run(
+        "modbots",
+        &[
+            "run",
+            "--config",
+            file.to_str().expect("a UTF-8 path"),
+            "--threads",
+            "2",
+            "--out",
+            dir.to_str().expect("a UTF-8 path"),
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+}
+
 /// A run's stored individuals as (generation, index, genome, fitness bits), in population
 /// order: what two runs must agree on exactly. Read through the master's store, which reads
 /// every schema version.

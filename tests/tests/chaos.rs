@@ -19,7 +19,7 @@ use modbots_common::rng::{Rng, Stream};
 use modbots_proto::pb;
 use modbots_proto::pb::experiments_client::ExperimentsClient;
 use modbots_tests::{
-    ServiceProcess, Tmpfs, WorkerProcess, free_port, run, scratch_dir, stderr, stored_results,
+    ServiceProcess, Tmpfs, WorkerProcess, free_port, run_alone, scratch_dir, stored_results,
 };
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -167,26 +167,6 @@ fn specs() -> Vec<String> {
         .collect()
 }
 
-/// Runs `spec` alone, undisturbed, into `dir`.
-fn baseline(spec: &str, dir: &Path) {
-    let file = dir.with_extension("toml");
-    std::fs::write(&file, spec).unwrap();
-    let out = run(
-        "modbots",
-        &[
-            "run",
-            "--config",
-            file.to_str().unwrap(),
-            "--threads",
-            "2",
-            "--out",
-            dir.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(out.status.success(), "{}", stderr(&out));
-}
-
 /// Every SQLite file under `dir` passes `PRAGMA integrity_check`.
 fn integrity(dir: &Path, context: &str) {
     let mut files = Vec::new();
@@ -276,7 +256,7 @@ fn scenario(seed: u64, disk: bool) {
         .map(|k| root.join(format!("baseline-{k}")))
         .collect();
     for (spec, dir) in specs.iter().zip(&baselines) {
-        baseline(spec, dir);
+        run_alone(spec, dir);
     }
 
     let fs = disk.then(|| Tmpfs::mount(&root.join("fs"), "64m"));

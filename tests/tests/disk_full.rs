@@ -8,7 +8,9 @@
 
 use modbots_proto::pb;
 use modbots_proto::pb::experiments_client::ExperimentsClient;
-use modbots_tests::{ServiceProcess, Tmpfs, binary, run, scratch_dir, stderr, stored_results};
+use modbots_tests::{
+    ServiceProcess, Tmpfs, binary, run, run_alone, scratch_dir, stderr, stored_results,
+};
 use std::io::BufRead;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -18,22 +20,7 @@ const SPEC: &str = "controller = \"sine\"\nseed = 3\npopulation = 10\ngeneration
 
 /// The undisturbed run of `SPEC`.
 fn baseline(dir: &Path) -> Vec<(i64, i64, String, Option<u64>)> {
-    let spec = dir.with_extension("toml");
-    std::fs::write(&spec, SPEC).unwrap();
-    let out = run(
-        "modbots",
-        &[
-            "run",
-            "--config",
-            spec.to_str().unwrap(),
-            "--threads",
-            "2",
-            "--out",
-            dir.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(out.status.success(), "{}", stderr(&out));
+    run_alone(SPEC, dir);
     stored_results(dir)
 }
 

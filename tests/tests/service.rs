@@ -7,7 +7,7 @@
 use modbots_proto::auth::{PresentToken, Token};
 use modbots_proto::pb;
 use modbots_proto::pb::experiments_client::ExperimentsClient;
-use modbots_tests::{ServiceProcess, run, scratch_dir, stderr, stdout, stored_results};
+use modbots_tests::{ServiceProcess, run, run_alone, scratch_dir, stderr, stdout, stored_results};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -28,26 +28,6 @@ async fn connect(address: &str) -> ExperimentsClient<tonic::transport::Channel> 
     ExperimentsClient::connect(format!("http://{address}"))
         .await
         .unwrap()
-}
-
-/// Runs `spec` alone with `modbots run` (in-process threads) into `dir`.
-fn standalone(spec: &str, dir: &Path) {
-    let file = dir.with_extension("toml");
-    std::fs::write(&file, spec).unwrap();
-    let out = run(
-        "modbots",
-        &[
-            "run",
-            "--config",
-            file.to_str().unwrap(),
-            "--threads",
-            "2",
-            "--out",
-            dir.to_str().unwrap(),
-        ],
-        None,
-    );
-    assert!(out.status.success(), "{}", stderr(&out));
 }
 
 /// Polls Get until the experiment is in a final state; returns its status.
@@ -149,7 +129,7 @@ fn eight_experiments_share_two_workers_fairly_and_match_runs_alone() {
     // Each equals the same experiment run alone, individual for individual, bit for bit.
     for (k, (id, s)) in ids.iter().zip(&specs).enumerate() {
         let alone = root.join(format!("alone-{k}"));
-        standalone(s, &alone);
+        run_alone(s, &alone);
         assert_eq!(
             stored_results(&data.join("runs").join(id)),
             stored_results(&alone),
@@ -292,7 +272,7 @@ fn a_restarted_service_resumes_to_the_same_result_and_cancel_keeps_what_was_comm
     let log = std::fs::read_to_string(data.join("serve.log")).unwrap();
     assert!(log.contains(&format!("resuming id={id}")), "{log}");
     let alone = root.join("alone");
-    standalone(&long, &alone);
+    run_alone(&long, &alone);
     assert_eq!(
         stored_results(&data.join("runs").join(&id)),
         stored_results(&alone),
@@ -703,7 +683,7 @@ fn workers_that_join_and_die_during_an_experiment_do_not_change_its_results() {
     assert_eq!(log.matches(" joined (").count(), 3, "{log}");
     assert!(log.contains("stopped heartbeating; dropped"), "{log}");
     let alone = root.join("alone");
-    standalone(&churn, &alone);
+    run_alone(&churn, &alone);
     assert_eq!(
         stored_results(&data.join("runs").join(&id)),
         stored_results(&alone),
@@ -831,7 +811,7 @@ fn admission_runs_experiments_one_at_a_time_in_submission_order() {
         }
         for (k, id) in ids.iter().enumerate() {
             let alone = root.join(format!("alone-{k}"));
-            standalone(&specs[k], &alone);
+            run_alone(&specs[k], &alone);
             assert_eq!(
                 stored_results(&root.join("data/runs").join(id)),
                 stored_results(&alone),
