@@ -65,6 +65,8 @@ fn the_peer_refuses_bad_arguments_by_name() {
     let out =
         Command::new(std::env::var("MODBOTS_EXPORT_PYTHON").unwrap_or_else(|_| "python3".into()))
             .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../bench/mujoco/peer.py"))
+            .arg("--modbots")
+            .arg(binary("modbots"))
             .args(["--worker", "/nonexistent/modbots-worker", "--count", "1"])
             .output()
             .unwrap();
