@@ -129,6 +129,22 @@ impl ExperimentConfig {
         Ok(config)
     }
 
+    /// Reads a TOML experiment file as [`ExperimentConfig::from_toml`] does, with `controller`
+    /// (if given) replacing the file's before defaults are resolved, so that the rates the file
+    /// leaves out take the new controller's presets (`modbots run --config F --controller C`).
+    pub fn from_toml_with_controller(
+        text: &str,
+        controller: Option<ControllerKind>,
+    ) -> Result<Self, String> {
+        match (controller, text.parse::<toml::Table>()) {
+            (Some(c), Ok(mut table)) => {
+                table.insert("controller".into(), toml::Value::String(c.name().into()));
+                ExperimentConfig::from_toml(&table.to_string())
+            }
+            _ => ExperimentConfig::from_toml(text),
+        }
+    }
+
     /// The resolved configuration as TOML (every field written out).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("configs serialize")

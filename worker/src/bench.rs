@@ -40,6 +40,9 @@ pub struct BenchReport {
     pub episode_ms_p90: f64,
     /// Median CPU ms to build a robot's world (layout, pruning, bodies, joints).
     pub build_ms_median: f64,
+    /// Mean CPU ms of a whole evaluation, world building and episode: what one costs a worker
+    /// (or the Python package's `evaluate`, which `python/bench/threads.py` compares with it).
+    pub evaluation_ms_mean: f64,
     /// Physics steps per CPU second over all episodes.
     pub steps_per_second: f64,
     /// 90th percentile over episodes of each episode's largest joint-limit overshoot during
@@ -150,12 +153,14 @@ pub fn run(config: &BenchConfig) -> BenchReport {
     }
     let total_ms: f64 = episode_ms.iter().sum();
     let n = genomes.len() as f64;
+    let evaluation_ms_mean = (total_ms + build_ms.iter().sum::<f64>()) / n;
     let median = percentile(&mut episode_ms.clone(), 0.5);
     BenchReport {
         episodes_per_core_second: 1000.0 / median,
         episode_ms_median: median,
         episode_ms_p90: percentile(&mut episode_ms, 0.9),
         build_ms_median: percentile(&mut build_ms, 0.5),
+        evaluation_ms_mean,
         steps_per_second: steps as f64 / (total_ms / 1000.0),
         limit_excess_deg_p90: percentile(&mut excess, 0.9),
         anchor_gap_p90: percentile(&mut gaps, 0.9),

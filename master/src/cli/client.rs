@@ -3,13 +3,14 @@
 
 use super::{Context, EXIT_INVALID, EXIT_STOPPED};
 use crate::scheduler::WorkerPool;
-use crate::service::client::{DEFAULT_SERVER, ResultsView, ServiceClient, WatchEvent};
+use crate::service::client::{
+    DEFAULT_SERVER, Follow, ResultsView, ServiceClient, WatchEvent, default_request_id,
+};
 use crate::service::{ServeOptions, run};
 use crate::store::ExperimentState;
 use anyhow::Context as _;
 use clap::Args;
 use modbots_proto::auth::Token;
-use sha2::Digest;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -213,19 +214,10 @@ pub(crate) struct SubmitArgs {
 pub(crate) fn submit_main(args: SubmitArgs, cx: &Context) -> anyhow::Result<ExitCode> {
     let spec = std::fs::read_to_string(&args.spec)
         .with_context(|| format!("cannot read {}", args.spec.display()))?;
-    let request_id = args.request_id.clone().unwrap_or_else(|| {
-        let mut h = sha2::Sha256::new();
-        h.update(spec.as_bytes());
-        h.update([0]);
-        h.update(args.name.as_bytes());
-        let hex: String = h
-            .finalize()
-            .iter()
-            .take(16)
-            .map(|b| format!("{b:02x}"))
-            .collect();
-        format!("spec-{hex}")
-    });
+    let request_id = args
+        .request_id
+        .clone()
+        .unwrap_or_else(|| default_request_id(&spec, &args.name));
     client(cx, || async {
         let mut c = args.connection.connect().await?;
         let (id, created) = c
@@ -294,91 +286,67 @@ pub(crate) struct IdArgs {
 pub(crate) fn watch_main(args: IdArgs, cx: &Context) -> anyhow::Result<ExitCode> {
     use std::io::IsTerminal;
     client(cx, || async {
-        let mut next = 0;
+        let token =
+            Token::load(args.connection.token_file.as_deref()).map_err(anyhow::Error::msg)?;
+        let mut follow = Follow::new(args.connection.server.clone(), token, args.id.clone(), 0);
         let mut bar: Option<indicatif::ProgressBar> = None;
-        let mut lost = 0;
-        loop {
-            let attempt = async {
-                let mut c = args.connection.connect().await?;
-                let mut stream = c.watch(args.id.clone(), next).await?;
-                while let Some(event) = stream.next().await? {
-                    match event {
-                        WatchEvent::Generation(g) => {
-                            next = g.generation + 1;
-                            lost = 0;
-                            match &bar {
-                                Some(b) => {
-                                    b.set_position(next);
-                                    b.set_message(format!(
-                                        "best-so-far {}",
-                                        g.best_so_far.map_or("-".into(), |f| format!("{f:.3}"))
-                                    ));
-                                }
-                                None => println!("{}", serde_json::to_string(&g)?),
-                            }
+        let mut next = 0;
+        while let Some(event) = follow.next().await? {
+            match event {
+                WatchEvent::Generation(g) => {
+                    next = g.generation + 1;
+                    match &bar {
+                        Some(b) => {
+                            b.set_position(next);
+                            b.set_message(format!(
+                                "best-so-far {}",
+                                g.best_so_far.map_or("-".into(), |f| format!("{f:.3}"))
+                            ));
                         }
-                        WatchEvent::Status(s) => {
-                            if bar.is_none() && std::io::stderr().is_terminal() {
-                                let b = indicatif::ProgressBar::new(s.generations + 1);
-                                b.set_style(
-                                    indicatif::ProgressStyle::with_template(
-                                        "{prefix} gen {pos}/{len} {wide_bar} {msg}",
-                                    )
-                                    .expect("progress template"),
-                                );
-                                b.set_prefix(s.id.clone());
-                                b.set_position(next);
-                                bar = Some(b);
-                            }
-                            if bar.is_none() {
-                                println!("{}", serde_json::to_string(&s)?);
-                            }
-                            if let Some(final_state) = s.state.filter(|st| st.is_final()) {
-                                let state = final_state.name();
-                                if let Some(b) = &bar {
-                                    b.finish_with_message(state.to_string());
-                                }
-                                eprintln!(
-                                    "modbots: {} {state}{}",
-                                    s.id,
-                                    if s.error.is_empty() {
-                                        String::new()
-                                    } else {
-                                        format!(": {}", s.error)
-                                    }
-                                );
-                                return Ok::<_, anyhow::Error>(Some(match final_state {
-                                    ExperimentState::Finished => ExitCode::SUCCESS,
-                                    ExperimentState::Cancelled => ExitCode::from(EXIT_STOPPED),
-                                    _ => ExitCode::FAILURE,
-                                }));
-                            }
-                        }
+                        None => println!("{}", serde_json::to_string(&g)?),
                     }
                 }
-                Ok(None)
-            };
-            match attempt.await {
-                Ok(Some(code)) => return Ok(code),
-                // The stream ended or broke before a final state: resume from the next
-                // generation, a few times, so a restarted service is followed.
-                Ok(None) => lost += 1,
-                Err(e)
-                    if e.downcast_ref::<tonic::Status>().is_some_and(|s| {
-                        s.code() != tonic::Code::Unavailable && s.code() != tonic::Code::Unknown
-                    }) =>
-                {
-                    return Err(e);
-                }
-                Err(e) => {
-                    lost += 1;
-                    if lost > 30 {
-                        return Err(e);
+                WatchEvent::Status(s) => {
+                    if bar.is_none() && std::io::stderr().is_terminal() {
+                        let b = indicatif::ProgressBar::new(s.generations + 1);
+                        b.set_style(
+                            indicatif::ProgressStyle::with_template(
+                                "{prefix} gen {pos}/{len} {wide_bar} {msg}",
+                            )
+                            .expect("progress template"),
+                        );
+                        b.set_prefix(s.id.clone());
+                        b.set_position(next);
+                        bar = Some(b);
+                    }
+                    if bar.is_none() {
+                        println!("{}", serde_json::to_string(&s)?);
+                    }
+                    if let Some(final_state) = s.state.filter(|st| st.is_final()) {
+                        let state = final_state.name();
+                        if let Some(b) = &bar {
+                            b.finish_with_message(state.to_string());
+                        }
+                        eprintln!(
+                            "modbots: {} {state}{}",
+                            s.id,
+                            if s.error.is_empty() {
+                                String::new()
+                            } else {
+                                format!(": {}", s.error)
+                            }
+                        );
+                        return Ok(match final_state {
+                            ExperimentState::Finished => ExitCode::SUCCESS,
+                            ExperimentState::Cancelled => ExitCode::from(EXIT_STOPPED),
+                            _ => ExitCode::FAILURE,
+                        });
                     }
                 }
             }
-            tokio::time::sleep(Duration::from_secs(1)).await;
         }
+        // Follow ends only after a final state, which returned above.
+        Ok(ExitCode::FAILURE)
     })
 }
 

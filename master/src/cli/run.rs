@@ -2,10 +2,10 @@
 //! or in-process threads, stored in SQLite.
 
 use super::{Context, EXIT_INVALID, EXIT_STOPPED};
-use crate::run::{config_diff, run};
+use crate::run::{refuse_new, run_registered};
 use crate::scheduler::{Evaluate, WorkerPool};
 use crate::stop::Stopped;
-use crate::store::{Best, Outcome, RunEntry, STORE_FILE, run_index, stored_run};
+use crate::store::{Best, STORE_FILE, stored_run};
 use anyhow::Context as _;
 use clap::Args;
 use modbots_common::ControllerKind;
@@ -66,16 +66,7 @@ impl ExperimentArgs {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
                     .with_context(|| format!("cannot read {}", path.display()))?;
-                // --controller replaces the file's controller before defaults are resolved, so
-                // rates the file leaves out take the new controller's presets.
-                let text = match (self.controller, text.parse::<toml::Table>()) {
-                    (Some(c), Ok(mut table)) => {
-                        table.insert("controller".into(), toml::Value::String(c.name().into()));
-                        table.to_string()
-                    }
-                    _ => text,
-                };
-                match ExperimentConfig::from_toml(&text) {
+                match ExperimentConfig::from_toml_with_controller(&text, self.controller) {
                     Ok(c) => c,
                     Err(e) => return Ok(Err(format!("{}: {e}", path.display()))),
                 }
@@ -130,25 +121,9 @@ pub(crate) fn run_main(args: RunArgs, cx: &Context) -> anyhow::Result<ExitCode> 
     let dir = args.out.unwrap_or_else(|| {
         PathBuf::from(format!("runs/{}-seed{}", config.controller, config.seed))
     });
-    if let Some(stored) = stored_run(&dir)? {
-        if stored.config == config {
-            let state = if stored.finished {
-                "finished"
-            } else {
-                "unfinished"
-            };
-            return invalid(format!(
-                "{} already holds this run ({state}, {} generations committed); continue it with `modbots resume {}`",
-                dir.display(),
-                stored.last_generation,
-                dir.display()
-            ));
-        }
-        return invalid(format!(
-            "{} already holds a different run; choose another --out. Differences:\n{}",
-            dir.display(),
-            config_diff(&stored.config, &config)
-        ));
+    let resume = format!("`modbots resume {}`", dir.display());
+    if let Some(why) = refuse_new(&dir, &config, &resume, "--out")? {
+        return invalid(why);
     }
     execute(config, &dir, &args.evaluators, cx)
 }
@@ -284,19 +259,6 @@ pub(crate) fn run_one(
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     tracing::info!(target: RECORD, controller = %config.controller, seed = config.seed, population = config.population,
         generations = config.generations, evaluators = %where_, "run started");
-    let register_config = config.clone();
-    let index = |outcome, last_generation, best: Option<Best>| {
-        run_index::record(
-            dir,
-            &RunEntry {
-                config: &register_config,
-                outcome,
-                last_generation,
-                best_fitness: best.map(|b| b.fitness),
-            },
-        )
-    };
-    index(Outcome::Running, None, None)?;
     let total = config.generations;
     // A progress bar on a terminal; one line per generation otherwise (logs, pipes, tests).
     use std::io::IsTerminal;
@@ -308,7 +270,7 @@ pub(crate) fn run_one(
         );
         bar
     });
-    let result = run(config, dir, &*pool.evaluator, &cx.stop, |g, _| {
+    let result = run_registered(config, dir, &*pool.evaluator, &cx.stop, |g, _| {
         let max = g.fitness.map(|f| f.max);
         let mean = g.fitness.map(|f| f.mean);
         let best_so_far = g.best_so_far.map(|b| b.fitness);
@@ -351,7 +313,6 @@ pub(crate) fn run_one(
         Err(e) if e.is::<Stopped>() => {
             tracing::warn!(target: RECORD, "run stopped: {e:#}");
             let committed = stored_run(dir).ok().flatten().map(|r| r.last_generation);
-            let _ = index(Outcome::Interrupted, committed, None);
             eprintln!(
                 "modbots: stopped; generations up to {} are committed; `modbots resume {}` continues the run",
                 committed.map_or("none".into(), |g| g.to_string()),
@@ -361,15 +322,9 @@ pub(crate) fn run_one(
         }
         Err(e) => {
             tracing::error!(target: RECORD, "run failed: {e:#}");
-            let _ = index(Outcome::Failed(format!("{e:#}")), None, None);
             return Err(e);
         }
     };
-    index(
-        Outcome::Finished,
-        Some(register_config.generations),
-        summary.best,
-    )?;
     tracing::info!(target: RECORD, best = ?summary.best, "run finished");
     if let Some(g) = summary.resumed_after {
         eprintln!("modbots: resumed after generation {g}");

@@ -185,6 +185,87 @@ pub fn check_model(store: &RunStore, doing: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Why `dir` cannot take a new run of `config`, if it cannot: it already holds this run
+/// (finished or not; `resume` says how to continue it) or a different one (the differences
+/// named; `choose` names the option that picks another directory).
+pub fn refuse_new(
+    dir: &Path,
+    config: &ExperimentConfig,
+    resume: &str,
+    choose: &str,
+) -> anyhow::Result<Option<String>> {
+    let Some(stored) = crate::store::stored_run(dir)? else {
+        return Ok(None);
+    };
+    if stored.config == *config {
+        let state = if stored.finished {
+            "finished"
+        } else {
+            "unfinished"
+        };
+        return Ok(Some(format!(
+            "{} already holds this run ({state}, {} generations committed); continue it with {resume}",
+            dir.display(),
+            stored.last_generation,
+        )));
+    }
+    Ok(Some(format!(
+        "{} already holds a different run; choose another {choose}. Differences:\n{}",
+        dir.display(),
+        config_diff(&stored.config, config)
+    )))
+}
+
+/// [`run`], with the run listed in the run index beside `dir` (`index.sqlite`, see
+/// [`crate::store::run_index`]): running when it starts, then finished, interrupted (with its
+/// last committed generation) or failed, so that an analysis sees every run that was started.
+pub fn run_registered(
+    config: ExperimentConfig,
+    dir: &Path,
+    evaluator: &dyn Evaluate,
+    stop: &Stop,
+    progress: impl FnMut(&GenerationRow, &RunStore),
+) -> anyhow::Result<RunSummary> {
+    use crate::store::{RunEntry, run_index};
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create the run directory {}", dir.display()))?;
+    let registered = config.clone();
+    let index = |outcome, last_generation, best: Option<Best>| {
+        run_index::record(
+            dir,
+            &RunEntry {
+                config: &registered,
+                outcome,
+                last_generation,
+                best_fitness: best.map(|b| b.fitness),
+            },
+        )
+    };
+    index(Outcome::Running, None, None)?;
+    match run(config, dir, evaluator, stop, progress) {
+        Ok(summary) => {
+            index(
+                Outcome::Finished,
+                Some(registered.generations),
+                summary.best,
+            )?;
+            Ok(summary)
+        }
+        Err(e) if e.is::<Stopped>() => {
+            let committed = crate::store::stored_run(dir)
+                .ok()
+                .flatten()
+                .map(|r| r.last_generation);
+            let _ = index(Outcome::Interrupted, committed, None);
+            Err(e)
+        }
+        Err(e) => {
+            let _ = index(Outcome::Failed(format!("{e:#}")), None, None);
+            Err(e)
+        }
+    }
+}
+
 /// Runs (or resumes) the experiment in `dir` with `evaluator`, until it finishes or `stop` is
 /// requested. `progress` is called after each committed generation, with the open store: the
 /// run holds it exclusively, so this is where others may read it (the service answers reads of

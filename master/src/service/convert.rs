@@ -113,25 +113,25 @@ pub(crate) fn individual_to_proto(r: &IndividualRow) -> pb::StoredIndividual {
 /// `watch` and `cancel`, as JSON. Fields are in alphabetical order, the order this JSON has always
 /// had.
 #[derive(Debug, Clone, Serialize)]
-pub(crate) struct ExperimentView {
-    pub(crate) best_fitness: Option<f64>,
-    pub(crate) controller: String,
-    pub(crate) error: String,
-    pub(crate) evaluations: u64,
-    pub(crate) failures: u64,
-    pub(crate) generation: Option<u64>,
-    pub(crate) generations: u64,
-    pub(crate) id: String,
-    pub(crate) name: String,
-    pub(crate) population: u32,
-    pub(crate) request_id: String,
-    pub(crate) seed: u64,
+pub struct ExperimentView {
+    pub best_fitness: Option<f64>,
+    pub controller: String,
+    pub error: String,
+    pub evaluations: u64,
+    pub failures: u64,
+    pub generation: Option<u64>,
+    pub generations: u64,
+    pub id: String,
+    pub name: String,
+    pub population: u32,
+    pub request_id: String,
+    pub seed: u64,
     /// The state (`None` for a value this build does not know), printed by its name
     /// (`unknown` for such a value).
     #[serde(serialize_with = "state_by_name")]
-    pub(crate) state: Option<ExperimentState>,
-    pub(crate) submitted_unix: i64,
-    pub(crate) weight: u32,
+    pub state: Option<ExperimentState>,
+    pub submitted_unix: i64,
+    pub weight: u32,
 }
 
 impl From<pb::ExperimentStatus> for ExperimentView {
@@ -176,7 +176,7 @@ impl From<pb::ExperimentStatus> for ExperimentView {
 
 impl ExperimentView {
     /// The state's name (`unknown` for a value this build does not know).
-    pub(crate) fn state_name(&self) -> &'static str {
+    pub fn state_name(&self) -> &'static str {
         self.state.map_or("unknown", ExperimentState::name)
     }
 }
@@ -190,19 +190,19 @@ fn state_by_name<S: serde::Serializer>(
 
 /// A generation's statistics as `modbots watch` and `results` print them (alphabetical order).
 #[derive(Debug, Clone, Serialize)]
-pub(crate) struct GenerationView {
-    pub(crate) best_so_far: Option<f64>,
-    pub(crate) cache_hits: u32,
-    pub(crate) evaluations: u32,
-    pub(crate) failures: u32,
-    pub(crate) generation: u64,
-    pub(crate) max: Option<f64>,
-    pub(crate) mean: Option<f64>,
-    pub(crate) mean_expressed_modules: f64,
-    pub(crate) mean_genome_modules: f64,
-    pub(crate) median: Option<f64>,
-    pub(crate) min: Option<f64>,
-    pub(crate) wall_seconds: f64,
+pub struct GenerationView {
+    pub best_so_far: Option<f64>,
+    pub cache_hits: u32,
+    pub evaluations: u32,
+    pub failures: u32,
+    pub generation: u64,
+    pub max: Option<f64>,
+    pub mean: Option<f64>,
+    pub mean_expressed_modules: f64,
+    pub mean_genome_modules: f64,
+    pub median: Option<f64>,
+    pub min: Option<f64>,
+    pub wall_seconds: f64,
 }
 
 impl From<pb::GenerationStats> for GenerationView {
@@ -241,17 +241,17 @@ impl From<pb::GenerationStats> for GenerationView {
 /// A stored individual as `modbots results --individual` prints it, its genome as the genome
 /// document itself (alphabetical order).
 #[derive(Debug, Clone, Serialize)]
-pub(crate) struct IndividualView {
-    pub(crate) error: String,
-    pub(crate) expressed_modules: u32,
-    pub(crate) fitness: Option<f64>,
-    pub(crate) generation: u64,
-    pub(crate) genome: serde_json::Value,
-    pub(crate) genome_modules: u32,
-    pub(crate) index: u32,
+pub struct IndividualView {
+    pub error: String,
+    pub expressed_modules: u32,
+    pub fitness: Option<f64>,
+    pub generation: u64,
+    pub genome: serde_json::Value,
+    pub genome_modules: u32,
+    pub index: u32,
     /// The genome's JSON text as stored (`--best-genome` prints it unchanged).
     #[serde(skip)]
-    pub(crate) genome_json: String,
+    pub genome_json: String,
 }
 
 impl From<pb::StoredIndividual> for IndividualView {

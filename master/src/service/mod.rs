@@ -12,7 +12,7 @@
 //! and their heartbeats), `convert` (the messages), `client` (the command-line clients' side).
 
 mod api;
-pub(crate) mod client;
+pub mod client;
 mod convert;
 mod experiment;
 mod workers;

@@ -427,10 +427,10 @@ impl RunStore {
         conn.busy_timeout(std::time::Duration::ZERO)?;
         let in_use = |e: rusqlite::Error| {
             if busy(&e) {
-                anyhow::anyhow!(
+                anyhow::Error::new(InUse(format!(
                     "the store {} is in use by another process (one master owns a run)",
                     path.display()
-                )
+                )))
             } else {
                 anyhow::Error::new(e)
                     .context(format!("cannot configure the store {}", path.display()))
@@ -492,10 +492,10 @@ impl RunStore {
             }),
             Err(e) => {
                 if e.downcast_ref::<rusqlite::Error>().is_some_and(busy) {
-                    bail!(
+                    bail!(InUse(format!(
                         "the store {} is in use by a running master; read it when the run has stopped",
                         path.display()
-                    );
+                    )));
                 }
                 Err(e.context(format!(
                     "{} is not a readable modbots run store",
@@ -900,6 +900,13 @@ fn disk_full(e: &anyhow::Error) -> bool {
                 .is_some_and(|e| e.kind() == std::io::ErrorKind::StorageFull)
     })
 }
+
+/// The error of opening a store that a running master holds: one master owns a run, and a
+/// reader waits until it has stopped rather than read a generation half written. Its own type,
+/// so that callers (the Python package) can tell it from a damaged or missing store.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct InUse(String);
 
 /// The error of a commit that found its file system full. It names the file system, and says
 /// that nothing stored is lost: the generation's transaction was rolled back, so the store
