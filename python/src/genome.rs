@@ -88,13 +88,13 @@ impl PyGenome {
     /// The body as a tree: the root `Module`, whose `children` are the modules in its three
     /// slots (top, +x, −x), or None for an empty slot.
     #[getter]
-    fn body(&self, py: Python<'_>) -> PyResult<Py<PyModule_>> {
+    fn body(&self, py: Python<'_>) -> PyResult<Py<PyBodyModule>> {
         Ok(self.modules(py)?.swap_remove(0))
     }
 
     /// Every module in depth-first pre-order (list position = the module's `index`), the same
     /// objects as the tree of `body`.
-    fn modules(&self, py: Python<'_>) -> PyResult<Vec<Py<PyModule_>>> {
+    fn modules(&self, py: Python<'_>) -> PyResult<Vec<Py<PyBodyModule>>> {
         let shape = self.genome.shape();
         let modules = shape.modules();
         let mut parent: Vec<Option<(usize, usize)>> = vec![None; modules.len()];
@@ -110,7 +110,7 @@ impl PyGenome {
             depth[i] = parent[i].map_or(0, |(p, _)| depth[p] + 1);
         }
         // Children come after their parent in pre-order: build from the last module back.
-        let mut built: Vec<Option<Py<PyModule_>>> = (0..modules.len()).map(|_| None).collect();
+        let mut built: Vec<Option<Py<PyBodyModule>>> = (0..modules.len()).map(|_| None).collect();
         for i in (0..modules.len()).rev() {
             let children = modules[i]
                 .children
@@ -119,7 +119,7 @@ impl PyGenome {
                 .collect();
             built[i] = Some(Py::new(
                 py,
-                PyModule_ {
+                PyBodyModule {
                     index: i,
                     angle: modules[i].angle.degrees(),
                     parent: parent[i].map(|(p, _)| p),
@@ -227,7 +227,7 @@ impl PyGenome {
 
 /// One module of a body tree.
 #[pyclass(module = "modbots", name = "Module", frozen)]
-pub struct PyModule_ {
+pub struct PyBodyModule {
     /// DFS index (position in `Genome.modules()` and in the JSON's module list).
     #[pyo3(get)]
     index: usize,
@@ -243,14 +243,14 @@ pub struct PyModule_ {
     /// Distance from the root (0 for the root).
     #[pyo3(get)]
     depth: usize,
-    children: Vec<Option<Py<PyModule_>>>,
+    children: Vec<Option<Py<PyBodyModule>>>,
 }
 
 #[pymethods]
-impl PyModule_ {
+impl PyBodyModule {
     /// The modules in the slots top, +x and −x, None where a slot is empty.
     #[getter]
-    fn children(&self, py: Python<'_>) -> Vec<Option<Py<PyModule_>>> {
+    fn children(&self, py: Python<'_>) -> Vec<Option<Py<PyBodyModule>>> {
         self.children
             .iter()
             .map(|c| c.as_ref().map(|c| c.clone_ref(py)))

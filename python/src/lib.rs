@@ -40,7 +40,7 @@ fn _modbots(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<client::PyClient>()?;
     m.add_class::<client::PyWatch>()?;
     m.add_class::<genome::PyGenome>()?;
-    m.add_class::<genome::PyModule_>()?;
+    m.add_class::<genome::PyBodyModule>()?;
     m.add_class::<settings::PySettings>()?;
     m.add_class::<evaluate::PyEvaluation>()?;
     m.add_class::<store::PyRunStore>()?;

@@ -137,3 +137,88 @@ fn evaluate_stream_answers_every_job_as_evaluate_does() {
         server.abort();
     });
 }
+
+/// A worker never holds two copies of one job: a job identical to one queued or running (the
+/// same genome and settings, from another call, as when the master sends a job again after
+/// losing the call that carried it) joins it, and the one episode answers both callers under
+/// their own job ids (the same measured wall time shows it was one episode). A different
+/// genome is a different job.
+#[test]
+fn an_identical_job_joins_the_copy_the_worker_holds() {
+    use modbots_common::body::InitialBody;
+    use modbots_common::rng::{Rng, Stream};
+    use modbots_common::{ControllerKind, EvalSettings, Genome};
+
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let address = listener.local_addr().unwrap();
+        let server = tokio::spawn(serve(
+            listener,
+            1,
+            Access::default(),
+            std::future::pending(),
+        ));
+        let genome = |i: u64| {
+            Genome::random(
+                ControllerKind::Sine,
+                &InitialBody::default(),
+                &mut Rng::new(6, Stream::Initial { individual: i }),
+            )
+        };
+        // A long episode first holds the worker's one thread, so the jobs after it wait queued.
+        let long = EvalSettings {
+            controller_steps: 1500,
+            early_stop: false,
+            ..EvalSettings::default()
+        };
+        let short = EvalSettings {
+            controller_steps: 20,
+            ..EvalSettings::default()
+        };
+        let mut first = EvaluatorClient::connect(format!("http://{address}"))
+            .await
+            .unwrap();
+        let mut second = first.clone();
+        let mut a = first
+            .evaluate(pb::EvaluateRequest {
+                jobs: vec![
+                    modbots_proto::job_to_proto("blocker".into(), &genome(0), &long),
+                    modbots_proto::job_to_proto("a".into(), &genome(1), &short),
+                    modbots_proto::job_to_proto("c".into(), &genome(2), &short),
+                ],
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let mut b = second
+            .evaluate(pb::EvaluateRequest {
+                jobs: vec![modbots_proto::job_to_proto("b".into(), &genome(1), &short)],
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let mut from_a = std::collections::BTreeMap::new();
+        while let Some(r) = a.message().await.unwrap() {
+            from_a.insert(r.job_id.clone(), r);
+        }
+        let b = b.message().await.unwrap().expect("b's result");
+        assert_eq!(
+            from_a.keys().collect::<Vec<_>>(),
+            ["a", "blocker", "c"],
+            "every job of the first call answered under its own id"
+        );
+        assert_eq!(b.job_id, "b");
+        let strip = |r: &pb::EvalResult| pb::EvalResult {
+            job_id: String::new(),
+            ..r.clone()
+        };
+        assert_eq!(
+            strip(&from_a["a"]),
+            strip(&b),
+            "one episode, wall time included"
+        );
+        assert_ne!(from_a["a"].wall_ms, from_a["c"].wall_ms);
+        server.abort();
+    });
+}

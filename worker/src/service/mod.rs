@@ -14,6 +14,9 @@
 //! The evaluation threads are plain threads that take their next job themselves: a thread that
 //! finishes an episode starts the next queued one at once, without waiting for the async
 //! runtime to be scheduled on a machine whose cores are busy with episodes.
+//!
+//! A job identical to one held (queued or running: the same genome and settings) joins it
+//! instead of being queued again ([`held`]), so a worker never holds two copies of one job.
 
 use crate::episode::evaluate;
 use modbots_common::ModelVersion;
@@ -30,14 +33,15 @@ use tokio_stream::{Stream, StreamExt};
 use tonic::service::interceptor::InterceptedService;
 use tonic::{Request, Response, Status, Streaming};
 
-/// Where a call's results go. Unbounded: a call has at most the jobs it sent outstanding, so
-/// an evaluation thread never waits on a slow client.
-type Results = mpsc::UnboundedSender<Result<pb::EvalResult, Status>>;
+mod held;
 
-/// One queued job and where its result goes.
+use held::{Held, Key, Results, Waiting};
+
+/// One queued computation: its job (the first caller's; the callers waiting for it are in
+/// [`Held`]) and its key.
 struct Task {
+    key: Key,
     job: Job,
-    results: Results,
 }
 
 /// The most results one reply of `EvaluateStream` carries.
@@ -48,6 +52,7 @@ const MAX_RESULTS_PER_REPLY: usize = 1024;
 pub struct EvaluatorService {
     threads: usize,
     queue: std::sync::mpsc::Sender<Task>,
+    held: Arc<Held>,
 }
 
 impl EvaluatorService {
@@ -57,18 +62,23 @@ impl EvaluatorService {
         let threads = threads.max(1);
         let (queue, tasks) = std::sync::mpsc::channel::<Task>();
         let tasks = Arc::new(Mutex::new(tasks));
+        let held = Arc::new(Held::default());
         for i in 0..threads {
-            let tasks = tasks.clone();
+            let (tasks, held) = (tasks.clone(), held.clone());
             std::thread::Builder::new()
                 .name(format!("evaluate-{i}"))
-                .spawn(move || evaluation_thread(&tasks))
+                .spawn(move || evaluation_thread(&tasks, &held))
                 .expect("cannot start an evaluation thread");
         }
-        EvaluatorService { threads, queue }
+        EvaluatorService {
+            threads,
+            queue,
+            held,
+        }
     }
 
     /// Validates every job of `request`, then queues them in order with `results` as their
-    /// destination.
+    /// destination (a job identical to one held joins it instead).
     fn enqueue(&self, request: &pb::EvaluateRequest, results: &Results) -> Result<(), Status> {
         let jobs = request
             .jobs
@@ -78,11 +88,14 @@ impl EvaluatorService {
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| Status::invalid_argument(e.to_string()))?;
         for job in jobs {
-            let task = Task {
-                job,
+            let key = held::key(&job.genome, &job.settings);
+            let waiting = Waiting {
+                job_id: job.id.clone(),
                 results: results.clone(),
             };
-            if self.queue.send(task).is_err() {
+            if !self.held.admit(&key, waiting) {
+                tracing::debug!(job = %job.id, "joins the identical job this worker holds");
+            } else if self.queue.send(Task { key, job }).is_err() {
                 return Err(Status::unavailable("the evaluation threads have stopped"));
             }
         }
@@ -149,21 +162,23 @@ impl Evaluator for EvaluatorService {
 
 /// Takes queued jobs until the queue closes. `evaluate` turns a panic into a `failed` result,
 /// so one bad genome never takes a thread down.
-fn evaluation_thread(tasks: &Mutex<std::sync::mpsc::Receiver<Task>>) {
+fn evaluation_thread(tasks: &Mutex<std::sync::mpsc::Receiver<Task>>, held: &Held) {
     loop {
         // Hold the lock only to take a task, never while evaluating.
         let next = tasks.lock().map(|t| t.recv());
-        let Ok(Ok(Task { job, results })) = next else {
+        let Ok(Ok(Task { key, job })) = next else {
             return;
         };
-        if results.is_closed() {
-            continue; // the client is gone: do not start the episode
+        if !held.start(&key) {
+            continue; // every caller is gone: do not start the episode
         }
         let started = Instant::now();
         let r = evaluate(&job.genome, &job.settings);
-        let message = evaluation_to_proto(&job.id, &r, started.elapsed().as_secs_f64() * 1000.0);
-        // A closed channel means the client left, and its result is not needed.
-        let _ = results.send(Ok(message));
+        let wall_ms = started.elapsed().as_secs_f64() * 1000.0;
+        for Waiting { job_id, results } in held.finish(&key) {
+            // A closed channel means that caller left, and its result is not needed.
+            let _ = results.send(Ok(evaluation_to_proto(&job_id, &r, wall_ms)));
+        }
     }
 }
 
