@@ -143,7 +143,10 @@ def test_bad_arguments_are_refused():
 
 
 INTERRUPTED = """
-import sys, time, modbots
+import signal, sys, time, modbots
+# Python leaves SIGINT ignored if it started so (a background job of a script, as CI may be):
+# the handler an interactive Python has.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 genomes = [modbots.Genome.random("centralized", seed=1, index=k) for k in range(400)]
 settings = modbots.Settings(early_stop=False)
 print("started", flush=True)

@@ -80,7 +80,10 @@ def test_an_exception_in_progress_stops_the_run_and_resume_finishes_it(runs, tmp
 
 
 INTERRUPTED = """
-import sys, modbots
+import signal, sys, modbots
+# Python leaves SIGINT ignored if it started so (a background job of a script, as CI may be):
+# the handler an interactive Python has.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 config = sys.argv[2]
 def progress(row):
     print("generation", row["generation"], flush=True)
