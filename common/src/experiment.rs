@@ -54,6 +54,19 @@ pub struct ExperimentConfig {
     pub reuse_fitness: bool,
 }
 
+/// What `modbots run --seed --generations --population` (and Python's `modbots.run`) lay over
+/// a resolved configuration. The controller is not here: it replaces a file's before defaults
+/// are resolved ([`ExperimentConfig::from_toml_with_controller`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Overrides {
+    /// The seed.
+    pub seed: Option<u64>,
+    /// Offspring generations.
+    pub generations: Option<u64>,
+    /// Individuals per generation.
+    pub population: Option<usize>,
+}
+
 /// The TOML form, where everything but the controller may be left out.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -143,6 +156,26 @@ impl ExperimentConfig {
             }
             _ => ExperimentConfig::from_toml(text),
         }
+    }
+
+    /// `self` with `overrides` laid over it, checked.
+    pub fn with_overrides(mut self, overrides: Overrides) -> Result<Self, String> {
+        let Overrides {
+            seed,
+            generations,
+            population,
+        } = overrides;
+        if let Some(s) = seed {
+            self.seed = s;
+        }
+        if let Some(g) = generations {
+            self.generations = g;
+        }
+        if let Some(p) = population {
+            self.population = p;
+        }
+        self.check()?;
+        Ok(self)
     }
 
     /// The resolved configuration as TOML (every field written out).

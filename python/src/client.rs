@@ -7,7 +7,7 @@
 //! (`KeyboardInterrupt`). A refused call raises `ServiceError` with the gRPC code's name in
 //! `code`; an unreachable service raises `ConnectionError`.
 
-use crate::errors::value;
+use crate::errors::{config_text, value};
 use crate::genome::PyGenome;
 use crate::signals::{Progress, run_interruptible};
 use modbots_common::Genome;
@@ -19,7 +19,6 @@ use modbots_proto::auth::Token;
 use pyo3::exceptions::{PyConnectionError, PyRuntimeError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::path::PathBuf;
 use std::sync::Arc;
 use tokio::sync::Mutex;
 
@@ -151,17 +150,7 @@ impl PyClient {
         request_id: Option<String>,
         weight: u32,
     ) -> PyResult<(String, bool)> {
-        let pathlike = py.import("os")?.getattr("PathLike")?;
-        let text = if config.is_instance(&pathlike)? {
-            let path: PathBuf = config.extract()?;
-            std::fs::read_to_string(&path)?
-        } else {
-            config.extract::<String>().map_err(|_| {
-                pyo3::exceptions::PyTypeError::new_err(
-                    "config must be TOML text (str) or a path (os.PathLike)",
-                )
-            })?
-        };
+        let (text, _) = config_text(config)?;
         let request_id = request_id.unwrap_or_else(|| default_request_id(&text, name));
         let name = name.to_string();
         self.call(py, async move |c| {

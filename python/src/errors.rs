@@ -6,12 +6,14 @@
 //! * `StoreError`: a store that cannot be read (missing, damaged, of a newer schema).
 //!
 //! Bad arguments (an unknown controller, a settings field of the wrong type) are `ValueError`s
-//! naming the argument; anything else is a `RuntimeError` with the whole chain of causes.
+//! naming the argument; anything else is a `RuntimeError` with the whole chain of causes. The
+//! one reader of a `config` argument (TOML text or a path) is here too.
 
 use modbots_common::format::GenomeError as RustGenomeError;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
+use std::path::PathBuf;
 
 pyo3::create_exception!(
     modbots,
@@ -85,4 +87,18 @@ pub(crate) fn runtime(error: anyhow::Error) -> PyErr {
 /// A `ValueError` with `message`.
 pub(crate) fn value(message: impl Into<String>) -> PyErr {
     PyValueError::new_err(message.into())
+}
+
+/// The TOML text of a `config` argument: the text itself (a `str`), or the file it names (an
+/// `os.PathLike`, returned too, so that errors can name it).
+pub(crate) fn config_text(config: &Bound<'_, PyAny>) -> PyResult<(String, Option<PathBuf>)> {
+    let pathlike = config.py().import("os")?.getattr("PathLike")?;
+    if config.is_instance(&pathlike)? {
+        let path: PathBuf = config.extract()?;
+        return Ok((std::fs::read_to_string(&path)?, Some(path)));
+    }
+    let text = config.extract::<String>().map_err(|_| {
+        PyTypeError::new_err("config must be TOML text (str) or a path (os.PathLike)")
+    })?;
+    Ok((text, None))
 }

@@ -3,7 +3,7 @@
 //! `modbots-worker eval` calls, so results are equal to its output bit for bit.
 
 use crate::errors::{runtime, value};
-use crate::genome::PyGenome;
+use crate::genome::{PyGenome, genomes_of};
 use crate::settings::{PySettings, or_default};
 use crate::signals::{Progress, run_interruptible};
 use modbots_common::{Evaluation, Genome};
@@ -103,19 +103,6 @@ impl PyEvaluation {
             self.stop_time
         )
     }
-}
-
-/// The genomes of a Python list, cloned out of their objects (so that the GIL can go).
-fn genomes_of(genomes: &Bound<'_, PyAny>) -> PyResult<Vec<Genome>> {
-    let mut out = Vec::new();
-    for (k, g) in genomes.try_iter()?.enumerate() {
-        let g = g?;
-        let g = g
-            .cast::<PyGenome>()
-            .map_err(|_| value(format!("genomes[{k}] is not a modbots.Genome")))?;
-        out.push(g.get().genome.clone());
-    }
-    Ok(out)
 }
 
 /// Evaluates `genomes` (any iterable of `Genome`) with `settings` (default: the paper's) on

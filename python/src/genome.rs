@@ -15,7 +15,6 @@ use modbots_common::rng::{Rng, Stream};
 use modbots_common::{ControllerKind, Genome, MutationRates};
 use modbots_worker::layout::Layout;
 use pyo3::prelude::*;
-use pyo3::types::PyList;
 use std::path::PathBuf;
 
 /// A genome: a body of hinge modules in depth-first order and its controller.
@@ -294,15 +293,26 @@ pub fn read_genomes(py: Python<'_>, path: PathBuf) -> PyResult<Vec<PyGenome>> {
 
 /// Writes genomes as JSON lines (what `modbots genome random` prints, and every command reads).
 #[pyfunction]
-pub fn write_genomes(path: PathBuf, genomes: &Bound<'_, PyList>) -> PyResult<()> {
+pub fn write_genomes(path: PathBuf, genomes: &Bound<'_, PyAny>) -> PyResult<()> {
     let mut text = String::new();
-    for (k, g) in genomes.iter().enumerate() {
-        let g = g
-            .cast::<PyGenome>()
-            .map_err(|_| value(format!("genomes[{k}] is not a modbots.Genome")))?;
-        text.push_str(&g.get().genome.to_json());
+    for g in genomes_of(genomes)? {
+        text.push_str(&g.to_json());
         text.push('\n');
     }
     std::fs::write(&path, text)?;
     Ok(())
+}
+
+/// The genomes of a Python iterable, cloned out of their objects (so that the GIL can go);
+/// an item that is not a `Genome` is a `ValueError` naming its position.
+pub(crate) fn genomes_of(genomes: &Bound<'_, PyAny>) -> PyResult<Vec<Genome>> {
+    let mut out = Vec::new();
+    for (k, g) in genomes.try_iter()?.enumerate() {
+        let g = g?;
+        let g = g
+            .cast::<PyGenome>()
+            .map_err(|_| value(format!("genomes[{k}] is not a modbots.Genome")))?;
+        out.push(g.get().genome.clone());
+    }
+    Ok(out)
 }

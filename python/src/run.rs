@@ -5,11 +5,11 @@
 //! line stops on SIGINT: the generation in flight is dropped, the store is marked interrupted
 //! and closed, and `KeyboardInterrupt` is raised; `resume` continues it exactly.
 
-use crate::errors::{runtime, store_error, value};
+use crate::errors::{config_text, runtime, store_error, value};
 use crate::signals::{Progress, run_interruptible};
 use crate::store::generation_columns;
 use modbots_common::ControllerKind;
-use modbots_common::experiment::ExperimentConfig;
+use modbots_common::experiment::{ExperimentConfig, Overrides};
 use modbots_master::RunSummary;
 use modbots_master::export::GenerationRecord;
 use modbots_master::run::{refuse_new, run_registered};
@@ -89,44 +89,21 @@ fn execute<'py>(
 /// The configuration: a TOML document (text) or a file (a path), else the paper's experiment;
 /// then the overrides, as `modbots run --config F --controller C --seed S ...` resolves them.
 fn resolve(
-    py: Python<'_>,
     config: Option<&Bound<'_, PyAny>>,
     controller: Option<&str>,
-    seed: Option<u64>,
-    generations: Option<u64>,
-    population: Option<usize>,
+    overrides: Overrides,
 ) -> PyResult<ExperimentConfig> {
     let controller: Option<ControllerKind> =
         controller.map(crate::genome::controller_kind).transpose()?;
-    let pathlike = py.import("os")?.getattr("PathLike")?;
-    let mut resolved = match config {
+    let resolved = match config.map(config_text).transpose()? {
         None => ExperimentConfig::paper(controller.unwrap_or(ControllerKind::Sine), 1),
-        Some(c) if c.is_instance(&pathlike)? => {
-            let path: PathBuf = c.extract()?;
-            let text = std::fs::read_to_string(&path)?;
-            ExperimentConfig::from_toml_with_controller(&text, controller)
-                .map_err(|e| value(format!("{}: {e}", path.display())))?
-        }
-        Some(c) => {
-            let text: String = c.extract().map_err(|_| {
-                pyo3::exceptions::PyTypeError::new_err(
-                    "config must be TOML text (str) or a path (os.PathLike)",
-                )
-            })?;
-            ExperimentConfig::from_toml_with_controller(&text, controller).map_err(value)?
-        }
+        Some((text, file)) => ExperimentConfig::from_toml_with_controller(&text, controller)
+            .map_err(|e| match file {
+                Some(path) => value(format!("{}: {e}", path.display())),
+                None => value(e),
+            })?,
     };
-    if let Some(s) = seed {
-        resolved.seed = s;
-    }
-    if let Some(g) = generations {
-        resolved.generations = g;
-    }
-    if let Some(p) = population {
-        resolved.population = p;
-    }
-    resolved.check().map_err(value)?;
-    Ok(resolved)
+    resolved.with_overrides(overrides).map_err(value)
 }
 
 /// Runs a new experiment into `directory`, in this process on `threads` threads (default: the
@@ -153,7 +130,12 @@ pub fn run<'py>(
     threads: Option<usize>,
     progress: Option<Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let config = resolve(py, config, controller, seed, generations, population)?;
+    let overrides = Overrides {
+        seed,
+        generations,
+        population,
+    };
+    let config = resolve(config, controller, overrides)?;
     let resume = format!("modbots.resume({:?})", directory.display().to_string());
     if let Some(why) = py
         .detach(|| refuse_new(&directory, &config, &resume, "directory"))
@@ -184,10 +166,12 @@ pub fn resume<'py>(
                 directory.display()
             ))
         })?;
-    let mut config = stored.config.clone();
-    if let Some(g) = generations {
-        config.generations = g;
-    }
-    config.check().map_err(value)?;
+    let config = stored
+        .config
+        .with_overrides(Overrides {
+            generations,
+            ..Overrides::default()
+        })
+        .map_err(value)?;
     execute(py, config, &directory, threads, progress)
 }

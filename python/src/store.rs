@@ -129,7 +129,7 @@ impl PyRunStore {
             None => s.all_individuals(),
         })?;
         let records: Vec<IndividualRecord> = rows.iter().map(IndividualRecord::from).collect();
-        individual_columns(py, &records, genomes)
+        individual_columns(py, records, genomes)
     }
 
     /// One stored individual as (generation, index, genome, evaluation), or None.
@@ -178,151 +178,82 @@ impl PyRunStore {
     }
 }
 
+/// `$records` (of type `$ty`) as a dict of named columns, one per field in field order (the
+/// export's column order). The `let $ty { .. }` pattern names every field, so a field added to
+/// the record and not listed here does not compile.
+macro_rules! columns {
+    ($py:expr, $records:expr, $ty:ident { $($field:ident),* $(,)? }) => {{
+        let records = $records;
+        $( let mut $field = Vec::with_capacity(records.len()); )*
+        for r in records {
+            let $ty { $($field: _),* } = r;
+            $( $field.push(r.$field.clone()); )*
+        }
+        let d = PyDict::new($py);
+        $( d.set_item(stringify!($field), PyList::new($py, $field)?)?; )*
+        d
+    }};
+}
+
 /// Generation records as named columns, in `generations.csv`'s order.
 pub(crate) fn generation_columns<'py>(
     py: Python<'py>,
     records: &[GenerationRecord],
 ) -> PyResult<Bound<'py, PyDict>> {
-    let n = records.len();
-    let mut generation = Vec::with_capacity(n);
-    let mut stats: [Vec<Option<f64>>; 5] = std::array::from_fn(|_| Vec::with_capacity(n));
-    let mut best_so_far_generation = Vec::with_capacity(n);
-    let mut best_so_far_index = Vec::with_capacity(n);
-    let mut means: [Vec<f64>; 2] = std::array::from_fn(|_| Vec::with_capacity(n));
-    let mut counts: [Vec<usize>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
-    for r in records {
-        // Exhaustive: a column added to the export must be added here too.
-        let GenerationRecord {
-            generation: g,
+    Ok(columns!(
+        py,
+        records,
+        GenerationRecord {
+            generation,
             max,
             mean,
             median,
             min,
             best_so_far,
-            best_so_far_generation: bg,
-            best_so_far_index: bi,
+            best_so_far_generation,
+            best_so_far_index,
             mean_genome_modules,
             mean_expressed_modules,
             evaluations,
             cache_hits,
             failures,
-        } = *r;
-        generation.push(g);
-        for (column, v) in stats.iter_mut().zip([max, mean, median, min, best_so_far]) {
-            column.push(v);
         }
-        best_so_far_generation.push(bg);
-        best_so_far_index.push(bi);
-        for (column, v) in means
-            .iter_mut()
-            .zip([mean_genome_modules, mean_expressed_modules])
-        {
-            column.push(v);
-        }
-        for (column, v) in counts.iter_mut().zip([evaluations, cache_hits, failures]) {
-            column.push(v);
-        }
-    }
-    let [max, mean, median, min, best_so_far] = stats;
-    let [mean_genome_modules, mean_expressed_modules] = means;
-    let [evaluations, cache_hits, failures] = counts;
-    let d = PyDict::new(py);
-    d.set_item("generation", PyList::new(py, generation)?)?;
-    for (name, column) in [
-        ("max", max),
-        ("mean", mean),
-        ("median", median),
-        ("min", min),
-        ("best_so_far", best_so_far),
-    ] {
-        d.set_item(name, PyList::new(py, column)?)?;
-    }
-    d.set_item(
-        "best_so_far_generation",
-        PyList::new(py, best_so_far_generation)?,
-    )?;
-    d.set_item("best_so_far_index", PyList::new(py, best_so_far_index)?)?;
-    d.set_item("mean_genome_modules", PyList::new(py, mean_genome_modules)?)?;
-    d.set_item(
-        "mean_expressed_modules",
-        PyList::new(py, mean_expressed_modules)?,
-    )?;
-    for (name, column) in [
-        ("evaluations", evaluations),
-        ("cache_hits", cache_hits),
-        ("failures", failures),
-    ] {
-        d.set_item(name, PyList::new(py, column)?)?;
-    }
-    Ok(d)
+    ))
 }
 
+/// Individual records as named columns, in `individuals.csv`'s order; without `genomes`, the
+/// genome column is left out (and its texts are not copied into Python).
 fn individual_columns<'py>(
     py: Python<'py>,
-    records: &[IndividualRecord],
+    mut records: Vec<IndividualRecord>,
     genomes: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let n = records.len();
-    let mut generation = Vec::with_capacity(n);
-    let mut index = Vec::with_capacity(n);
-    let mut status = Vec::with_capacity(n);
-    let mut fitness = Vec::with_capacity(n);
-    let mut error = Vec::with_capacity(n);
-    let mut expressed_count = Vec::with_capacity(n);
-    let mut genome_modules = Vec::with_capacity(n);
-    let mut expressed = Vec::with_capacity(n);
-    let mut parent = Vec::with_capacity(n);
-    let mut early_stopped = Vec::with_capacity(n);
-    let mut stop_time = Vec::with_capacity(n);
-    let mut cached = Vec::with_capacity(n);
-    let mut genome = Vec::with_capacity(if genomes { n } else { 0 });
-    for r in records {
-        let IndividualRecord {
-            generation: g,
-            index: i,
-            status: s,
-            fitness: f,
-            error: e,
-            expressed_count: ec,
-            genome_modules: gm,
-            expressed: x,
-            parent: p,
-            early_stopped: es,
-            stop_time: st,
-            cached: c,
-            genome: text,
-        } = r;
-        generation.push(*g);
-        index.push(*i);
-        status.push(*s);
-        fitness.push(*f);
-        error.push(*e);
-        expressed_count.push(*ec);
-        genome_modules.push(*gm);
-        expressed.push(x.as_str());
-        parent.push(*p);
-        early_stopped.push(*es);
-        stop_time.push(*st);
-        cached.push(*c);
-        if genomes {
-            genome.push(*text);
+    if !genomes {
+        for r in &mut records {
+            r.genome = "";
         }
     }
-    let d = PyDict::new(py);
-    d.set_item("generation", PyList::new(py, generation)?)?;
-    d.set_item("index", PyList::new(py, index)?)?;
-    d.set_item("status", PyList::new(py, status)?)?;
-    d.set_item("fitness", PyList::new(py, fitness)?)?;
-    d.set_item("error", PyList::new(py, error)?)?;
-    d.set_item("expressed_count", PyList::new(py, expressed_count)?)?;
-    d.set_item("genome_modules", PyList::new(py, genome_modules)?)?;
-    d.set_item("expressed", PyList::new(py, expressed)?)?;
-    d.set_item("parent", PyList::new(py, parent)?)?;
-    d.set_item("early_stopped", PyList::new(py, early_stopped)?)?;
-    d.set_item("stop_time", PyList::new(py, stop_time)?)?;
-    d.set_item("cached", PyList::new(py, cached)?)?;
-    if genomes {
-        d.set_item("genome", PyList::new(py, genome)?)?;
+    let d = columns!(
+        py,
+        &records,
+        IndividualRecord {
+            generation,
+            index,
+            status,
+            fitness,
+            error,
+            expressed_count,
+            genome_modules,
+            expressed,
+            parent,
+            early_stopped,
+            stop_time,
+            cached,
+            genome,
+        }
+    );
+    if !genomes {
+        d.del_item("genome")?;
     }
     Ok(d)
 }

@@ -9,7 +9,7 @@ use crate::store::{Best, STORE_FILE, stored_run};
 use anyhow::Context as _;
 use clap::Args;
 use modbots_common::ControllerKind;
-use modbots_common::experiment::ExperimentConfig;
+use modbots_common::experiment::{ExperimentConfig, Overrides};
 use modbots_common::logging::RECORD;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -62,7 +62,7 @@ pub(crate) struct ExperimentArgs {
 impl ExperimentArgs {
     /// The resolved, checked configuration; the inner error names what is wrong.
     pub(crate) fn resolve(&self) -> anyhow::Result<Result<ExperimentConfig, String>> {
-        let mut config = match &self.config {
+        let config = match &self.config {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
                     .with_context(|| format!("cannot read {}", path.display()))?;
@@ -73,16 +73,11 @@ impl ExperimentArgs {
             }
             None => ExperimentConfig::paper(self.controller.unwrap_or(ControllerKind::Sine), 1),
         };
-        if let Some(s) = self.seed {
-            config.seed = s;
-        }
-        if let Some(g) = self.generations {
-            config.generations = g;
-        }
-        if let Some(p) = self.population {
-            config.population = p;
-        }
-        Ok(config.check().map(|()| config))
+        Ok(config.with_overrides(Overrides {
+            seed: self.seed,
+            generations: self.generations,
+            population: self.population,
+        }))
     }
 }
 
