@@ -31,6 +31,7 @@ fn the_service_stops_when_its_shutdown_completes_and_keeps_its_experiments() {
             token: None,
             protect_health: false,
             max_running: None,
+            http: None,
         };
         let server = tokio::spawn(run(listener, options, pool, shutdown));
         let mut client = ExperimentsClient::connect(format!("http://{address}"))

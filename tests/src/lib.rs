@@ -6,6 +6,8 @@
 //! stale (`cargo test -p modbots-tests` alone does not rebuild it): the tests then fail, naming
 //! it, rather than test old code.
 
+pub mod http;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -362,6 +364,33 @@ impl ServiceProcess {
             let _ = r.join();
         }
         self.log()
+    }
+
+    /// Waits up to 30 s for a line of stderr that starts with `prefix`; returns the rest of it.
+    pub fn wait_for_line(&self, prefix: &str) -> String {
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+        loop {
+            if let Some(rest) = self
+                .log()
+                .lines()
+                .find_map(|l| l.strip_prefix(prefix).map(str::to_string))
+            {
+                return rest;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "modbots serve wrote no line starting {prefix:?}:\n{}",
+                self.log()
+            );
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+
+    /// The dashboard's host:port (the service was started with `--http`).
+    pub fn dashboard(&self) -> String {
+        self.wait_for_line("modbots: serving the dashboard on http://")
+            .trim_end_matches('/')
+            .to_string()
     }
 
     /// What the service wrote to stderr so far.

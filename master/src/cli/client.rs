@@ -6,7 +6,7 @@ use crate::scheduler::WorkerPool;
 use crate::service::client::{
     DEFAULT_SERVER, Follow, ResultsView, ServiceClient, WatchEvent, default_request_id,
 };
-use crate::service::{ServeOptions, run};
+use crate::service::{HttpOptions, ServeOptions, run};
 use crate::store::ExperimentState;
 use anyhow::Context as _;
 use clap::Args;
@@ -47,6 +47,15 @@ pub(crate) struct ServeArgs {
     /// submission order (default: no limit).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     max_running: Option<u64>,
+    /// Serve the dashboard, a web UI of the service, on this address (`--http` alone:
+    /// 127.0.0.1:8080). Anything but loopback requires a token, which a browser exchanges
+    /// once for a session cookie.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
+    http: Option<std::net::SocketAddr>,
+    /// A host name the dashboard may be addressed by (besides IP addresses and `localhost`),
+    /// e.g. the node's DNS name; requests naming any other host are refused. Repeatable.
+    #[arg(long = "http-host", value_name = "NAME", requires = "http")]
+    http_hosts: Vec<String>,
 }
 
 pub(crate) fn serve_main(args: ServeArgs, cx: &Context) -> anyhow::Result<ExitCode> {
@@ -57,6 +66,21 @@ pub(crate) fn serve_main(args: ServeArgs, cx: &Context) -> anyhow::Result<ExitCo
     if let Err(why) = modbots_proto::auth::check_exposure(args.listen, token.as_ref()) {
         return super::run::invalid(why);
     }
+    if let Some(http) = args.http
+        && let Err(why) = modbots_proto::auth::check_exposure(http, token.as_ref())
+    {
+        return super::run::invalid(format!("--http: {why}"));
+    }
+    if let Some(bad) = args.http_hosts.iter().find(|h| {
+        h.is_empty()
+            || !h
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'.' || b == b'-')
+    }) {
+        return super::run::invalid(format!(
+            "--http-host {bad:?}: a host name is letters, digits, dots and hyphens"
+        ));
+    }
     std::fs::create_dir_all(&args.data)
         .with_context(|| format!("cannot create {}", args.data.display()))?;
     super::run::start_log(cx, &args.data.join("serve.log"))?;
@@ -64,6 +88,15 @@ pub(crate) fn serve_main(args: ServeArgs, cx: &Context) -> anyhow::Result<ExitCo
         let listener = tokio::net::TcpListener::bind(args.listen)
             .await
             .with_context(|| format!("cannot listen on {}", args.listen))?;
+        let http = match args.http {
+            Some(address) => Some(HttpOptions {
+                listener: tokio::net::TcpListener::bind(address)
+                    .await
+                    .with_context(|| format!("cannot listen on {address} (--http)"))?,
+                hosts: args.http_hosts.clone(),
+            }),
+            None => None,
+        };
         let (addresses, local) = match local_workers(&args, token.as_ref()).await? {
             Ok(l) => l,
             Err(why) => return super::run::invalid(why),
@@ -86,6 +119,7 @@ pub(crate) fn serve_main(args: ServeArgs, cx: &Context) -> anyhow::Result<ExitCo
             token,
             protect_health: args.protect_health,
             max_running: args.max_running.map(|m| m as usize),
+            http,
         };
         run(listener, options, pool, cx.stop.stopped()).await?;
         shut_down(local).await;

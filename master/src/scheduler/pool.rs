@@ -38,7 +38,7 @@ use anyhow::bail;
 use modbots_common::{EvalSettings, Evaluation, Genome};
 use modbots_proto::auth::Token;
 use std::collections::{HashMap, HashSet, VecDeque};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::runtime::Handle;
@@ -59,6 +59,20 @@ struct Worker<L> {
     /// experiments queues no more than one experiment alone would give it, and the rest wait
     /// in the master, for whichever worker frees a thread first.
     capacity: Arc<Semaphore>,
+    /// What it has done, over every batch.
+    tally: Arc<Tally>,
+    joined: Instant,
+}
+
+/// A worker's counts over its life in the pool (the dashboard's workers page).
+#[derive(Debug, Default)]
+struct Tally {
+    /// Jobs it answered.
+    answered: AtomicU64,
+    /// Of those, evaluations the health guard failed.
+    failed: AtomicU64,
+    /// Sessions lost (a broken connection, a missed deadline, a malformed answer).
+    lost: AtomicU64,
 }
 
 /// The jobs a worker of `threads` threads may hold at once: one per thread, plus a lookahead
@@ -76,6 +90,14 @@ pub struct Member {
     pub address: String,
     /// Its evaluation threads.
     pub threads: usize,
+    /// Jobs it answered since it joined.
+    pub answered: u64,
+    /// Of those, evaluations that failed (the health guard's verdicts, results all the same).
+    pub failed: u64,
+    /// Sessions with it that were lost, each putting its unanswered jobs back in the queue.
+    pub lost: u64,
+    /// How long ago it joined.
+    pub joined: Duration,
 }
 
 /// The pool's current workers.
@@ -278,6 +300,8 @@ impl<L: Link> WorkerPool<L> {
                 threads,
                 gone: Arc::new(watch::channel(false).0),
                 capacity: Arc::new(Semaphore::new(capacity_of(threads))),
+                tally: Arc::default(),
+                joined: Instant::now(),
             });
             id
         };
@@ -314,6 +338,10 @@ impl<L: Link> WorkerPool<L> {
                 id: w.id,
                 address: w.address.clone(),
                 threads: w.threads,
+                answered: w.tally.answered.load(Ordering::Relaxed),
+                failed: w.tally.failed.load(Ordering::Relaxed),
+                lost: w.tally.lost.load(Ordering::Relaxed),
+                joined: w.joined.elapsed(),
             })
             .collect()
     }
@@ -798,6 +826,9 @@ impl<L: Link> Feeder<L> {
         }
         back.sort_unstable();
         let counted = matches!(ended, Ended::Lost { .. });
+        if counted {
+            self.worker.tally.lost.fetch_add(1, Ordering::Relaxed);
+        }
         for &i in &back {
             s.pending.push_back(i);
             if counted {
@@ -983,6 +1014,10 @@ impl<L: Link> Feeder<L> {
                         Err(lost) => return lost.into(),
                     };
                     let now = Instant::now();
+                    let tally = &self.worker.tally;
+                    tally.answered.fetch_add(answers.len() as u64, Ordering::Relaxed);
+                    let failed = answers.iter().filter(|(_, e)| e.fitness.is_none()).count();
+                    tally.failed.fetch_add(failed as u64, Ordering::Relaxed);
                     let mut s = batch.state.lock().expect("batch lock");
                     for (i, e) in answers {
                         let sent = held.remove(i);

@@ -3,14 +3,11 @@
 //! and reflection, and a graceful shutdown when the caller's shutdown future completes.
 
 use super::convert::{generation_to_proto, individual_to_proto, status_to_proto};
-use super::experiment::{PendingRead, read_row};
 use super::{MAX_SPEC_BYTES, Refusal, Service, State};
 use crate::scheduler::WorkerPool;
-use crate::store::{IndividualRow, RunStore, STORE_FILE};
 use modbots_proto::auth::{RequireToken, Token};
 use modbots_proto::pb;
 use modbots_proto::pb::experiments_server::{Experiments, ExperimentsServer};
-use std::path::Path;
 use std::pin::Pin;
 use std::sync::Arc;
 use tonic::service::interceptor::InterceptedService;
@@ -165,81 +162,14 @@ impl Experiments for Api {
                 individual: None,
             }));
         }
-        let Some(last) = history.last() else {
-            return Err(Status::not_found(format!(
-                "experiment {} has no committed generation",
-                r.id
-            )));
-        };
-        let (generation, index) = match (r.generation, r.individual) {
-            (Some(g), _) if g > last.generation => {
-                return Err(Status::not_found(format!(
-                    "generation {g} is not committed (the last is {})",
-                    last.generation
-                )));
-            }
-            (g, Some(i)) => (g.unwrap_or(last.generation), Some(i as usize)),
-            (Some(g), None) => (g, None),
-            (None, None) => match last.best_so_far {
-                Some(b) => (b.generation, Some(b.index)),
-                None => return Err(Status::not_found("no individual has a fitness")),
-            },
-        };
-        // A running experiment's store is read at its next commit; otherwise directly.
-        let (reply, answer) = tokio::sync::oneshot::channel();
-        let waiting = {
-            let mut live = experiment.live.lock().expect("experiment lock");
-            let running = live.state == State::Running;
-            if running {
-                live.reads.push(PendingRead {
-                    generation,
-                    index,
-                    reply,
-                });
-            }
-            running
-        };
-        let answered = if waiting { answer.await.ok() } else { None };
-        let row = match answered {
-            Some(read) => read
-                .map_err(|e| Status::internal(format!("{e:#}")))?
-                .ok_or_else(|| missing(generation, index))?,
-            None => {
-                let dir = experiment.dir.clone();
-                tokio::task::spawn_blocking(move || read_individual(&dir, generation, index))
-                    .await
-                    .map_err(|e| Status::internal(e.to_string()))??
-            }
-        };
+        let row = experiment
+            .read(r.generation, r.individual.map(|i| i as usize))
+            .await?;
         Ok(Response::new(pb::ResultsResponse {
             generations: Vec::new(),
             individual: Some(individual_to_proto(&row)),
         }))
     }
-}
-
-/// The answer when the asked-for individual does not exist.
-fn missing(generation: u64, index: Option<usize>) -> Status {
-    match index {
-        Some(i) => Status::not_found(format!("generation {generation} has no individual {i}")),
-        None => Status::not_found(format!(
-            "generation {generation} has no individual with a fitness"
-        )),
-    }
-}
-
-/// Individual `index` of `generation`, or its best when `index` is None, from a store no run
-/// holds.
-fn read_individual(
-    dir: &Path,
-    generation: u64,
-    index: Option<usize>,
-) -> Result<IndividualRow, Status> {
-    let store = RunStore::open_read_only(&dir.join(STORE_FILE))
-        .map_err(|e| Status::internal(format!("{e:#}")))?;
-    read_row(&store, generation, index)
-        .map_err(|e| Status::internal(format!("{e:#}")))?
-        .ok_or_else(|| missing(generation, index))
 }
 
 /// Who may call the service and where it keeps its data.
@@ -253,6 +183,8 @@ pub struct ServeOptions {
     /// At most this many experiments run at once; the others wait, queued, in submission
     /// order (None: no limit).
     pub max_running: Option<usize>,
+    /// The dashboard, if it is served (`--http`).
+    pub http: Option<super::HttpOptions>,
 }
 
 /// Serves the `Experiments` and `Workers` services on `listener`, with every experiment of the
@@ -269,6 +201,10 @@ pub async fn run(
     let local = listener.local_addr()?;
     modbots_proto::auth::check_exposure(local, options.token.as_ref())
         .map_err(anyhow::Error::msg)?;
+    if let Some(http) = &options.http {
+        modbots_proto::auth::check_exposure(http.listener.local_addr()?, options.token.as_ref())
+            .map_err(|e| anyhow::anyhow!("the dashboard (--http): {e}"))?;
+    }
     let data = options.data.clone();
     let max_running = options.max_running;
     let service =
@@ -290,6 +226,25 @@ pub async fn run(
     // still dropped (and its jobs requeued) in seconds, not at the job timeout.
     let reaping = crate::stop::Stop::new();
     let reaper = tokio::spawn(membership.clone().reap(reaping.clone()));
+    let dashboard_stop = crate::stop::Stop::new();
+    let dashboard = match options.http {
+        Some(http) => {
+            let port = http.listener.local_addr()?.port();
+            let router = super::http::router(
+                service.clone(),
+                membership.clone(),
+                super::http::Hosts::new(port, &http.hosts),
+                options.token.clone(),
+                dashboard_stop.clone(),
+            );
+            Some(tokio::spawn(super::http::serve(
+                http.listener,
+                router,
+                dashboard_stop.clone(),
+            )))
+        }
+        None => None,
+    };
     let workers = pb::workers_server::WorkersServer::new(super::workers::WorkersApi(membership))
         .max_decoding_message_size(64 * 1024);
     let (stop_serving, stopped) = tokio::sync::oneshot::channel::<()>();
@@ -335,6 +290,14 @@ pub async fn run(
             Ok(())
         }
     };
+    dashboard_stop.request();
+    if let Some(dashboard) = dashboard {
+        match dashboard.await {
+            Ok(Err(e)) => tracing::error!("the dashboard stopped with an error: {e:#}"),
+            Err(e) => tracing::error!("the dashboard panicked: {e}"),
+            Ok(Ok(())) => {}
+        }
+    }
     tracing::info!("stopping; experiments in progress resume on the next `modbots serve`");
     let stopping = service.clone();
     tokio::task::spawn_blocking(move || stopping.shut_down()).await?;

@@ -45,6 +45,8 @@ pub(crate) fn status_to_proto(s: &StatusView) -> pb::ExperimentStatus {
         error,
         submitted_unix,
         weight,
+        // Not on the wire: clients compute it from the generations' wall times.
+        rate: _,
     } = s;
     pb::ExperimentStatus {
         id: id.clone(),

@@ -2,6 +2,7 @@
 //! Watch report), and the thread that runs it through the ordinary `run` loop on the shared
 //! worker pool, so a served experiment stores, resumes and replays exactly like `modbots run`.
 
+use super::Refusal;
 use crate::run::run;
 use crate::scheduler::Evaluate;
 use crate::stop::{Stop, Stopped};
@@ -10,7 +11,7 @@ use crate::store::{
     RunStore, STORE_FILE,
 };
 use modbots_common::experiment::ExperimentConfig;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -45,6 +46,32 @@ pub(crate) fn read_row(
     })
 }
 
+/// The refusal when the asked-for individual does not exist.
+fn missing(generation: u64, index: Option<usize>) -> Refusal {
+    Refusal::NotFound(match index {
+        Some(i) => format!("generation {generation} has no individual {i}"),
+        None => format!("generation {generation} has no individual with a fitness"),
+    })
+}
+
+/// Individual `index` of `generation`, or its best when `index` is None, from a store no run
+/// holds.
+fn read_unheld(
+    dir: &Path,
+    generation: u64,
+    index: Option<usize>,
+) -> Result<IndividualRow, Refusal> {
+    let store = RunStore::open_read_only(&dir.join(STORE_FILE))?;
+    read_row(&store, generation, index)?.ok_or_else(|| missing(generation, index))
+}
+
+/// Individuals per wall second over `recent` generations.
+fn rate(recent: &[GenerationRow]) -> Option<f64> {
+    let seconds: f64 = recent.iter().map(|g| g.wall_seconds).sum();
+    let individuals: usize = recent.iter().map(|g| g.evaluations).sum();
+    (seconds > 0.0).then(|| individuals as f64 / seconds)
+}
+
 /// A snapshot for Get, List and Watch.
 #[derive(Debug, Clone)]
 pub(crate) struct StatusView {
@@ -60,7 +87,13 @@ pub(crate) struct StatusView {
     pub(crate) error: String,
     pub(crate) submitted_unix: i64,
     pub(crate) weight: u32,
+    /// Individuals per wall second over its last [`RATE_WINDOW`] committed generations (None
+    /// before the first commit).
+    pub(crate) rate: Option<f64>,
 }
+
+/// The generations the evaluation rate of a [`StatusView`] is taken over.
+const RATE_WINDOW: usize = 5;
 
 pub(crate) struct Experiment {
     pub(crate) id: String,
@@ -81,7 +114,12 @@ pub(crate) struct Experiment {
     pub(crate) live: Mutex<Live>,
     /// Bumped on every change of `live`; Watch streams wait on it.
     changed: tokio::sync::watch::Sender<u64>,
+    /// The service's: bumped on every change of any experiment (the dashboard's list).
+    any_changed: Changes,
 }
+
+/// A counter bumped on every change of any of the service's experiments.
+pub(crate) type Changes = std::sync::Arc<tokio::sync::watch::Sender<u64>>;
 
 impl Experiment {
     /// The experiment of a table row, with its run directory `dir` and a `stop` of its own
@@ -91,6 +129,7 @@ impl Experiment {
         config: ExperimentConfig,
         dir: PathBuf,
         stop: Stop,
+        any_changed: Changes,
     ) -> anyhow::Result<Experiment> {
         // A resumed experiment starts with the generations its store already holds.
         let mut history = Vec::new();
@@ -117,6 +156,7 @@ impl Experiment {
                 reads: Vec::new(),
             }),
             changed: tokio::sync::watch::channel(0).0,
+            any_changed,
         })
     }
 
@@ -136,6 +176,70 @@ impl Experiment {
             error: live.error.clone(),
             submitted_unix: self.submitted_unix,
             weight: self.weight,
+            rate: rate(&live.history[live.history.len().saturating_sub(RATE_WINDOW)..]),
+        }
+    }
+
+    /// A stored individual, as the `Results` call and the dashboard's viewer ask for one:
+    /// `index` of `generation` (default: the last committed one); without `index`, the best of
+    /// `generation`; with neither, the best so far. A running experiment's store is read at its
+    /// next commit (the run holds it in between); any other's directly.
+    pub(crate) async fn read(
+        &self,
+        generation: Option<u64>,
+        index: Option<usize>,
+    ) -> Result<IndividualRow, Refusal> {
+        let last = self
+            .live
+            .lock()
+            .expect("experiment lock")
+            .history
+            .last()
+            .map(|g| (g.generation, g.best_so_far));
+        let Some((last, best)) = last else {
+            return Err(Refusal::NotFound(format!(
+                "experiment {} has no committed generation",
+                self.id
+            )));
+        };
+        let (generation, index) = match (generation, index) {
+            (Some(g), _) if g > last => {
+                return Err(Refusal::NotFound(format!(
+                    "generation {g} is not committed (the last is {last})"
+                )));
+            }
+            (g, Some(i)) => (g.unwrap_or(last), Some(i)),
+            (Some(g), None) => (g, None),
+            (None, None) => match best {
+                Some(b) => (b.generation, Some(b.index)),
+                None => {
+                    return Err(Refusal::NotFound("no individual has a fitness".into()));
+                }
+            },
+        };
+        let (reply, answer) = tokio::sync::oneshot::channel();
+        let waiting = {
+            let mut live = self.live.lock().expect("experiment lock");
+            let running = live.state == State::Running;
+            if running {
+                live.reads.push(PendingRead {
+                    generation,
+                    index,
+                    reply,
+                });
+            }
+            running
+        };
+        // A dropped reply (the run stopped in between) sends the reader to the store.
+        let answered = if waiting { answer.await.ok() } else { None };
+        match answered {
+            Some(read) => read?.ok_or_else(|| missing(generation, index)),
+            None => {
+                let dir = self.dir.clone();
+                tokio::task::spawn_blocking(move || read_unheld(&dir, generation, index))
+                    .await
+                    .map_err(|e| Refusal::Internal(e.into()))?
+            }
         }
     }
 
@@ -152,6 +256,12 @@ impl Experiment {
     /// Whether it was admitted (its thread started).
     pub(crate) fn admitted(&self) -> bool {
         self.launched.load(Ordering::SeqCst)
+    }
+
+    /// Tells the watchers of this experiment and of the service that something changed.
+    fn bump(&self) {
+        self.changed.send_modify(|v| *v += 1);
+        self.any_changed.send_modify(|v| *v += 1);
     }
 
     /// A receiver that sees every later change.
@@ -176,7 +286,7 @@ impl Experiment {
         {
             tracing::error!(id = %self.id, "cannot record the state {}: {e:#}", state.name());
         }
-        self.changed.send_modify(|v| *v += 1);
+        self.bump();
     }
 
     /// Asks a running experiment to stop for good. Returns false if it had already ended.
@@ -223,7 +333,7 @@ impl Experiment {
                 for r in reads {
                     let _ = r.reply.send(read_row(store, r.generation, r.index));
                 }
-                self.changed.send_modify(|v| *v += 1);
+                self.bump();
             },
         );
         // Stopped for shutdown, the state stays Running: free the readers waiting for a commit.

@@ -9,22 +9,25 @@
 //!
 //! Layers: [`experiment`] (one experiment's life), this module (the set of experiments),
 //! `api` (the `Experiments` gRPC handlers and the server, [`run`]), `workers` (workers joining
-//! and their heartbeats), `convert` (the messages), `client` (the command-line clients' side).
+//! and their heartbeats), `convert` (the messages), `client` (the command-line clients' side),
+//! `http` (the dashboard in a browser, over the same calls as the gRPC service).
 
 mod api;
 pub mod client;
 mod convert;
 mod experiment;
+mod http;
 mod workers;
 
 pub use api::{ServeOptions, run};
+pub use http::HttpOptions;
 
 use crate::scheduler::{Weighted, WorkerPool};
 use crate::stop::Stop;
 use crate::store::{
     EXPERIMENT_TABLE_FILE, ExperimentRow, ExperimentState as State, ExperimentTable, unix_now,
 };
-use experiment::{Experiment, StatusView};
+use experiment::{Changes, Experiment, StatusView};
 use modbots_common::experiment::ExperimentConfig;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -74,6 +77,8 @@ pub(crate) struct Service {
     /// system); the service then stops with [`Service::fatal`].
     fatal_stop: Stop,
     fatal: Mutex<Option<anyhow::Error>>,
+    /// Bumped whenever an experiment is submitted or changes.
+    changes: Changes,
 }
 
 impl Service {
@@ -100,6 +105,7 @@ impl Service {
             threads: Mutex::new(Vec::new()),
             fatal_stop: Stop::new(),
             fatal: Mutex::new(None),
+            changes: Arc::new(tokio::sync::watch::channel(0).0),
         });
         for row in rows {
             let config = ExperimentConfig::from_toml(&row.config_toml).map_err(|e| {
@@ -113,6 +119,7 @@ impl Service {
                 config,
                 service.run_dir(&row.id),
                 service.stop.child(),
+                service.changes.clone(),
             )?);
             if !row.state.is_final() {
                 tracing::info!(id = %row.id, "resuming");
@@ -260,11 +267,13 @@ impl Service {
             config,
             self.run_dir(&id),
             self.stop.child(),
+            self.changes.clone(),
         )?);
         self.experiments
             .lock()
             .expect("experiments lock")
             .push(experiment.clone());
+        self.changes.send_modify(|v| *v += 1);
         tracing::info!(%id, request_id, "experiment submitted");
         drop(experiment);
         self.admit();
@@ -282,6 +291,11 @@ impl Service {
 
     pub(crate) fn get(&self, id: &str) -> Result<StatusView, Refusal> {
         Ok(self.find(id)?.status())
+    }
+
+    /// A receiver that sees every later submission and change of any experiment.
+    pub(crate) fn subscribe(&self) -> tokio::sync::watch::Receiver<u64> {
+        self.changes.subscribe()
     }
 
     /// The worker pool the experiments share.

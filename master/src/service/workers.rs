@@ -62,6 +62,19 @@ impl Membership {
     }
 }
 
+impl Membership {
+    /// How long ago each joined worker last heartbeated, by pool id (workers the service was
+    /// started with do not heartbeat and are not here).
+    pub(crate) fn heartbeats(&self) -> HashMap<u64, Duration> {
+        self.seen
+            .lock()
+            .expect("membership lock")
+            .iter()
+            .map(|(id, (_, at))| (*id, at.elapsed()))
+            .collect()
+    }
+}
+
 /// The gRPC face of a [`Membership`].
 pub(crate) struct WorkersApi(pub(crate) Arc<Membership>);
 
