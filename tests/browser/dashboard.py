@@ -4,6 +4,8 @@ driven by selenium, with software WebGL (SwiftShader).
   check   the browser test that tests/tests/dashboard_browser.rs runs against a service it
           started: live generation numbers, a hostile name shown as text, the 3-D viewer's
           canvas not blank, cancel from the UI, and (with --many) a page of many experiments.
+  shots   screenshots of every page of a running service, for docs/dashboard/ (the
+          experiment page and the viewer show --experiment).
   bench   the experiments page's load time with N experiments: starts its own service (no
           workers, so experiments stay queued), submits N, loads the page R times.
 
@@ -202,6 +204,30 @@ def check(args):
     print("browser check passed")
 
 
+def shots(args):
+    base = f"http://{args.address}"
+    driver = browser()
+    try:
+        pages = [
+            ("experiments", "/", lambda d: d.find_element(By.TAG_NAME, "body").get_attribute("data-loaded") == "true"),
+            ("experiment", f"/experiments/{args.experiment}",
+             lambda d: len(d.find_elements(By.CSS_SELECTOR, "#fitness-chart polyline")) == 3),
+            ("viewer", f"/viewer/{args.experiment}",
+             lambda d: d.find_element(By.ID, "scene").get_attribute("data-ready") == "true"),
+            ("workers", "/workers", lambda d: d.find_element(By.TAG_NAME, "body").get_attribute("data-loaded") == "true"),
+            ("submit", "/submit", lambda d: d.find_element(By.ID, "config_toml")),
+        ]
+        for name, path, ready in pages:
+            driver.get(base + path)
+            wait(driver, 120, f"{path} is ready", ready)
+            # Let the viewer play into the episode, and live pages settle.
+            time.sleep(args.settle if name == "viewer" else 1.0)
+            shot(driver, args.out, name)
+            print(f"{args.out}/{name}.png")
+    finally:
+        driver.quit()
+
+
 def session(base):
     """A cookie and CSRF token for a service without a token."""
     with urllib.request.urlopen(base + "/") as r:
@@ -212,19 +238,23 @@ def session(base):
 
 def bench(args):
     data = tempfile.mkdtemp(prefix="modbots-bench-")
+    # The service's log goes to a file: an undrained pipe would block it once full.
+    log_path = os.path.join(data, "stderr.log")
+    log = open(log_path, "w")
     service = subprocess.Popen(
-        [args.modbots, "serve", "--listen", "127.0.0.1:0", "--data", data, "--local-workers", "0",
-         "--http", "127.0.0.1:0"],
-        stderr=subprocess.PIPE, text=True)
+        [args.modbots, "serve", "--listen", "127.0.0.1:0", "--data", os.path.join(data, "service"),
+         "--local-workers", "0", "--http", "127.0.0.1:0"],
+        stderr=log)
     try:
         address = None
-        for line in service.stderr:
-            m = re.match(r"modbots: serving the dashboard on http://([^/]+)/", line)
-            if m:
-                address = m.group(1)
-                break
+        deadline = time.monotonic() + 60
+        while address is None and time.monotonic() < deadline:
+            with open(log_path) as f:
+                m = re.search(r"modbots: serving the dashboard on http://([^/]+)/", f.read())
+            address = m and m.group(1)
+            time.sleep(0.1)
         if not address:
-            raise SystemExit("the service did not start")
+            raise SystemExit(f"the service did not start: see {log_path}")
         base = f"http://{address}"
         cookie, csrf = session(base)
         for k in range(args.experiments):
@@ -260,6 +290,7 @@ def bench(args):
     finally:
         service.send_signal(signal.SIGTERM)
         service.wait(timeout=60)
+        log.close()
 
 
 def main():
@@ -274,6 +305,11 @@ def main():
     c.add_argument("--many")
     c.add_argument("--many-count", type=int, default=0)
     c.add_argument("--screenshots")
+    p = commands.add_parser("shots")
+    p.add_argument("--address", required=True)
+    p.add_argument("--experiment", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--settle", type=float, default=8.0, help="seconds of the episode to play before the viewer's shot")
     b = commands.add_parser("bench")
     b.add_argument("--modbots", default="target/release/modbots")
     b.add_argument("--experiments", type=int, default=256)
@@ -282,7 +318,7 @@ def main():
     for path, what in ((CHROMIUM, "chromium"), (CHROMEDRIVER, "chromedriver")):
         if not os.path.exists(path):
             raise SystemExit(f"{path} is missing: install Debian's {what} (apt-get install chromium chromium-driver)")
-    check(args) if args.command == "check" else bench(args)
+    {"check": check, "shots": shots, "bench": bench}[args.command](args)
 
 
 if __name__ == "__main__":

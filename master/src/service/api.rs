@@ -229,11 +229,10 @@ pub async fn run(
     let dashboard_stop = crate::stop::Stop::new();
     let dashboard = match options.http {
         Some(http) => {
-            let port = http.listener.local_addr()?.port();
             let router = super::http::router(
                 service.clone(),
                 membership.clone(),
-                super::http::Hosts::new(port, &http.hosts),
+                super::http::Hosts::new(&http.hosts),
                 options.token.clone(),
                 dashboard_stop.clone(),
             );

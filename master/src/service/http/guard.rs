@@ -1,7 +1,7 @@
 //! Who may use the dashboard, and from where.
 //!
 //! - **Host and Origin.** Every request's `Host` must name this server: an IP literal, or
-//!   `localhost`, or a name given with `--http-host`, with the port it listens on. A page on
+//!   `localhost`, or a name given with `--http-host`. A page on
 //!   another site that re-points its own name at 127.0.0.1 (DNS rebinding) therefore gets
 //!   nothing, even on loopback. An `Origin`, when a browser sends one, must be this same
 //!   host: cross-site scripts can neither read nor change anything.
@@ -31,33 +31,34 @@ const SESSION_LIFE: Duration = Duration::from_secs(12 * 3600);
 /// At most this many sessions are kept; the oldest goes first.
 const MAX_SESSIONS: usize = 1024;
 
-/// The host names a request may address this server by.
+/// The host names a request may address this server by. The port is not checked: a DNS
+/// rebinding page reaches this server under its own name, which is what is refused, and an SSH
+/// tunnel may forward any local port.
 #[derive(Debug, Clone)]
 pub(crate) struct Hosts {
-    port: u16,
     names: Vec<String>,
 }
 
 impl Hosts {
-    /// The server listening on `port`, also reachable by `names` (e.g. a cluster node's DNS
-    /// name).
-    pub(crate) fn new(port: u16, names: &[String]) -> Hosts {
+    /// This server, also reachable by `names` (e.g. a cluster node's DNS name).
+    pub(crate) fn new(names: &[String]) -> Hosts {
         Hosts {
-            port,
             names: names.iter().map(|n| n.to_ascii_lowercase()).collect(),
         }
     }
 
     /// Whether a `Host` header's value names this server.
     fn accepts(&self, host: &str) -> bool {
-        let (name, port) = match host.rsplit_once(':') {
+        let name = match host.rsplit_once(':') {
             // An IPv6 literal is bracketed; its colons are not a port.
-            Some((name, port)) if !port.ends_with(']') => (name, port.parse::<u16>().ok()),
-            _ => (host, Some(80)),
+            Some((name, port)) if !port.ends_with(']') => {
+                if port.parse::<u16>().is_err() {
+                    return false;
+                }
+                name
+            }
+            _ => host,
         };
-        if port != Some(self.port) {
-            return false;
-        }
         let name = name.to_ascii_lowercase();
         let literal = name
             .strip_prefix('[')
@@ -190,7 +191,7 @@ pub(crate) struct Guard {
 
 /// Paths open without a session: the login page and the static assets (which hold no data).
 fn public(path: &str) -> bool {
-    path == "/login" || path.starts_with("/assets/")
+    path == "/login" || path == "/favicon.ico" || path.starts_with("/assets/")
 }
 
 /// The middleware every request goes through first (see the module's documentation).
@@ -296,31 +297,32 @@ mod tests {
     use super::*;
 
     #[test]
-    fn hosts_accept_this_server_by_ip_localhost_or_given_name_and_its_port_only() {
-        let hosts = Hosts::new(8080, &["Node1.Fox".into()]);
+    fn hosts_accept_this_server_by_ip_localhost_or_given_name_only() {
+        let hosts = Hosts::new(&["Node1.Fox".into()]);
         for ok in [
             "127.0.0.1:8080",
-            "localhost:8080",
+            "127.0.0.1",
+            "localhost:9000",
             "LOCALHOST:8080",
             "[::1]:8080",
+            "[::1]",
             "10.1.2.3:8080",
             "node1.fox:8080",
+            "node1.fox",
         ] {
             assert!(hosts.accepts(ok), "{ok}");
         }
         for bad in [
             "",
-            "127.0.0.1",
-            "127.0.0.1:8081",
+            "127.0.0.1:http",
             "evil.example:8080",
             "localhost.evil.example:8080",
             "127.0.0.1.nip.io:8080",
-            "[::1]",
-            "node1.fox",
+            "node2.fox",
+            "node1.fox.evil.example",
         ] {
             assert!(!hosts.accepts(bad), "{bad}");
         }
-        assert!(Hosts::new(80, &[]).accepts("localhost"));
     }
 
     #[test]

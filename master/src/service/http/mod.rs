@@ -107,6 +107,10 @@ pub(crate) fn router(
         .route("/submit", get(pages::submit))
         .route("/viewer/{id}", get(pages::viewer))
         .route("/assets/{*path}", get(pages::asset))
+        .route(
+            "/favicon.ico",
+            get(|| async { axum::response::Redirect::permanent("/assets/favicon.svg") }),
+        )
         .route("/api/experiments", get(api::list).post(api::submit))
         .route("/api/experiments/{id}", get(api::get))
         .route("/api/experiments/{id}/cancel", post(api::cancel))

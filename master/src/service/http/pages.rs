@@ -81,6 +81,7 @@ fn render(page: Page<'_>, session: Option<&Session>, login: bool) -> Html<String
 <meta name="csrf-token" content="{csrf}">
 <title>{title} · modbots</title>
 <link rel="stylesheet" href="/assets/app.css">
+<link rel="icon" href="/assets/favicon.svg">
 {import_map}<script type="module" src="/assets/{script}.js"></script>
 </head>
 <body>
@@ -179,6 +180,7 @@ const LOGIN: &str = r##"<!doctype html>
 <meta charset="utf-8">
 <title>Log in · modbots</title>
 <link rel="stylesheet" href="/assets/app.css">
+<link rel="icon" href="/assets/favicon.svg">
 </head>
 <body>
 <main class="login">
@@ -361,6 +363,7 @@ const JS: &str = "text/javascript; charset=utf-8";
 
 static ASSETS: &[Asset] = assets! {
     "app.css" => "text/css; charset=utf-8",
+    "favicon.svg" => "image/svg+xml",
     "app.js" => JS,
     "chart.js" => JS,
     "experiments.js" => JS,

@@ -77,15 +77,9 @@ function show(gltf) {
   sun.position.set(5, 10, 7);
   scene.add(sun);
   scene.add(gltf.scene);
-  // A grid on the floor's top face, so that the robot's travel shows.
-  const floor = gltf.scene.getObjectByName('floor');
-  if (floor) {
-    const top = new THREE.Box3().setFromObject(floor).max.y;
-    const grid = new THREE.GridHelper(200, 200, 0x8a96a8, 0xb4bdca);
-    grid.position.y = top + 0.002;
-    scene.add(grid);
-  }
-  const root = gltf.scene.getObjectByName('root proximal') ?? gltf.scene;
+  // three.js writes node names with '_' for spaces.
+  const root = gltf.scene.getObjectByName('root_proximal') ?? gltf.scene.getObjectByName('root proximal') ?? gltf.scene;
+  canvas.dataset.followed = root.name;
 
   const camera = new THREE.PerspectiveCamera(45, canvas.clientWidth / canvas.clientHeight, 0.05, 500);
   const controls = new OrbitControls(camera, canvas);
