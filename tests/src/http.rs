@@ -253,3 +253,27 @@ impl EventStream {
 fn find(haystack: &[u8], needle: &[u8]) -> Option<usize> {
     haystack.windows(needle.len()).position(|w| w == needle)
 }
+
+/// The CSRF token a dashboard page carries (`<meta name="csrf-token" content="...">`).
+pub fn csrf_of(page: &str) -> String {
+    let marker = "name=\"csrf-token\" content=\"";
+    let at = page
+        .find(marker)
+        .unwrap_or_else(|| panic!("no CSRF token in {page}"));
+    let rest = &page[at + marker.len()..];
+    rest[..rest.find('"').expect("a closing quote")].to_string()
+}
+
+/// A session on a dashboard without a token, opened by its first page: (cookie, CSRF token).
+pub fn session(address: &str) -> (String, String) {
+    let page = send(address, &Request::get("/"));
+    assert_eq!(page.status, 200, "{}", page.text());
+    let cookie = page
+        .header("set-cookie")
+        .expect("a session cookie")
+        .split(';')
+        .next()
+        .unwrap()
+        .to_string();
+    (cookie, csrf_of(&page.text()))
+}

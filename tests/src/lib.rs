@@ -7,6 +7,7 @@
 //! it, rather than test old code.
 
 pub mod http;
+pub mod netns;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -176,14 +177,33 @@ impl WorkerProcess {
     /// Starts `modbots-worker serve --listen 127.0.0.1:0` with more arguments, and with
     /// `token` as its `MODBOTS_TOKEN` (none: the variable is removed).
     pub fn start_with(args: &[&str], token: Option<&str>) -> WorkerProcess {
+        WorkerProcess::start_in(None, "127.0.0.1:0", args, token)
+    }
+
+    /// Starts `modbots-worker serve --listen LISTEN` with more arguments, in network namespace
+    /// `namespace` if given (`ip netns exec`, which keeps the process's id, so signals reach
+    /// the worker), with `token` as its `MODBOTS_TOKEN`.
+    pub fn start_in(
+        namespace: Option<&str>,
+        listen: &str,
+        args: &[&str],
+        token: Option<&str>,
+    ) -> WorkerProcess {
         use std::io::BufRead;
-        let mut command = Command::new(binary("modbots-worker"));
+        let mut command = match namespace {
+            Some(ns) => {
+                let mut c = Command::new("ip");
+                c.args(["netns", "exec", ns]).arg(binary("modbots-worker"));
+                c
+            }
+            None => Command::new(binary("modbots-worker")),
+        };
         match token {
             Some(t) => command.env("MODBOTS_TOKEN", t),
             None => command.env_remove("MODBOTS_TOKEN"),
         };
         let mut child = command
-            .args(["serve", "--listen", "127.0.0.1:0"])
+            .args(["serve", "--listen", listen])
             .args(args)
             .stdout(Stdio::piped())
             .stderr(Stdio::null())

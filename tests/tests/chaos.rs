@@ -4,7 +4,13 @@
 //! restarted on the same data directory and port. The master reaches every worker through a
 //! fault-injecting TCP proxy of this test's own (each worker advertises its proxy), which delays
 //! every chunk for a while, resets every connection, or holds all traffic for a few seconds (a
-//! partition) and then lets it through. Every kind happens at least once.
+//! partition) and then lets it through, or stalls chunks at random for a retransmission's time
+//! (a lossy link, as TCP shows it to the programs). Every kind happens at least once.
+//!
+//! A second scenario (root only) also puts every worker in a network namespace of its own,
+//! joined to the master's by a veth pair (`modbots_tests::netns`), and sets links down for a
+//! few seconds and up again: a partition below TCP, which cuts the worker's heartbeats and the
+//! master's calls alike.
 //!
 //! After the scenario:
 //! * every experiment has finished, and its stored individuals are bit-identical to the same
@@ -16,8 +22,10 @@
 //! faults injected so far.
 
 use modbots_common::rng::{Rng, Stream};
+use modbots_proto::auth::{PresentToken, Token};
 use modbots_proto::pb;
 use modbots_proto::pb::experiments_client::ExperimentsClient;
+use modbots_tests::netns::{MASTER_IP, Network, NsLink};
 use modbots_tests::{
     ServiceProcess, Tmpfs, WorkerProcess, free_port, run_alone, scratch_dir, stored_results,
 };
@@ -44,6 +52,11 @@ struct LinkState {
     held_until: Option<Instant>,
     /// Bumped by a reset: connections of an older epoch are closed.
     epoch: u64,
+    /// Until `lossy_until`, each chunk waits a retransmission timeout with this probability.
+    loss: f64,
+    lossy_until: Option<Instant>,
+    /// The loss draws (xorshift; the order chunks come in is the scheduler's anyway).
+    draws: u64,
 }
 
 impl Link {
@@ -54,7 +67,10 @@ impl Link {
             .unwrap();
         let link = Link {
             address: listener.local_addr().unwrap().to_string(),
-            state: Arc::default(),
+            state: Arc::new(Mutex::new(LinkState {
+                draws: 0x9E37_79B9_7F4A_7C15,
+                ..LinkState::default()
+            })),
         };
         let accepting = link.clone();
         rt.spawn(async move {
@@ -78,6 +94,14 @@ impl Link {
 
     fn partition(&self, lasting: Duration) {
         self.state.lock().unwrap().held_until = Some(Instant::now() + lasting);
+    }
+
+    /// Makes the link lossy for `lasting`: a chunk is lost with probability `p` and comes
+    /// after TCP's retransmission timeout (200 ms at least on Linux) instead.
+    fn lose(&self, p: f64, lasting: Duration) {
+        let mut s = self.state.lock().unwrap();
+        s.loss = p;
+        s.lossy_until = Some(Instant::now() + lasting);
     }
 
     fn reset(&self) {
@@ -122,14 +146,25 @@ impl Link {
             };
             loop {
                 let (held, delay) = {
-                    let s = self.state.lock().unwrap();
+                    let mut s = self.state.lock().unwrap();
                     if s.epoch != epoch {
                         return;
                     }
                     let now = Instant::now();
+                    let lost = s.lossy_until.is_some_and(|u| u > now) && {
+                        s.draws ^= s.draws << 13;
+                        s.draws ^= s.draws >> 7;
+                        s.draws ^= s.draws << 17;
+                        (s.draws >> 11) as f64 / (1u64 << 53) as f64 <= s.loss
+                    };
+                    let retransmit = Duration::from_millis(200 + s.draws % 800);
+                    let delay = s.delay_until.filter(|u| *u > now).map(|_| s.delay);
                     (
                         s.held_until.filter(|u| *u > now).map(|u| u - now),
-                        s.delay_until.filter(|u| *u > now).map(|_| s.delay),
+                        match (delay, lost) {
+                            (d, true) => Some(d.unwrap_or_default() + retransmit),
+                            (d, false) => d,
+                        },
                     )
                 };
                 if let Some(h) = held {
@@ -204,17 +239,40 @@ fn runtime() -> tokio::runtime::Runtime {
 
 /// The experiments by request id, and whether all have finished; `None` while the service
 /// cannot be reached.
-fn states(rt: &tokio::runtime::Runtime, address: &str) -> Option<Vec<pb::ExperimentStatus>> {
+fn states(
+    rt: &tokio::runtime::Runtime,
+    address: &str,
+    token: Option<&str>,
+) -> Option<Vec<pb::ExperimentStatus>> {
     rt.block_on(async {
-        let mut c = ExperimentsClient::connect(format!("http://{address}"))
-            .await
-            .ok()?;
+        let mut c = client(address, token).await.ok()?;
         let list = tokio::time::timeout(Duration::from_secs(5), c.list(pb::ListRequest {}))
             .await
             .ok()?
             .ok()?;
         Some(list.into_inner().experiments)
     })
+}
+
+/// A client of the service, presenting `token` if given.
+async fn client(
+    address: &str,
+    token: Option<&str>,
+) -> Result<
+    ExperimentsClient<
+        tonic::service::interceptor::InterceptedService<tonic::transport::Channel, PresentToken>,
+    >,
+    tonic::transport::Error,
+> {
+    let channel = tonic::transport::Endpoint::from_shared(format!("http://{address}"))
+        .expect("an address")
+        .connect()
+        .await?;
+    let token = token.map(|t| Token::new(t).expect("a valid token"));
+    Ok(ExperimentsClient::with_interceptor(
+        channel,
+        PresentToken::new(token.as_ref()),
+    ))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -226,6 +284,8 @@ enum Fault {
     Delay,
     Reset,
     Partition,
+    Loss,
+    LinkDown,
     FillDisk,
 }
 
@@ -237,7 +297,7 @@ fn seed() -> u64 {
 
 #[test]
 fn a_seeded_scenario_of_process_and_network_faults_loses_nothing() {
-    scenario(seed(), false);
+    scenario(seed(), false, false);
 }
 
 /// The same scenario with the data directory on a small tmpfs, which is also filled to ENOSPC
@@ -245,11 +305,25 @@ fn a_seeded_scenario_of_process_and_network_faults_loses_nothing() {
 #[test]
 #[ignore = "needs root (mounts a tmpfs)"]
 fn a_seeded_scenario_with_a_full_disk_too_loses_nothing() {
-    scenario(seed(), true);
+    scenario(seed(), true, false);
 }
 
-fn scenario(seed: u64, disk: bool) {
-    let root = scratch_dir(if disk { "chaos-disk" } else { "chaos" });
+/// The same scenario with every worker in a network namespace of its own, whose link is set
+/// down for a few seconds and up again at random times.
+#[test]
+#[ignore = "needs root (network namespaces)"]
+fn a_seeded_scenario_with_links_down_between_network_namespaces_loses_nothing() {
+    scenario(seed(), false, true);
+}
+
+/// One scenario; `disk`: the data directory on a tmpfs that is filled; `links`: workers in
+/// network namespaces whose links go down.
+fn scenario(seed: u64, disk: bool, links: bool) {
+    let root = scratch_dir(match (disk, links) {
+        (true, _) => "chaos-disk",
+        (false, true) => "chaos-links",
+        (false, false) => "chaos",
+    });
     std::fs::create_dir_all(&root).unwrap();
     let specs = specs();
     let baselines: Vec<PathBuf> = (0..specs.len())
@@ -263,9 +337,21 @@ fn scenario(seed: u64, disk: bool) {
     let data = fs
         .as_ref()
         .map_or(root.join("data"), |fs| fs.0.join("data"));
-    let address = format!("127.0.0.1:{}", free_port());
+    // Between namespaces the master listens off loopback, so with a token.
+    let token = links.then_some("chaos-links-token-0123456789");
+    // Shared by `join` (which adds namespaces) and the faults (which set links down and up).
+    let network =
+        std::cell::RefCell::new(links.then(|| Network::new().unwrap_or_else(|e| panic!("{e}"))));
+    let set_link = |link: &NsLink, up: bool| {
+        network.borrow().as_ref().expect("namespaces").set(link, up);
+    };
+    let address = format!(
+        "{}:{}",
+        if links { MASTER_IP } else { "127.0.0.1" },
+        free_port()
+    );
     let serve =
-        |data: &Path| ServiceProcess::start_at(data, &address, &["--local-workers", "0"], None);
+        |data: &Path| ServiceProcess::start_at(data, &address, &["--local-workers", "0"], token);
     // The proxies run on a runtime of their own, beside the test's.
     let net = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -274,7 +360,16 @@ fn scenario(seed: u64, disk: bool) {
         .unwrap();
     let join = || {
         let link = Link::start(&net);
-        let worker = WorkerProcess::start_with(
+        let namespace: Option<NsLink> = network
+            .borrow_mut()
+            .as_mut()
+            .map(|n| n.add().unwrap_or_else(|e| panic!("{e}")));
+        let listen = namespace
+            .as_ref()
+            .map_or("127.0.0.1:0".to_string(), |n| format!("{}:0", n.inside));
+        let worker = WorkerProcess::start_in(
+            namespace.as_ref().map(|n| n.namespace.as_str()),
+            &listen,
             &[
                 "--threads",
                 "1",
@@ -283,19 +378,17 @@ fn scenario(seed: u64, disk: bool) {
                 "--advertise",
                 &link.address,
             ],
-            None,
+            token,
         );
         link.set_target(&worker.address);
-        (worker, link)
+        (worker, link, namespace)
     };
     let mut service = Some(serve(&data));
     let mut logs = String::new();
-    let mut workers: Vec<(WorkerProcess, Link)> = (0..2).map(|_| join()).collect();
+    let mut workers: Vec<(WorkerProcess, Link, Option<NsLink>)> = (0..2).map(|_| join()).collect();
     let rt = runtime();
     rt.block_on(async {
-        let mut c = ExperimentsClient::connect(format!("http://{address}"))
-            .await
-            .unwrap();
+        let mut c = client(&address, token).await.unwrap();
         for (k, spec) in specs.iter().enumerate() {
             let reply = c
                 .submit(pb::SubmitRequest {
@@ -326,9 +419,13 @@ fn scenario(seed: u64, disk: bool) {
         Fault::Delay,
         Fault::Reset,
         Fault::Partition,
+        Fault::Loss,
     ];
     if disk {
         first.push(Fault::FillDisk);
+    }
+    if links {
+        first.push(Fault::LinkDown);
     }
     rng.shuffle(&mut first);
     let mut injected: Vec<Fault> = Vec::new();
@@ -336,6 +433,8 @@ fn scenario(seed: u64, disk: bool) {
     let mut disk_stops = 0;
     // Stopped workers (by index into `workers`) and when they continue.
     let mut stopped: Vec<(usize, Instant)> = Vec::new();
+    // Links set down, and when they come up again.
+    let mut down: Vec<(NsLink, Instant)> = Vec::new();
     let started = Instant::now();
     let finished = |states: &[pb::ExperimentStatus]| {
         states.len() == specs.len()
@@ -344,7 +443,9 @@ fn scenario(seed: u64, disk: bool) {
                 .all(|e| e.state == pb::ExperimentState::Finished as i32)
     };
     loop {
-        if states(&rt, &address).is_some_and(|s| finished(&s)) && injected.len() >= first.len() {
+        if states(&rt, &address, token).is_some_and(|s| finished(&s))
+            && injected.len() >= first.len()
+        {
             break;
         }
         assert!(
@@ -356,6 +457,14 @@ fn scenario(seed: u64, disk: bool) {
         stopped.retain(|&(w, at)| {
             if at <= now {
                 workers[w].0.signal("-CONT");
+                false
+            } else {
+                true
+            }
+        });
+        down.retain(|(link, at)| {
+            if *at <= now {
+                set_link(link, true);
                 false
             } else {
                 true
@@ -373,11 +482,13 @@ fn scenario(seed: u64, disk: bool) {
                 Fault::Delay,
                 Fault::Reset,
                 Fault::Partition,
+                Fault::Loss,
                 if disk {
                     Fault::FillDisk
                 } else {
                     Fault::NewWorker
                 },
+                if links { Fault::LinkDown } else { Fault::Delay },
             ])
         };
         let running: Vec<usize> = (0..workers.len())
@@ -419,6 +530,21 @@ fn scenario(seed: u64, disk: bool) {
                 let link = &workers[rng.below(workers.len())].1;
                 link.partition(Duration::from_millis(1000 + rng.below(3000) as u64));
             }
+            Fault::Loss => {
+                let link = &workers[rng.below(workers.len())].1;
+                let p = 0.1 + 0.3 * rng.uniform();
+                link.lose(p, Duration::from_millis(2000 + rng.below(4000) as u64));
+            }
+            // A link already down is not set down again (it comes up on its own schedule).
+            Fault::LinkDown => {
+                let w = rng.below(workers.len());
+                let ns = workers[w].2.clone().expect("a namespace");
+                if !down.iter().any(|(l, _)| l.device == ns.device) {
+                    set_link(&ns, false);
+                    let lasting = Duration::from_millis(1000 + rng.below(4000) as u64);
+                    down.push((ns, now + lasting));
+                }
+            }
             Fault::FillDisk if injected.iter().filter(|f| **f == Fault::FillDisk).count() < 2 => {
                 let fs = fs.as_ref().expect("a tmpfs");
                 let filler = fs.fill();
@@ -456,8 +582,11 @@ fn scenario(seed: u64, disk: bool) {
     for (w, _) in stopped.drain(..) {
         workers[w].0.signal("-CONT");
     }
+    for (link, _) in down.drain(..) {
+        set_link(&link, true);
+    }
 
-    let experiments = states(&rt, &address).expect("the service answers");
+    let experiments = states(&rt, &address, token).expect("the service answers");
     for e in &experiments {
         let k: usize = e.request_id.trim_start_matches("chaos-").parse().unwrap();
         let got = stored_results(&data.join("runs").join(&e.id));
@@ -474,8 +603,8 @@ fn scenario(seed: u64, disk: bool) {
     let count = |kind: Fault| injected.iter().filter(|f| **f == kind).count();
     eprintln!(
         "seed {seed}: {} faults in {:.0?} ({} worker kills, {} stops, {} joins, {} master kills, \
-         {} delays, {} resets, {} partitions, {} full disks of which {disk_stops} stopped the \
-         master)",
+         {} delays, {} resets, {} partitions, {} lossy spells, {} links down, {} full disks of \
+         which {disk_stops} stopped the master); the master dropped a silent worker {} times",
         injected.len(),
         started.elapsed(),
         count(Fault::KillWorker),
@@ -485,6 +614,9 @@ fn scenario(seed: u64, disk: bool) {
         count(Fault::Delay),
         count(Fault::Reset),
         count(Fault::Partition),
+        count(Fault::Loss),
+        count(Fault::LinkDown),
         count(Fault::FillDisk),
+        logs.matches("stopped heartbeating").count(),
     );
 }

@@ -5,7 +5,7 @@
 
 use modbots_proto::pb;
 use modbots_proto::pb::experiments_client::ExperimentsClient;
-use modbots_tests::http::{EventStream, Request, Response, send};
+use modbots_tests::http::{EventStream, Request, Response, csrf_of, send};
 use modbots_tests::{ServiceProcess, run, scratch_dir, stderr};
 use std::time::{Duration, Instant};
 
@@ -20,15 +20,6 @@ struct Browser {
     address: String,
     cookie: String,
     csrf: String,
-}
-
-/// The value of `<meta name="csrf-token" content="...">` in a page.
-fn csrf_of(page: &str) -> String {
-    let at = page
-        .find("name=\"csrf-token\" content=\"")
-        .unwrap_or_else(|| panic!("no CSRF token in {page}"));
-    let rest = &page[at + "name=\"csrf-token\" content=\"".len()..];
-    rest[..rest.find('"').unwrap()].to_string()
 }
 
 /// The session cookie a response sets, checked to be HttpOnly and SameSite=Strict.
@@ -655,51 +646,18 @@ fn with_a_token_a_browser_logs_in_once_for_a_session_cookie() {
 fn serve_refuses_a_dashboard_others_could_reach_without_a_token() {
     let data = scratch_dir("dashboard-exposed").join("data");
     let data = data.to_str().unwrap();
-    let o = run(
-        "modbots",
-        &[
-            "serve",
-            "--data",
-            data,
-            "--local-workers",
-            "0",
-            "--http",
-            "0.0.0.0:0",
-        ],
-        None,
-    );
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("--http") && stderr(&o).contains("token is required"),
-        "{}",
-        stderr(&o)
-    );
-    let o = run(
-        "modbots",
-        &[
-            "serve",
-            "--data",
-            data,
-            "--local-workers",
-            "0",
-            "--http",
-            "127.0.0.1:0",
-            "--http-host",
-            "bad/name",
-        ],
-        None,
-    );
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("--http-host \"bad/name\""),
-        "{}",
-        stderr(&o)
-    );
-    let o = run(
-        "modbots",
-        &["serve", "--data", data, "--http-host", "node1"],
-        None,
-    );
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(stderr(&o).contains("--http"), "{}", stderr(&o));
+    for (args, says) in [
+        (&["--http", "0.0.0.0:0"][..], "token is required"),
+        (
+            &["--http", "127.0.0.1:0", "--http-host", "bad/name"][..],
+            "--http-host \"bad/name\"",
+        ),
+        (&["--http-host", "node1"][..], "--http"),
+    ] {
+        let mut all = vec!["serve", "--data", data, "--local-workers", "0"];
+        all.extend_from_slice(args);
+        let o = run("modbots", &all, None);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(says), "{args:?}: {}", stderr(&o));
+    }
 }

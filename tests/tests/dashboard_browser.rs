@@ -10,7 +10,7 @@
 //! browser; `cargo test -- --include-ignored` runs it (CI does), and then a missing browser or
 //! selenium is a failure.
 
-use modbots_tests::http::{Request, send};
+use modbots_tests::http::{Request, send, session};
 use modbots_tests::{ServiceProcess, scratch_dir};
 use std::path::Path;
 use std::process::Command;
@@ -34,21 +34,6 @@ fn python() -> String {
         );
     }
     python
-}
-
-/// A session (cookie, CSRF token) on a service without a token.
-fn session(address: &str) -> (String, String) {
-    let page = send(address, &Request::get("/"));
-    let cookie = page
-        .header("set-cookie")
-        .unwrap()
-        .split(';')
-        .next()
-        .unwrap()
-        .to_string();
-    let text = page.text();
-    let at = text.find("name=\"csrf-token\" content=\"").unwrap() + 27;
-    (cookie, text[at..at + 64].to_string())
 }
 
 fn submit(

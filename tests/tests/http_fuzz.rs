@@ -12,7 +12,7 @@
 //! are the same after as before); and the log shows no panic.
 
 use modbots_common::rng::{Rng, Stream};
-use modbots_tests::http::{Request, Response, send};
+use modbots_tests::http::{Request, Response, send, session};
 use modbots_tests::{ServiceProcess, scratch_dir};
 use std::time::{Duration, Instant};
 
@@ -27,21 +27,6 @@ fn rng(iteration: u64) -> Rng {
             individual: iteration,
         },
     )
-}
-
-/// A session on a service without a token: (cookie, CSRF token).
-fn session(address: &str) -> (String, String) {
-    let page = send(address, &Request::get("/"));
-    let cookie = page
-        .header("set-cookie")
-        .unwrap()
-        .split(';')
-        .next()
-        .unwrap()
-        .to_string();
-    let text = page.text();
-    let at = text.find("name=\"csrf-token\" content=\"").unwrap() + 27;
-    (cookie, text[at..at + 64].to_string())
 }
 
 fn hostile_text(r: &mut Rng) -> String {

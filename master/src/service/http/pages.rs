@@ -197,6 +197,14 @@ It is exchanged once for a session cookie.</p>
 </html>
 "##;
 
+/// A page of one experiment, or Not found if there is no such experiment.
+fn of_experiment(d: &Dashboard, s: &Session, id: &str, page: Page<'_>) -> Response {
+    match d.service.experiment(id) {
+        Ok(_) => render(page, Some(s), d.needs_login()).into_response(),
+        Err(e) => not_found(&e.to_string()),
+    }
+}
+
 /// `GET /`: the experiments.
 pub(crate) async fn experiments(
     State(d): State<Arc<Dashboard>>,
@@ -217,16 +225,28 @@ pub(crate) async fn experiment(
     Extension(s): Extension<Session>,
     Path(id): Path<String>,
 ) -> Response {
-    if let Err(e) = d.service.experiment(&id) {
-        return not_found(&e.to_string());
-    }
     let page = Page {
         title: "Experiment",
         script: "experiment",
         body: EXPERIMENT,
         three: false,
     };
-    render(page, Some(&s), d.needs_login()).into_response()
+    of_experiment(&d, &s, &id, page)
+}
+
+/// `GET /viewer/{id}?generation=G&individual=I`: the 3-D viewer (default: the best so far).
+pub(crate) async fn viewer(
+    State(d): State<Arc<Dashboard>>,
+    Extension(s): Extension<Session>,
+    Path(id): Path<String>,
+) -> Response {
+    let page = Page {
+        title: "Viewer",
+        script: "viewer",
+        body: VIEWER,
+        three: true,
+    };
+    of_experiment(&d, &s, &id, page)
 }
 
 /// `GET /workers`.
@@ -255,24 +275,6 @@ pub(crate) async fn submit(
         three: false,
     };
     render(page, Some(&s), d.needs_login())
-}
-
-/// `GET /viewer/{id}?generation=G&individual=I`: the 3-D viewer (default: the best so far).
-pub(crate) async fn viewer(
-    State(d): State<Arc<Dashboard>>,
-    Extension(s): Extension<Session>,
-    Path(id): Path<String>,
-) -> Response {
-    if let Err(e) = d.service.experiment(&id) {
-        return not_found(&e.to_string());
-    }
-    let page = Page {
-        title: "Viewer",
-        script: "viewer",
-        body: VIEWER,
-        three: true,
-    };
-    render(page, Some(&s), d.needs_login()).into_response()
 }
 
 /// A page that is not there.
