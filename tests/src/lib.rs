@@ -6,6 +6,7 @@
 //! stale (`cargo test -p modbots-tests` alone does not rebuild it): the tests then fail, naming
 //! it, rather than test old code.
 
+pub mod chaos;
 pub mod http;
 pub mod netns;
 
@@ -61,11 +62,12 @@ fn newest_source(name: &str) -> Option<(SystemTime, PathBuf)> {
 /// missing or older than a source it is built from.
 pub fn binary(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
-    // target/<profile>/deps/<test> -> target/<profile>/<name>
-    let dir = exe
-        .parent()
-        .and_then(|d| d.parent())
-        .expect("target/<profile> directory");
+    // target/<profile>/deps/<test> (a test) or target/<profile>/<bin> (chaos-soak) ->
+    // target/<profile>/<name>
+    let mut dir = exe.parent().expect("target/<profile> directory");
+    if dir.file_name().is_some_and(|n| n == "deps") {
+        dir = dir.parent().expect("target/<profile> directory");
+    }
     binary_in(dir, name)
 }
 
