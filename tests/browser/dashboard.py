@@ -25,7 +25,11 @@ import time
 import urllib.request
 
 from selenium import webdriver
-from selenium.common.exceptions import NoAlertPresentException
+from selenium.common.exceptions import (
+    NoAlertPresentException,
+    NoSuchElementException,
+    StaleElementReferenceException,
+)
 from selenium.webdriver.chrome.service import Service
 from selenium.webdriver.common.by import By
 from selenium.webdriver.support.ui import WebDriverWait
@@ -51,8 +55,13 @@ def browser():
 
 
 def wait(driver, seconds, what, condition):
+    # Live pages replace their elements as events come: an element found a moment ago may be
+    # gone (stale) when read, and is looked up again at the next poll.
     try:
-        return WebDriverWait(driver, seconds, poll_frequency=0.1).until(lambda d: condition(d))
+        return WebDriverWait(
+            driver, seconds, poll_frequency=0.1,
+            ignored_exceptions=(NoSuchElementException, StaleElementReferenceException),
+        ).until(lambda d: condition(d))
     except Exception as e:
         raise SystemExit(f"FAILED: {what} (within {seconds} s): {e!r}\npage: {driver.current_url}")
 
@@ -111,7 +120,8 @@ def check(args):
         print(f"live: generation {first} -> {later} without a reload")
 
         # 2. A hostile name is shown as text, and runs nothing.
-        name = driver.find_element(By.CSS_SELECTOR, f'tr[data-id="{args.hostile}"] td.name').text
+        name = wait(driver, 10, "the hostile name's cell",
+                    lambda d: d.find_element(By.CSS_SELECTOR, f'tr[data-id="{args.hostile}"] td.name').text)
         if name != args.hostile_name:
             raise SystemExit(f"FAILED: the name shows as {name!r}, not {args.hostile_name!r}")
         injected = driver.execute_script("return document.querySelectorAll('main script, main b, main img').length")
@@ -126,7 +136,8 @@ def check(args):
         wait(driver, 5, "sorting by best fitness",
              lambda d: d.find_element(By.CSS_SELECTOR, 'th[data-key="best_fitness"]').get_attribute("aria-sort") == "ascending")
         driver.execute_script("const f = document.getElementById('state-filter'); f.value = 'finished'; f.dispatchEvent(new Event('change'));")
-        states = {r.get_attribute("data-state") for r in driver.find_elements(By.CSS_SELECTOR, "#experiments tbody tr")}
+        states = wait(driver, 10, "the filtered rows",
+                      lambda d: {r.get_attribute("data-state") for r in d.find_elements(By.CSS_SELECTOR, "#experiments tbody tr")})
         if states != {"finished"}:
             raise SystemExit(f"FAILED: the filter by state shows {states}")
         print("sorting and filtering work")

@@ -21,7 +21,7 @@
 //! The tests (`tests/tests/chaos.rs`) run one scenario each; `chaos-soak` (`src/bin/chaos-soak.rs`)
 //! runs them one after another for as long as asked. A failure names its seed and the faults
 //! injected so far.
-use crate::netns::{MASTER_IP, Network, NsLink};
+use crate::netns::{MASTER_IP, MASTER_NAMESPACE, Network, NsLink, PROXY_IP};
 use crate::{ServiceProcess, Tmpfs, WorkerProcess, free_port, run_alone, stored_results};
 use modbots_common::rng::{Rng, Stream};
 use modbots_proto::auth::{PresentToken, Token};
@@ -59,11 +59,9 @@ struct LinkState {
 }
 
 impl Link {
-    /// Starts the proxy on `rt`, listening on a free loopback port.
-    fn start(rt: &tokio::runtime::Runtime) -> Link {
-        let listener = rt
-            .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
-            .unwrap();
+    /// Starts the proxy on `rt`, listening on a free port of `ip`.
+    fn start(rt: &tokio::runtime::Runtime, ip: &str) -> Link {
+        let listener = rt.block_on(tokio::net::TcpListener::bind((ip, 0))).unwrap();
         let link = Link {
             address: listener.local_addr().unwrap().to_string(),
             state: Arc::new(Mutex::new(LinkState {
@@ -403,8 +401,15 @@ pub fn scenario(root: &Path, baselines: &[PathBuf], options: Options) -> Summary
         if links { MASTER_IP } else { "127.0.0.1" },
         free_port()
     );
-    let serve =
-        |data: &Path| ServiceProcess::start_at(data, &address, &["--local-workers", "0"], token);
+    let serve = |data: &Path| {
+        ServiceProcess::start_in(
+            links.then_some(MASTER_NAMESPACE),
+            data,
+            &address,
+            &["--local-workers", "0"],
+            token,
+        )
+    };
     // The proxies run on a runtime of their own, beside the test's.
     let net = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
@@ -412,7 +417,8 @@ pub fn scenario(root: &Path, baselines: &[PathBuf], options: Options) -> Summary
         .build()
         .unwrap();
     let join = || {
-        let link = Link::start(&net);
+        // Between namespaces the proxy listens where the master's namespace reaches it.
+        let link = Link::start(&net, if links { PROXY_IP } else { "127.0.0.1" });
         let namespace: Option<NsLink> = network
             .borrow_mut()
             .as_mut()

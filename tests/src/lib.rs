@@ -163,6 +163,19 @@ pub fn stderr(o: &Output) -> String {
     String::from_utf8(o.stderr.clone()).expect("utf-8 stderr")
 }
 
+/// A command running workspace binary `name`, in network namespace `namespace` if given
+/// (`ip netns exec`, which keeps the process's id, so signals reach the binary).
+fn command_in(namespace: Option<&str>, name: &str) -> Command {
+    match namespace {
+        Some(ns) => {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", ns]).arg(binary(name));
+            c
+        }
+        None => Command::new(binary(name)),
+    }
+}
+
 /// A `modbots-worker serve` process on a loopback port chosen by the OS, killed on drop.
 pub struct WorkerProcess {
     child: std::process::Child,
@@ -192,14 +205,7 @@ impl WorkerProcess {
         token: Option<&str>,
     ) -> WorkerProcess {
         use std::io::BufRead;
-        let mut command = match namespace {
-            Some(ns) => {
-                let mut c = Command::new("ip");
-                c.args(["netns", "exec", ns]).arg(binary("modbots-worker"));
-                c
-            }
-            None => Command::new(binary("modbots-worker")),
-        };
+        let mut command = command_in(namespace, "modbots-worker");
         match token {
             Some(t) => command.env("MODBOTS_TOKEN", t),
             None => command.env_remove("MODBOTS_TOKEN"),
@@ -318,8 +324,20 @@ impl ServiceProcess {
         args: &[&str],
         token: Option<&str>,
     ) -> ServiceProcess {
+        ServiceProcess::start_in(None, data, listen, args, token)
+    }
+
+    /// [`ServiceProcess::start_at`] in network namespace `namespace` if given (`ip netns exec`,
+    /// which keeps the process's id, so signals reach the service).
+    pub fn start_in(
+        namespace: Option<&str>,
+        data: &std::path::Path,
+        listen: &str,
+        args: &[&str],
+        token: Option<&str>,
+    ) -> ServiceProcess {
         use std::io::BufRead;
-        let mut command = Command::new(binary("modbots"));
+        let mut command = command_in(namespace, "modbots");
         match token {
             Some(t) => command.env("MODBOTS_TOKEN", t),
             None => command.env_remove("MODBOTS_TOKEN"),
