@@ -4,7 +4,7 @@
 use super::Dashboard;
 use crate::service::experiment::StatusView;
 use crate::service::{Refusal, State as Phase};
-use crate::store::GenerationRow;
+use crate::store::{FitnessStats, GenerationRow};
 use axum::Json;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path, Query, State};
@@ -139,12 +139,13 @@ impl From<&GenerationRow> for GenerationJson {
             failures,
             wall_seconds,
         } = g;
+        let [max, mean, median, min] = FitnessStats::columns(*fitness);
         GenerationJson {
             generation: *generation,
-            max: fitness.map(|f| f.max),
-            mean: fitness.map(|f| f.mean),
-            median: fitness.map(|f| f.median),
-            min: fitness.map(|f| f.min),
+            max,
+            mean,
+            median,
+            min,
             best_so_far: best_so_far.map(|b| b.fitness),
             best_generation: best_so_far.map(|b| b.generation),
             best_index: best_so_far.map(|b| b.index),

@@ -4,6 +4,7 @@
 
 use super::Dashboard;
 use super::api::{ApiError, number};
+use crate::service::experiment::Experiment;
 use crate::store::IndividualRow;
 use axum::Json;
 use axum::extract::{Path, Query, State};
@@ -121,15 +122,18 @@ fn genome(row: &IndividualRow) -> Result<Genome, ApiError> {
     })
 }
 
-/// The individual the query names (`generation`, `individual`; default: the best so far).
+/// The experiment and the individual the query names (`generation`, `individual`; default:
+/// the best so far).
 async fn chosen(
     d: &Dashboard,
     id: &str,
     query: &HashMap<String, String>,
-) -> Result<IndividualRow, ApiError> {
+) -> Result<(Arc<Experiment>, IndividualRow), ApiError> {
     let generation = number(query, "generation")?;
     let index = number(query, "individual")?;
-    Ok(d.service.experiment(id)?.read(generation, index).await?)
+    let experiment = d.service.experiment(id)?;
+    let row = experiment.read(generation, index).await?;
+    Ok((experiment, row))
 }
 
 /// A stored individual as the viewer describes it.
@@ -154,7 +158,7 @@ pub(crate) async fn individual(
     Path(id): Path<String>,
     Query(query): Query<HashMap<String, String>>,
 ) -> Result<Json<IndividualJson>, ApiError> {
-    let row = chosen(&d, &id, &query).await?;
+    let (_, row) = chosen(&d, &id, &query).await?;
     let e = &row.evaluation;
     Ok(Json(IndividualJson {
         generation: row.generation,
@@ -178,7 +182,7 @@ pub(crate) async fn body_svg(
     Path(id): Path<String>,
     Query(query): Query<HashMap<String, String>>,
 ) -> Result<Response, ApiError> {
-    let row = chosen(&d, &id, &query).await?;
+    let (_, row) = chosen(&d, &id, &query).await?;
     let shape = genome(&row)?.shape();
     let mut expressed = vec![false; shape.len()];
     for &m in &row.evaluation.expressed {
@@ -204,8 +208,8 @@ pub(crate) async fn episode_glb(
     Path(id): Path<String>,
     Query(query): Query<HashMap<String, String>>,
 ) -> Result<Response, ApiError> {
-    let row = chosen(&d, &id, &query).await?;
-    let eval = d.service.experiment(&id)?.config.eval.clone();
+    let (experiment, row) = chosen(&d, &id, &query).await?;
+    let eval = experiment.config.eval.clone();
     let key = (id.clone(), row.generation, row.index);
     let name = format!("{id}-g{}-i{}.glb", row.generation, row.index);
     let replay = d.replays.get(key, row, eval).await?;
