@@ -97,7 +97,14 @@ function follow() {
 cancel.addEventListener('click', async () => {
   if (!confirm(`Cancel experiment ${id}? It stops after the episodes in flight and cannot be resumed.`)) return;
   const { ok, data } = await postJSON(`${path}/cancel`, {});
-  if (ok) { status = data; renderSummary(); } else showError(data.error);
+  if (!ok) {
+    showError(data.error);
+  } else if (!FINAL.has(status.state)) {
+    // The answer is the state when the cancel was asked (still running); the event stream
+    // may already have brought the final one, which it must not overwrite.
+    status = data;
+    renderSummary();
+  }
 });
 
 load().catch((e) => showError(e.message));
