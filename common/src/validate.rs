@@ -238,7 +238,13 @@ fn network(path: &str, net: &Network, config: &NeatConfig, e: &mut Errors) {
 }
 
 /// Exactly the checks of [`network_errors`], as a yes or no: true when it would report nothing.
+/// It runs for every genome a worker receives, so it avoids work a valid network does not need:
+/// node keys usually come in order and are only sorted if not, and duplicate connections are
+/// found with one bit per possible (source, target) pair, indexed by the pins and the nodes'
+/// ranks, instead of sorting the pairs (a centralized network has some 700).
 fn network_is_valid(net: &Network, config: &NeatConfig) -> bool {
+    /// The most bits the pair grid may take (128 KB); larger networks sort their pairs.
+    const MAX_GRID_BITS: usize = 1 << 20;
     let m = config.outputs as i64;
     let k = config.inputs as i64;
     let within = |v: f64, a: &FloatAttribute| v.is_finite() && (a.min..=a.max).contains(&v);
@@ -249,25 +255,45 @@ fn network_is_valid(net: &Network, config: &NeatConfig) -> bool {
         }
         keys.push(n.key);
     }
-    keys.sort_unstable();
+    if !keys.is_sorted() {
+        keys.sort_unstable();
+    }
     if keys.windows(2).any(|w| w[0] == w[1]) {
         return false;
     }
-    let has = |key: i64| keys.binary_search(&key).is_ok();
-    if !(0..m).all(has) {
+    let rank = |key: i64| keys.binary_search(&key).ok();
+    if !(0..m).all(|o| rank(o).is_some()) {
         return false;
     }
-    let mut pairs: Vec<(i64, i64)> = Vec::with_capacity(net.connections.len());
+    // Pin -(i+1) is source i; node of rank r is source k + r.
+    let (sources, targets) = (k as usize + keys.len(), keys.len());
+    let mut grid = (sources.saturating_mul(targets) <= MAX_GRID_BITS)
+        .then(|| vec![0u64; (sources * targets).div_ceil(64)]);
+    let mut pairs: Vec<(usize, usize)> = Vec::new();
     for c in &net.connections {
         let source = if c.source < 0 {
-            c.source >= -k
+            (c.source >= -k).then(|| (-c.source - 1) as usize)
         } else {
-            has(c.source)
+            rank(c.source).map(|r| k as usize + r)
         };
-        if !source || c.target < 0 || !has(c.target) || !within(c.weight, &config.weight) {
+        let target = if c.target < 0 { None } else { rank(c.target) };
+        let (Some(source), Some(target)) = (source, target) else {
+            return false;
+        };
+        if !within(c.weight, &config.weight) {
             return false;
         }
-        pairs.push((c.source, c.target));
+        match &mut grid {
+            Some(grid) => {
+                let bit = source * targets + target;
+                let (word, mask) = (bit / 64, 1u64 << (bit % 64));
+                if grid[word] & mask != 0 {
+                    return false;
+                }
+                grid[word] |= mask;
+            }
+            None => pairs.push((source, target)),
+        }
     }
     pairs.sort_unstable();
     !pairs.windows(2).any(|w| w[0] == w[1])
@@ -361,6 +387,7 @@ fn network_errors(path: &str, net: &Network, config: &NeatConfig, e: &mut Errors
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::controller::neat_genome::NodeGene;
     use crate::rng::{Rng, Stream};
 
     /// Breaks one thing in a network, or nothing (`what` 0), so both outcomes are covered.
@@ -387,12 +414,29 @@ mod tests {
             11 if has_conn => net.connections[conn].weight = f64::INFINITY,
             12 if has_conn => net.connections[conn].weight = -1e9,
             13 => net.nodes[node].key += 1_000,
+            // Valid, but nodes out of key order: the fast check sorts them.
+            14 => net.nodes.reverse(),
+            // So many nodes that the pair grid would be too large: the fast check sorts pairs
+            // (invalid whenever the case also duplicates a connection, as every fourth does).
+            15 => {
+                let hidden = net.nodes[node].clone();
+                let top = net.nodes.iter().map(|n| n.key).max().unwrap_or(0);
+                net.nodes.extend((1..=1_100).map(|i| NodeGene {
+                    key: top + 2 * i,
+                    ..hidden.clone()
+                }));
+                if has_conn && rng.below(2) == 0 {
+                    let c = net.connections[conn].clone();
+                    net.connections.insert(0, c);
+                }
+            }
             _ => {}
         }
     }
 
     /// The fast check accepts exactly the networks the detailed walk finds nothing wrong with,
-    /// over random networks of both shapes, half of them spoiled in one of 13 ways.
+    /// over random networks of both shapes, half of them changed in one of 15 ways (13 spoil
+    /// them; two keep them valid but take the fast check's other paths).
     #[test]
     fn the_fast_network_check_agrees_with_the_detailed_one() {
         let (mut valid, mut invalid) = (0, 0);
@@ -406,7 +450,7 @@ mod tests {
                 let what = if i % 2 == 0 {
                     0
                 } else {
-                    1 + (i as usize / 2) % 13
+                    1 + (i as usize / 2) % 15
                 };
                 spoil(&mut net, what, &mut rng);
                 let mut e = Errors(Vec::new());
@@ -425,7 +469,7 @@ mod tests {
             }
         }
         assert!(
-            valid >= 400 && invalid >= 350,
+            valid >= 420 && invalid >= 320,
             "{valid} valid, {invalid} invalid"
         );
     }

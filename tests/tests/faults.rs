@@ -26,6 +26,10 @@ enum Fault {
     Garbage,
     /// Accepts jobs and never answers.
     Hang,
+    /// Reports the wire revision of a worker built before networks travelled as columns.
+    OldWire,
+    /// Reports another model version.
+    OtherModel,
 }
 
 #[tonic::async_trait]
@@ -46,7 +50,7 @@ impl Evaluator for FakeWorker {
                     Fault::Garbage => {
                         let _ = tx.send(Ok(garbage(&job))).await;
                     }
-                    Fault::Hang => {
+                    Fault::Hang | Fault::OldWire | Fault::OtherModel => {
                         tokio::time::sleep(std::time::Duration::from_secs(3600)).await;
                         drop(tx);
                         return;
@@ -82,10 +86,18 @@ impl Evaluator for FakeWorker {
         &self,
         _: Request<pb::InfoRequest>,
     ) -> Result<Response<pb::InfoResponse>, Status> {
+        let current = modbots_common::ModelVersion::CURRENT;
         Ok(Response::new(pb::InfoResponse {
             version: "fake".into(),
             threads: 1,
-            engine_fingerprint: modbots_common::ModelVersion::CURRENT.identity(),
+            engine_fingerprint: match self.0 {
+                Fault::OtherModel => modbots_common::ModelVersion(current.0 + 1).identity(),
+                _ => current.identity(),
+            },
+            wire_revision: match self.0 {
+                Fault::OldWire => 0,
+                _ => modbots_proto::WIRE_REVISION,
+            },
         }))
     }
 }
@@ -168,6 +180,45 @@ fn garbage_and_hanging_workers_do_not_change_results() {
     );
     std::fs::remove_dir_all(local).unwrap();
     std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn workers_of_another_wire_revision_or_model_version_are_refused_before_anything_is_stored() {
+    for (fault, says) in [
+        (
+            Fault::OldWire,
+            "reads genomes in wire revision 0 and this master sends revision 2",
+        ),
+        (
+            Fault::OtherModel,
+            "its results would differ, so it is refused",
+        ),
+    ] {
+        let good = WorkerProcess::start(1);
+        let odd = start_fake(fault);
+        let dir = scratch_dir("faults-refused");
+        let workers = format!("{},{odd}", good.address);
+        let out = run(
+            "modbots",
+            &[
+                &["run", "--workers", &workers, "--out", dir.to_str().unwrap()][..],
+                &ARGS,
+            ]
+            .concat(),
+            None,
+        );
+        let log = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "{log}");
+        assert!(
+            log.contains(&format!("worker {odd} ")) && log.contains(says),
+            "{log}"
+        );
+        assert!(
+            !dir.join("run.sqlite").exists(),
+            "a refused worker left a store behind"
+        );
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }
 
 #[test]

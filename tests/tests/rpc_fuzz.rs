@@ -95,24 +95,38 @@ fn string_hostile(r: &mut Rng) -> String {
 }
 
 fn network(r: &mut Rng) -> pb::Network {
-    let nodes = (0..r.below(12))
-        .map(|_| pb::NodeGene {
-            key: i64_hostile(r),
-            bias: f64_hostile(r),
-            response: f64_hostile(r),
-            activation: *r.pick(&[-1, 0, 1, 2, 3, 99, i32::MAX]),
-            aggregation: *r.pick(&[-1, 0, 1, 5, 7, 8, i32::MIN]),
-        })
-        .collect();
-    let connections = (0..r.below(20))
-        .map(|_| pb::ConnectionGene {
-            source: i64_hostile(r),
-            target: i64_hostile(r),
-            weight: f64_hostile(r),
-            enabled: r.chance(0.5),
-        })
-        .collect();
-    pb::Network { nodes, connections }
+    let (nodes, connections) = (r.below(12), r.below(20));
+    // Mostly equally long columns, sometimes one gene more or less in one column.
+    let mut len = |n: usize| -> usize {
+        match r.below(10) {
+            0 => n + 1,
+            1 => n.saturating_sub(1),
+            _ => n,
+        }
+    };
+    let (keys, biases, responses, activations, aggregations) =
+        (len(nodes), len(nodes), len(nodes), len(nodes), len(nodes));
+    let (sources, targets, weights, enabled) = (
+        len(connections),
+        len(connections),
+        len(connections),
+        len(connections),
+    );
+    pb::Network {
+        node_keys: (0..keys).map(|_| i64_hostile(r)).collect(),
+        biases: (0..biases).map(|_| f64_hostile(r)).collect(),
+        responses: (0..responses).map(|_| f64_hostile(r)).collect(),
+        activations: (0..activations)
+            .map(|_| *r.pick(&[-1, 0, 1, 2, 3, 99, i32::MAX]))
+            .collect(),
+        aggregations: (0..aggregations)
+            .map(|_| *r.pick(&[-1, 0, 1, 5, 7, 8, i32::MIN]))
+            .collect(),
+        sources: (0..sources).map(|_| i64_hostile(r)).collect(),
+        targets: (0..targets).map(|_| i64_hostile(r)).collect(),
+        weights: (0..weights).map(|_| f64_hostile(r)).collect(),
+        enabled: (0..enabled).map(|_| r.chance(0.5)).collect(),
+    }
 }
 
 fn genome(r: &mut Rng) -> pb::Genome {

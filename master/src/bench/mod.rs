@@ -149,6 +149,7 @@ pub(crate) fn info_response(what: &str, threads: u32) -> Response<pb::InfoRespon
         version: what.into(),
         threads,
         engine_fingerprint: ModelVersion::CURRENT.identity(),
+        wire_revision: modbots_proto::WIRE_REVISION,
     })
 }
 

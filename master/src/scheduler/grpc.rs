@@ -240,6 +240,13 @@ pub async fn dial(address: &str, token: Option<&Token>) -> anyhow::Result<(GrpcL
             model::describe(&info.engine_fingerprint)
         );
     }
+    if info.wire_revision != modbots_proto::WIRE_REVISION {
+        bail!(
+            "worker {address} reads genomes in wire revision {} and this master sends revision {}: it would read their networks differently, so it is refused (build master and workers from the same version; 0 means a worker built before networks travelled as columns)",
+            info.wire_revision,
+            modbots_proto::WIRE_REVISION
+        );
+    }
     let link = GrpcLink {
         client,
         dispatch: Dispatch::Batched,

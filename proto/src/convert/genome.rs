@@ -18,6 +18,11 @@ use modbots_common::format::{
 };
 use modbots_common::{ControllerKind, Genome};
 
+/// The revision of the genome's wire form, which a worker reports in `InfoResponse`: 2 since
+/// networks travel as columns. A worker of another revision would read this master's networks
+/// (or send it results for networks it read) differently, so the master refuses it.
+pub const WIRE_REVISION: u32 = 2;
+
 /// The most modules a genome on the wire may have: twenty times what evolution can grow
 /// (`MAX_MODULES`), so a hand-made body still passes and an absurd one is refused before any
 /// work.
@@ -41,7 +46,7 @@ fn check_size(g: &pb::Genome) -> Result<(), WireError> {
         .iter()
         .chain(&g.clones)
         .chain(g.modules.iter().filter_map(|m| m.network.as_ref()))
-        .map(|n| n.nodes.len() + n.connections.len())
+        .map(network_genes)
         .sum();
     if genes > MAX_WIRE_GENES {
         return Err(err(
@@ -126,92 +131,152 @@ fn aggregation_from_proto(
     }
 }
 
+/// A network as its columns (`genome.proto`), genes in the document's order.
 fn network_to_proto(n: &Network) -> pb::Network {
     let Network { nodes, connections } = n;
-    pb::Network {
-        nodes: nodes
-            .iter()
-            .map(|g| {
-                let NodeGene {
-                    key,
-                    bias,
-                    response,
-                    activation,
-                    aggregation,
-                } = *g;
-                pb::NodeGene {
-                    key,
-                    bias,
-                    response,
-                    activation: activation_to_proto(activation) as i32,
-                    aggregation: aggregation_to_proto(aggregation) as i32,
-                }
-            })
-            .collect(),
-        connections: connections
-            .iter()
-            .map(|c| {
-                let ConnectionGene {
-                    source,
-                    target,
-                    weight,
-                    enabled,
-                } = *c;
-                pb::ConnectionGene {
-                    source,
-                    target,
-                    weight,
-                    enabled,
-                }
-            })
-            .collect(),
+    let mut wire = pb::Network {
+        node_keys: Vec::with_capacity(nodes.len()),
+        biases: Vec::with_capacity(nodes.len()),
+        responses: Vec::with_capacity(nodes.len()),
+        activations: Vec::with_capacity(nodes.len()),
+        aggregations: Vec::with_capacity(nodes.len()),
+        sources: Vec::with_capacity(connections.len()),
+        targets: Vec::with_capacity(connections.len()),
+        weights: Vec::with_capacity(connections.len()),
+        enabled: Vec::with_capacity(connections.len()),
+    };
+    for g in nodes {
+        let NodeGene {
+            key,
+            bias,
+            response,
+            activation,
+            aggregation,
+        } = *g;
+        wire.node_keys.push(key);
+        wire.biases.push(bias);
+        wire.responses.push(response);
+        wire.activations
+            .push(activation_to_proto(activation) as i32);
+        wire.aggregations
+            .push(aggregation_to_proto(aggregation) as i32);
+    }
+    for c in connections {
+        let ConnectionGene {
+            source,
+            target,
+            weight,
+            enabled,
+        } = *c;
+        wire.sources.push(source);
+        wire.targets.push(target);
+        wire.weights.push(weight);
+        wire.enabled.push(enabled);
+    }
+    wire
+}
+
+/// The number of genes in a table of columns, which must be equally long: the first column's
+/// length, or an error naming the first column that differs from it.
+fn table_len(
+    columns: &[(&str, usize)],
+    genes: &str,
+    path: impl Fn() -> String,
+) -> Result<usize, WireError> {
+    let (first, n) = columns[0];
+    match columns.iter().find(|&&(_, len)| len != n) {
+        None => Ok(n),
+        Some(&(name, len)) => Err(err(
+            format!("{}.{name}", path()),
+            format!(
+                "{len} values for {n} {genes} (the length of `{first}`): every column of a table has one value per gene"
+            ),
+        )),
     }
 }
 
-/// A wire network as the document's; enum values are checked here (the one thing a document
-/// cannot hold), everything else by validation. `path` names the network, and is only called
-/// for an error: a valid genome formats no path.
+/// The most genes any column of a network claims: what the size limit counts.
+fn network_genes(n: &pb::Network) -> usize {
+    let pb::Network {
+        node_keys,
+        biases,
+        responses,
+        activations,
+        aggregations,
+        sources,
+        targets,
+        weights,
+        enabled,
+    } = n;
+    let nodes = [
+        node_keys.len(),
+        biases.len(),
+        responses.len(),
+        activations.len(),
+        aggregations.len(),
+    ];
+    let connections = [sources.len(), targets.len(), weights.len(), enabled.len()];
+    nodes.into_iter().max().unwrap_or(0) + connections.into_iter().max().unwrap_or(0)
+}
+
+/// A wire network as the document's; column lengths and enum values are checked here (the
+/// things a document cannot get wrong), everything else by validation. Errors name a gene by
+/// its JSON path (`nodes[3].activation`). `path` names the network, and is only called for an
+/// error: a valid genome formats no path.
 fn network_from_proto(n: &pb::Network, path: impl Fn() -> String) -> Result<Network, WireError> {
-    let pb::Network { nodes, connections } = n;
-    let nodes = nodes
-        .iter()
-        .enumerate()
-        .map(|(i, g)| {
-            let pb::NodeGene {
-                key,
-                bias,
-                response,
-                activation,
-                aggregation,
-            } = *g;
+    let pb::Network {
+        node_keys,
+        biases,
+        responses,
+        activations,
+        aggregations,
+        sources,
+        targets,
+        weights,
+        enabled,
+    } = n;
+    let node_count = table_len(
+        &[
+            ("node_keys", node_keys.len()),
+            ("biases", biases.len()),
+            ("responses", responses.len()),
+            ("activations", activations.len()),
+            ("aggregations", aggregations.len()),
+        ],
+        "nodes",
+        &path,
+    )?;
+    let connection_count = table_len(
+        &[
+            ("sources", sources.len()),
+            ("targets", targets.len()),
+            ("weights", weights.len()),
+            ("enabled", enabled.len()),
+        ],
+        "connections",
+        &path,
+    )?;
+    let nodes = (0..node_count)
+        .map(|i| {
             Ok(NodeGene {
-                key,
-                bias,
-                response,
-                activation: activation_from_proto(activation, || {
+                key: node_keys[i],
+                bias: biases[i],
+                response: responses[i],
+                activation: activation_from_proto(activations[i], || {
                     format!("{}.nodes[{i}].activation", path())
                 })?,
-                aggregation: aggregation_from_proto(aggregation, || {
+                aggregation: aggregation_from_proto(aggregations[i], || {
                     format!("{}.nodes[{i}].aggregation", path())
                 })?,
             })
         })
         .collect::<Result<Vec<_>, WireError>>()?;
-    let connections = connections
-        .iter()
-        .map(|c| {
-            let pb::ConnectionGene {
-                source,
-                target,
-                weight,
-                enabled,
-            } = *c;
-            ConnectionGene {
-                source,
-                target,
-                weight,
-                enabled,
-            }
+    let connections = (0..connection_count)
+        .map(|j| ConnectionGene {
+            source: sources[j],
+            target: targets[j],
+            weight: weights[j],
+            enabled: enabled[j],
         })
         .collect();
     Ok(Network { nodes, connections })
@@ -437,7 +502,7 @@ mod tests {
             .iter_mut()
             .find_map(|m| m.network.as_mut())
             .expect("a decentralized genome has networks");
-        net.connections = vec![pb::ConnectionGene::default(); MAX_WIRE_GENES + 1];
+        net.weights = vec![0.0; MAX_WIRE_GENES + 1];
         let e = genome_from_proto(&dense).unwrap_err().to_string();
         assert!(e.contains("at most 1000000"), "{e}");
     }
@@ -459,18 +524,33 @@ mod tests {
         wire.controller = 0;
         assert_eq!(genome_from_proto(&wire).unwrap_err().field, "controller");
         let mut wire = genome_to_proto(&g);
-        wire.clones[1].nodes[0].activation = 99;
+        wire.clones[1].activations[0] = 99;
         assert_eq!(
             genome_from_proto(&wire).unwrap_err().field,
             "controller.clones[1].nodes[0].activation"
         );
         let mut wire = genome_to_proto(&g);
-        wire.clones[0].connections[0].weight = f64::NAN;
+        wire.clones[0].weights[0] = f64::NAN;
         assert!(
             genome_from_proto(&wire)
                 .unwrap_err()
                 .to_string()
                 .contains("weight")
+        );
+        // Columns of one table that differ in length: the first that differs is named.
+        let mut wire = genome_to_proto(&g);
+        wire.clones[1].responses.pop();
+        let e = genome_from_proto(&wire).unwrap_err();
+        assert_eq!(e.field, "controller.clones[1].responses");
+        assert!(
+            e.reason.contains("values for") && e.reason.contains("`node_keys`"),
+            "{e}"
+        );
+        let mut wire = genome_to_proto(&g);
+        wire.clones[0].enabled.push(true);
+        assert_eq!(
+            genome_from_proto(&wire).unwrap_err().field,
+            "controller.clones[0].enabled"
         );
         let mut s = settings_to_proto(&EvalSettings::default());
         s.physics_step = 0.0;

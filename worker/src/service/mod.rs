@@ -156,6 +156,7 @@ impl Evaluator for EvaluatorService {
             version: env!("CARGO_PKG_VERSION").into(),
             threads: self.threads as u32,
             engine_fingerprint: ModelVersion::CURRENT.identity(),
+            wire_revision: modbots_proto::WIRE_REVISION,
         }))
     }
 }
