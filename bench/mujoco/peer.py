@@ -151,7 +151,7 @@ def ours(args):
     """`modbots-worker bench` on the same bodies: its JSON line."""
     return json.loads(run([
         args.worker, "bench", "--count", str(args.count), "--seed", str(args.seed),
-        "--controller", args.controller,
+        "--controller", args.controller, *args.ours_arg,
     ]))
 
 
@@ -165,6 +165,9 @@ def main():
                     help="alternate K runs of modbots-worker bench with K + 1 of the peer")
     ap.add_argument("--modbots", default=str(REPO / "target/release/modbots"))
     ap.add_argument("--worker", default=str(REPO / "target/release/modbots-worker"))
+    ap.add_argument("--ours-arg", action="append", default=[], metavar="ARG",
+                    help="pass ARG to modbots-worker bench (repeatable), e.g. --ours-arg=--candidate "
+                         "for the solver that the next model version may take (docs/simulation.md)")
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args()
     if args.count < 1 or args.repeats < 1 or args.alternate < 0:

@@ -9,7 +9,8 @@
 //! so measuring it does not slow the timed run. Episodes are bit-identical, so both runs see the
 //! same motion.
 
-use crate::episode::{Accuracy, Probes, prepare, run_prepared};
+use crate::episode::{Accuracy, Probes, prepare_variant, run_prepared};
+use crate::model::{Solver, Variant};
 use modbots_common::body::InitialBody;
 use modbots_common::rng::{Rng, Stream};
 use modbots_common::{ControllerKind, EvalSettings, Genome, Status};
@@ -27,6 +28,8 @@ pub struct BenchConfig {
     /// Exactly this many modules per body (drawn from the initial distribution by rejection),
     /// or the distribution itself.
     pub modules: Option<usize>,
+    /// The model, or a variant of its solver for a study (`docs/simulation.md`).
+    pub variant: Variant,
 }
 
 /// The benchmark's figures.
@@ -64,6 +67,11 @@ pub struct BenchReport {
     pub controller: String,
     /// Seed of the bodies.
     pub seed: u64,
+    /// The solver the episodes ran with.
+    pub solver: Solver,
+    /// Whether that is the model's (otherwise the figures are a study's, not the model
+    /// version's).
+    pub model_solver: bool,
 }
 
 /// CPU time of the calling thread, in milliseconds.
@@ -125,7 +133,7 @@ pub fn run(config: &BenchConfig) -> BenchReport {
         (0u64, 0u64, 0usize, 0usize, 0.0f64);
     for g in &genomes {
         let t0 = thread_cpu_ms();
-        let prepared = prepare(g, &settings);
+        let prepared = prepare_variant(g, &settings, config.variant);
         let t1 = thread_cpu_ms();
         let r = run_prepared(prepared, g, &settings, Probes::default());
         let t2 = thread_cpu_ms();
@@ -138,7 +146,7 @@ pub fn run(config: &BenchConfig) -> BenchReport {
 
         let mut acc = Accuracy::default();
         let again = run_prepared(
-            prepare(g, &settings),
+            prepare_variant(g, &settings, config.variant),
             g,
             &settings,
             Probes {
@@ -171,5 +179,7 @@ pub fn run(config: &BenchConfig) -> BenchReport {
         failed,
         controller: config.controller.name().into(),
         seed: config.seed,
+        solver: config.variant.solver,
+        model_solver: config.variant.solver == Solver::MODEL,
     }
 }

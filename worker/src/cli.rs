@@ -28,6 +28,64 @@ impl Cli {
     }
 }
 
+/// Solver settings other than the model's, for studies of speed and joint accuracy
+/// (`docs/simulation.md`). With any of them the results are not the model version's: only
+/// `eval` and `bench` take them.
+#[derive(Debug, clap::Args)]
+struct SolverArgs {
+    /// Rapier substeps per physics step (the model: 3).
+    #[arg(long, value_name = "N")]
+    substeps: Option<usize>,
+    /// PGS iterations per substep (the model: 2).
+    #[arg(long, value_name = "N")]
+    pgs_iterations: Option<usize>,
+    /// Stabilization iterations per substep (the model: 1).
+    #[arg(long, value_name = "N")]
+    stabilization_iterations: Option<usize>,
+    /// Speculative joint limits (the vendored rapier's switch; off in the model).
+    #[arg(long)]
+    speculative_limits: bool,
+    /// Start from the candidate for the next model version instead of the model: 1 substep of
+    /// 5 PGS iterations with speculative limits (the flags above change its parts).
+    #[arg(long)]
+    candidate: bool,
+}
+
+impl SolverArgs {
+    /// The solver asked for; a count out of range is refused by name.
+    fn resolve(&self) -> Result<crate::model::Solver, String> {
+        use crate::model::Solver;
+        let SolverArgs {
+            substeps,
+            pgs_iterations,
+            stabilization_iterations,
+            speculative_limits,
+            candidate,
+        } = *self;
+        let base = if candidate {
+            Solver::SPECULATIVE
+        } else {
+            Solver::MODEL
+        };
+        let count = |name: &str, value: Option<usize>, min: usize, default: usize| match value {
+            None => Ok(default),
+            Some(v) if (min..=64).contains(&v) => Ok(v),
+            Some(v) => Err(format!("--{name} must be {min} to 64, got {v}")),
+        };
+        Ok(Solver {
+            substeps: count("substeps", substeps, 1, base.substeps)?,
+            pgs_iterations: count("pgs-iterations", pgs_iterations, 1, base.pgs_iterations)?,
+            stabilization_iterations: count(
+                "stabilization-iterations",
+                stabilization_iterations,
+                0,
+                base.stabilization_iterations,
+            )?,
+            speculative_limits: speculative_limits || base.speculative_limits,
+        })
+    }
+}
+
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Simulate genomes (a JSON document, several, or JSON lines) and print one JSON result per
@@ -44,6 +102,8 @@ enum Command {
         /// version's: nothing stores or serves them.
         #[arg(long, value_name = "F", allow_hyphen_values = true)]
         module_friction: Option<f32>,
+        #[command(flatten)]
+        solver: SolverArgs,
         #[command(flatten)]
         settings: EvalSettingsArgs,
     },
@@ -63,6 +123,8 @@ enum Command {
         /// Exactly this many modules per body (default: the paper's initial distribution).
         #[arg(long)]
         modules: Option<usize>,
+        #[command(flatten)]
+        solver: SolverArgs,
     },
     /// Serve the Evaluator gRPC service (stateless; SIGTERM or Ctrl-C stops it gracefully).
     Serve {
@@ -123,13 +185,15 @@ pub fn run(
             file,
             trace,
             module_friction,
+            solver,
             settings,
-        } => eval(&file, trace.as_deref(), module_friction, &settings),
+        } => eval(&file, trace.as_deref(), module_friction, &solver, &settings),
         Command::Bench {
             count,
             seed,
             controller,
             modules,
+            solver,
         } => {
             if count == 0 || modules.is_some_and(|k| !(1..=50).contains(&k)) {
                 Err("--count must be at least 1 and --modules 1..=50".to_string())
@@ -139,6 +203,10 @@ pub fn run(
                     seed,
                     controller,
                     modules,
+                    variant: crate::model::Variant {
+                        solver: solver.resolve()?,
+                        ..crate::model::Variant::MODEL
+                    },
                 });
                 println!(
                     "{}",
@@ -256,17 +324,22 @@ fn eval(
     file: &Path,
     trace_path: Option<&Path>,
     module_friction: Option<f32>,
+    solver: &SolverArgs,
     args: &EvalSettingsArgs,
 ) -> Result<ExitCode, String> {
     let settings = args.resolve()?;
-    let variant = match module_friction {
-        None => crate::model::Variant::MODEL,
-        Some(f) if f.is_finite() && f >= 0.0 => crate::model::Variant { module_friction: f },
+    let module_friction = match module_friction {
+        None => crate::model::MODULE_FRICTION,
+        Some(f) if f.is_finite() && f >= 0.0 => f,
         Some(f) => {
             return Err(format!(
                 "--module-friction must be a finite number of at least 0, got {f}"
             ));
         }
+    };
+    let variant = crate::model::Variant {
+        module_friction,
+        solver: solver.resolve()?,
     };
     let docs = decode_documents(&read_input(file)?);
     if trace_path.is_some() && docs.len() != 1 {

@@ -71,20 +71,61 @@ pub const MAX_CORRECTIVE_VELOCITY: f32 = 10.0;
 /// engine, through Unity) leaves them off unless asked, so they are off here too.
 pub const GYROSCOPIC: bool = false;
 
-/// A variation of the model, for studies of how much results depend on it (`docs/engines.md`).
-/// [`Variant::MODEL`] is the model itself. Any other variant's results are not the model
-/// version's, so only `modbots-worker eval` takes one; nothing that stores, caches or serves
-/// results does.
+/// The solver's settings: rapier's substeps and iterations, and whether joint limits are
+/// speculative (the vendored rapier's switch, `vendor/rapier3d/README.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Solver {
+    /// Solver iterations (rapier's substeps) per physics step.
+    pub substeps: usize,
+    /// Internal PGS iterations per substep.
+    pub pgs_iterations: usize,
+    /// Internal stabilization iterations per substep.
+    pub stabilization_iterations: usize,
+    /// Speculative angular limits: a hinge approaches its stop at most at gap ÷ substep, so
+    /// the stop holds before it is crossed (upstream rapier corrects it after).
+    pub speculative_limits: bool,
+}
+
+impl Solver {
+    /// The model's.
+    pub const MODEL: Solver = Solver {
+        substeps: SOLVER_ITERATIONS,
+        pgs_iterations: PGS_ITERATIONS,
+        stabilization_iterations: STABILIZATION_ITERATIONS,
+        speculative_limits: false,
+    };
+
+    /// The candidate for the next model version: one substep of five PGS iterations with
+    /// speculative limits. On bench seeds 1–3 it keeps the p90 limit overshoot at 1.4–1.6° and
+    /// anchor gaps at 0.025–0.027 (the model: 2.2–2.5° and 0.014–0.018) for about 1.3–1.4 times
+    /// the model's episode rate (`docs/simulation.md`, "Speculative limits"); `tests/physics.rs`
+    /// holds it to the model's bounds. Releasing it moves results, so it waits for a new model
+    /// version.
+    pub const SPECULATIVE: Solver = Solver {
+        substeps: 1,
+        pgs_iterations: 5,
+        stabilization_iterations: 1,
+        speculative_limits: true,
+    };
+}
+
+/// A variation of the model, for studies of how much results depend on it (`docs/engines.md`)
+/// and of the solver (`docs/simulation.md`). [`Variant::MODEL`] is the model itself. Any other
+/// variant's results are not the model version's, so only `modbots-worker eval` and `bench`
+/// take one; nothing that stores, caches or serves results does.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Variant {
     /// Module friction, combined with the floor's by the mean (the model's: [`MODULE_FRICTION`]).
     pub module_friction: f32,
+    /// The solver (the model's: [`Solver::MODEL`]).
+    pub solver: Solver,
 }
 
 impl Variant {
     /// The model itself.
     pub const MODEL: Variant = Variant {
         module_friction: MODULE_FRICTION,
+        solver: Solver::MODEL,
     };
 }
 
@@ -254,16 +295,26 @@ impl Robot {
         settings: &EvalSettings,
         variant: Variant,
     ) -> Robot {
-        let Variant { module_friction } = variant;
+        let Variant {
+            module_friction,
+            solver:
+                Solver {
+                    substeps,
+                    pgs_iterations,
+                    stabilization_iterations,
+                    speculative_limits,
+                },
+        } = variant;
         let n = layout.len();
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, GRAVITY, 0.0);
         world.integration_parameters.dt = settings.physics_step as f32;
-        world.integration_parameters.num_solver_iterations = SOLVER_ITERATIONS;
-        world.integration_parameters.num_internal_pgs_iterations = PGS_ITERATIONS;
+        world.integration_parameters.num_solver_iterations = substeps;
+        world.integration_parameters.num_internal_pgs_iterations = pgs_iterations;
         world
             .integration_parameters
-            .num_internal_stabilization_iterations = STABILIZATION_ITERATIONS;
+            .num_internal_stabilization_iterations = stabilization_iterations;
+        world.integration_parameters.speculative_angular_limits = speculative_limits;
         world
             .integration_parameters
             .normalized_max_corrective_velocity = MAX_CORRECTIVE_VELOCITY;

@@ -1,12 +1,14 @@
 //! The rapier model: resting height, hinge drive, limits, drift, angular-speed cap, health
-//! guard, passive robots and determinism. Everything runs on the same model `eval` uses.
+//! guard, passive robots and determinism. Everything runs on the same model `eval` uses; the
+//! joint and rest bounds also hold the candidate solver for the next model version
+//! (`Solver::SPECULATIVE`) to the model's bounds.
 
 use modbots_common::body::{Angle, Body, TreeNode};
 use modbots_common::controller::sine::SineParams;
 use modbots_common::{EvalSettings, Genome};
 use modbots_worker::episode::{Accuracy, Fault, Probes, Status, evaluate, evaluate_with};
 use modbots_worker::layout::Layout;
-use modbots_worker::model::Robot;
+use modbots_worker::model::{Robot, Solver, Variant};
 use modbots_worker::prune;
 use rapier3d::prelude::*;
 
@@ -124,6 +126,18 @@ fn a_hinge_reaches_a_one_radian_target_within_0_3_s() {
     );
 }
 
+/// The model, and the model with the candidate solver for its next version.
+const SOLVERS: [(&str, Variant); 2] = [
+    ("the model", Variant::MODEL),
+    (
+        "the speculative candidate",
+        Variant {
+            solver: Solver::SPECULATIVE,
+            ..Variant::MODEL
+        },
+    ),
+];
+
 /// Limits and anchors hold over a full episode of a 15-module body under vigorous sine
 /// control: limit overshoot below 5° and hinge anchor gaps below 0.05 units.
 #[test]
@@ -139,64 +153,81 @@ fn joints_hold_over_a_full_episode_of_a_15_module_body() {
         offset: if i % 2 == 0 { 0.3 } else { -0.2 },
     });
     assert_eq!(g.module_count(), 15);
-    let mut acc = Accuracy::default();
-    let r = evaluate_with(
-        &g,
-        &no_early_stop(),
-        Probes {
-            accuracy: Some(&mut acc),
-            ..Probes::default()
-        },
-    );
-    assert_eq!(r.status, Status::Ok);
-    assert_eq!(r.sim_steps, Some(1100));
-    assert!(
-        acc.limit_excess_deg < 5.0,
-        "limit overshoot {}°",
-        acc.limit_excess_deg
-    );
-    assert!(acc.anchor_gap < 0.05, "anchor gap {}", acc.anchor_gap);
-    assert!(
-        acc.max_angular_speed <= 7.0 + 1e-3,
-        "angular speed {}",
-        acc.max_angular_speed
-    );
+    for (name, variant) in SOLVERS {
+        let mut acc = Accuracy::default();
+        let r = evaluate_with(
+            &g,
+            &no_early_stop(),
+            Probes {
+                accuracy: Some(&mut acc),
+                variant,
+                ..Probes::default()
+            },
+        );
+        assert_eq!(r.status, Status::Ok, "{name}");
+        assert_eq!(r.sim_steps, Some(1100), "{name}");
+        assert!(
+            acc.limit_excess_deg < 5.0,
+            "{name}: limit overshoot {}°",
+            acc.limit_excess_deg
+        );
+        assert!(
+            acc.anchor_gap < 0.05,
+            "{name}: anchor gap {}",
+            acc.anchor_gap
+        );
+        assert!(
+            acc.max_angular_speed <= 7.0 + 1e-3,
+            "{name}: angular speed {}",
+            acc.max_angular_speed
+        );
+    }
 }
 
 /// A robot whose targets never move scores almost nothing and stops at the first check.
 #[test]
 fn a_passive_robot_stops_early_at_six_seconds() {
     let g = sine_genome(chain(4, 1, Angle::D90), still);
-    let r = evaluate(&g, &EvalSettings::default());
-    assert_eq!(r.status, Status::Ok);
-    assert!(r.fitness.unwrap() < 0.05, "fitness {:?}", r.fitness);
-    assert!(r.early_stopped);
-    assert_eq!(r.stop_time, 6.0);
-    assert_eq!(r.sim_steps, Some(300));
+    for (name, variant) in SOLVERS {
+        let r = evaluate_with(
+            &g,
+            &EvalSettings::default(),
+            Probes {
+                variant,
+                ..Probes::default()
+            },
+        );
+        assert_eq!(r.status, Status::Ok, "{name}");
+        assert!(r.fitness.unwrap() < 0.05, "{name}: fitness {:?}", r.fitness);
+        assert!(r.early_stopped, "{name}");
+        assert_eq!(r.stop_time, 6.0, "{name}");
+        assert_eq!(r.sim_steps, Some(300), "{name}");
 
-    // Once at rest it stays at rest: no solver jitter over the rest of a full episode.
-    let mut trace = Vec::new();
-    evaluate_with(
-        &g,
-        &no_early_stop(),
-        Probes {
-            trace: Some(&mut trace),
-            ..Probes::default()
-        },
-    );
-    let root_at = |t: f64| {
-        trace
-            .iter()
-            .find(|row| row.module == 0 && (row.t - t).abs() < 1e-9)
-            .unwrap()
-            .root
-    };
-    let (a, b) = (root_at(10.0), root_at(21.8));
-    let drift = (0..3).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max);
-    assert!(
-        drift < 0.01,
-        "a passive robot moved {drift} units between t = 10 s and 21.8 s"
-    );
+        // Once at rest it stays at rest: no solver jitter over the rest of a full episode.
+        let mut trace = Vec::new();
+        evaluate_with(
+            &g,
+            &no_early_stop(),
+            Probes {
+                trace: Some(&mut trace),
+                variant,
+                ..Probes::default()
+            },
+        );
+        let root_at = |t: f64| {
+            trace
+                .iter()
+                .find(|row| row.module == 0 && (row.t - t).abs() < 1e-9)
+                .unwrap()
+                .root
+        };
+        let (a, b) = (root_at(10.0), root_at(21.8));
+        let drift = (0..3).map(|i| (a[i] - b[i]).abs()).fold(0.0, f64::max);
+        assert!(
+            drift < 0.01,
+            "{name}: a passive robot moved {drift} units between t = 10 s and 21.8 s"
+        );
+    }
 }
 
 /// The 7 rad/s cap binds: without it CTRNN robots' bodies spin faster; with it, none does.
@@ -308,4 +339,43 @@ fn evaluations_are_bit_identical_across_runs_and_threads() {
         assert_eq!(a.fitness.map(f64::to_bits), b.fitness.map(f64::to_bits));
         assert_eq!(a, b);
     }
+}
+
+/// The vendored rapier's switch works: at the model's substeps, speculative limits cut the
+/// p90 limit overshoot of the bench bodies by at least 40 % (2.3° to 0.8° on 100 of them), and
+/// the candidate solver stays within the model's joint bounds (3°, 0.05).
+#[test]
+fn speculative_limits_hold_the_stops_and_the_candidate_keeps_the_bounds() {
+    use modbots_worker::bench::{BenchConfig, run};
+    let bench = |solver: Solver| {
+        run(&BenchConfig {
+            count: 25,
+            seed: 1,
+            controller: modbots_common::ControllerKind::Sine,
+            modules: None,
+            variant: Variant {
+                solver,
+                ..Variant::MODEL
+            },
+        })
+    };
+    let model = bench(Solver::MODEL);
+    let speculative = bench(Solver {
+        speculative_limits: true,
+        ..Solver::MODEL
+    });
+    assert!(
+        speculative.limit_excess_deg_p90 < 0.6 * model.limit_excess_deg_p90,
+        "speculative {}° against upstream {}°",
+        speculative.limit_excess_deg_p90,
+        model.limit_excess_deg_p90
+    );
+    assert!(model.model_solver && !speculative.model_solver);
+    let candidate = bench(Solver::SPECULATIVE);
+    assert!(
+        candidate.limit_excess_deg_p90 < 3.0 && candidate.anchor_gap_p90 < 0.05,
+        "candidate: {}°, gap {}",
+        candidate.limit_excess_deg_p90,
+        candidate.anchor_gap_p90
+    );
 }

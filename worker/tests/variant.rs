@@ -23,7 +23,10 @@ fn the_model_s_friction_is_the_model_and_one_percent_more_moves_results() {
             g,
             &settings,
             Probes {
-                variant: Variant { module_friction },
+                variant: Variant {
+                    module_friction,
+                    ..Variant::MODEL
+                },
                 ..Probes::default()
             },
         )
