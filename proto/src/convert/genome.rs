@@ -195,8 +195,10 @@ fn table_len(
     }
 }
 
-/// The most genes any column of a network claims: what the size limit counts.
-fn network_genes(n: &pb::Network) -> usize {
+/// The lengths of a network's node columns and of its connection columns, by name.
+type Columns = ([(&'static str, usize); 5], [(&'static str, usize); 4]);
+
+fn column_lengths(n: &pb::Network) -> Columns {
     let pb::Network {
         node_keys,
         biases,
@@ -208,15 +210,28 @@ fn network_genes(n: &pb::Network) -> usize {
         weights,
         enabled,
     } = n;
-    let nodes = [
-        node_keys.len(),
-        biases.len(),
-        responses.len(),
-        activations.len(),
-        aggregations.len(),
-    ];
-    let connections = [sources.len(), targets.len(), weights.len(), enabled.len()];
-    nodes.into_iter().max().unwrap_or(0) + connections.into_iter().max().unwrap_or(0)
+    (
+        [
+            ("node_keys", node_keys.len()),
+            ("biases", biases.len()),
+            ("responses", responses.len()),
+            ("activations", activations.len()),
+            ("aggregations", aggregations.len()),
+        ],
+        [
+            ("sources", sources.len()),
+            ("targets", targets.len()),
+            ("weights", weights.len()),
+            ("enabled", enabled.len()),
+        ],
+    )
+}
+
+/// The most genes any column of a network claims: what the size limit counts.
+fn network_genes(n: &pb::Network) -> usize {
+    let (nodes, connections) = column_lengths(n);
+    let longest = |columns: &[(&str, usize)]| columns.iter().map(|c| c.1).max().unwrap_or(0);
+    longest(&nodes) + longest(&connections)
 }
 
 /// A wire network as the document's; column lengths and enum values are checked here (the
@@ -235,27 +250,9 @@ fn network_from_proto(n: &pb::Network, path: impl Fn() -> String) -> Result<Netw
         weights,
         enabled,
     } = n;
-    let node_count = table_len(
-        &[
-            ("node_keys", node_keys.len()),
-            ("biases", biases.len()),
-            ("responses", responses.len()),
-            ("activations", activations.len()),
-            ("aggregations", aggregations.len()),
-        ],
-        "nodes",
-        &path,
-    )?;
-    let connection_count = table_len(
-        &[
-            ("sources", sources.len()),
-            ("targets", targets.len()),
-            ("weights", weights.len()),
-            ("enabled", enabled.len()),
-        ],
-        "connections",
-        &path,
-    )?;
+    let (node_columns, connection_columns) = column_lengths(n);
+    let node_count = table_len(&node_columns, "nodes", &path)?;
+    let connection_count = table_len(&connection_columns, "connections", &path)?;
     let nodes = (0..node_count)
         .map(|i| {
             Ok(NodeGene {
