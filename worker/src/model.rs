@@ -97,7 +97,7 @@ impl Solver {
 
     /// The candidate for the next model version: one substep of five PGS iterations with
     /// speculative limits. On bench seeds 1–3 it keeps the p90 limit overshoot at 1.4–1.6° and
-    /// anchor gaps at 0.025–0.027 (the model: 2.2–2.5° and 0.014–0.018) for about 1.3–1.4 times
+    /// anchor gaps at 0.025–0.027 (the model: 2.2–2.5° and 0.014–0.018) for 1.3–1.5 times
     /// the model's episode rate (`docs/simulation.md`, "Speculative limits"); `tests/physics.rs`
     /// holds it to the model's bounds. Releasing it moves results, so it waits for a new model
     /// version.
