@@ -166,8 +166,8 @@ def main():
     ap.add_argument("--modbots", default=str(REPO / "target/release/modbots"))
     ap.add_argument("--worker", default=str(REPO / "target/release/modbots-worker"))
     ap.add_argument("--ours-arg", action="append", default=[], metavar="ARG",
-                    help="pass ARG to modbots-worker bench (repeatable), e.g. --ours-arg=--candidate "
-                         "for the solver that the next model version may take (docs/simulation.md)")
+                    help="pass ARG to modbots-worker bench (repeatable), e.g. --ours-arg=--model-version=1 "
+                         "for model version 1's solver (docs/simulation.md)")
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args()
     if args.count < 1 or args.repeats < 1 or args.alternate < 0:

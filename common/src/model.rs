@@ -3,8 +3,9 @@
 //! physics engine and its settings).
 //!
 //! Results are only comparable, cacheable and resumable under one model version, so a store
-//! records the version it was made with, a master accepts only workers of its own version, and
-//! `modbots replay` re-simulates only under the stored version.
+//! records the version it was made with, a master accepts only workers of its own version and
+//! resumes only runs of it, and `modbots replay` re-simulates under the stored version (a build
+//! simulates every version up to its own, `modbots_worker::model::Solver::of`).
 //!
 //! **The rule** (`docs/architecture.md`): a change that moves any evaluation result, even by one
 //! bit, bumps [`MODEL_VERSION`] by hand, in the same commit. The committed golden evaluations
@@ -18,7 +19,11 @@
 use std::fmt;
 
 /// The model version of this build. Bump it by hand whenever any evaluation result changes.
-pub const MODEL_VERSION: u32 = 1;
+///
+/// * 1: rapier 0.36.1, 3 substeps of 2 PGS iterations, upstream joint limits.
+/// * 2: the same rapier with speculative joint limits (`vendor/rapier3d`), one substep of 5 PGS
+///   iterations: 1.3–1.5 times version 1's episode rate (`docs/simulation.md`).
+pub const MODEL_VERSION: u32 = 2;
 
 /// A model version, as stores record it and workers report it (`modbots-model N`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]

@@ -1,6 +1,7 @@
-//! The golden evaluations (`worker/tests/golden/evaluations.json`) hold in a release build too:
-//! the same record that `worker/tests/golden_evaluations.rs` checks in the test build, checked
-//! here by a release `modbots-worker`, so debug and release give bit-identical results.
+//! The golden evaluations (`worker/tests/golden/evaluations.json`, and model version 1's
+//! `evaluations-v1.json`) hold in a release build too: the same records that
+//! `worker/tests/golden_evaluations.rs` checks in the test build, checked here by a release
+//! `modbots-worker`, so debug and release give bit-identical results.
 
 use modbots_tests::{binary_in, stderr, stdout};
 use std::path::Path;
@@ -18,14 +19,24 @@ fn a_release_build_reproduces_every_golden_evaluation() {
         .unwrap()
         .join("release");
     let worker = binary_in(&release, "modbots-worker");
-    let record =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../worker/tests/golden/evaluations.json");
-    let out = Command::new(worker)
-        .arg("golden")
-        .arg("--check")
-        .arg(&record)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}{}", stdout(&out), stderr(&out));
-    assert!(stdout(&out).contains("identical"), "{}", stdout(&out));
+    for (file, version) in [
+        ("evaluations.json", modbots_common::ModelVersion::CURRENT),
+        ("evaluations-v1.json", modbots_common::ModelVersion(1)),
+    ] {
+        let record = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../worker/tests/golden")
+            .join(file);
+        let out = Command::new(&worker)
+            .arg("golden")
+            .arg("--check")
+            .arg(&record)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}{}", stdout(&out), stderr(&out));
+        assert!(
+            stdout(&out).contains(&format!("identical to {} ({version})", record.display())),
+            "{}",
+            stdout(&out)
+        );
+    }
 }

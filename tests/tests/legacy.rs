@@ -1,10 +1,11 @@
-//! Stores written by earlier builds are read without being modified, replayed bit for bit, and
-//! migrated and resumed into the same results as a fresh run:
+//! Stores written by earlier builds are read without being modified, replayed bit for bit under
+//! their own model version, and migrated; a resume is refused, as their model version (1) is
+//! not this build's, and leaves them as they were:
 //!
 //! * files written before model versions and schema migrations (by the build of commit
 //!   353753c, `tests/golden/v1/`): schema version 1 and model version 1 to this build;
 //! * a schema version 1 store written by the last build that wrote that version (commit
-//!   93de38d, `tests/golden/schema1/`), migrated by `modbots migrate` and by `resume`.
+//!   93de38d, `tests/golden/schema1/`), migrated by `modbots migrate`.
 
 use modbots_tests::{run, scratch_dir, stderr, stdout, stored_results};
 use std::path::Path;
@@ -16,37 +17,40 @@ fn user_version(path: &Path) -> i64 {
         .unwrap()
 }
 
-/// A fresh run of the given controller, seed, population and generations on one thread.
-fn fresh_run(out: &Path, controller: &str, seed: u64, population: usize, generations: u64) {
-    let (seed, population, generations) = (
-        seed.to_string(),
-        population.to_string(),
-        generations.to_string(),
-    );
+/// A resume of `dir` (to `generations`) is refused because the run is of model version 1, and
+/// the store is left as it was.
+fn resume_is_refused(dir: &Path, generations: u64) {
+    let store = dir.join("run.sqlite");
+    let before = std::fs::read(&store).unwrap();
     let out = run(
         "modbots",
         &[
-            "run",
-            "--controller",
-            controller,
-            "--seed",
-            &seed,
-            "--population",
-            &population,
+            "resume",
+            dir.to_str().unwrap(),
             "--generations",
-            &generations,
+            &generations.to_string(),
             "--threads",
             "1",
-            "--out",
-            out.to_str().unwrap(),
         ],
         None,
     );
-    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let current = modbots_common::ModelVersion::CURRENT;
+    for said in [
+        "this run was made with model version 1".to_string(),
+        format!("this build is {current}"),
+        "this build can still report, export and replay it".to_string(),
+    ] {
+        assert!(stderr(&out).contains(&said), "{said:?} in {}", stderr(&out));
+    }
+    assert!(
+        std::fs::read(&store).unwrap() == before,
+        "a refused resume changed the store"
+    );
 }
 
 #[test]
-fn a_store_of_the_last_fingerprinted_build_is_read_replayed_and_resumed() {
+fn a_store_of_the_last_fingerprinted_build_is_read_and_replayed_and_not_resumed() {
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("golden/v1/runs");
     let root = scratch_dir("legacy");
     let dir = root.join("copy-seed2");
@@ -60,8 +64,10 @@ fn a_store_of_the_last_fingerprinted_build_is_read_replayed_and_resumed() {
     let store = dir.join("run.sqlite");
     let d = dir.to_str().unwrap();
     let before = std::fs::read(&store).unwrap();
+    let index_before = std::fs::read(root.join("index.sqlite")).unwrap();
 
-    // Read: exported and replayed, bit for bit, and the file is not touched.
+    // Read: exported and replayed (under model version 1), bit for bit, and the file is not
+    // touched.
     let csv = root.join("csv");
     let out = run(
         "modbots",
@@ -82,29 +88,14 @@ fn a_store_of_the_last_fingerprinted_build_is_read_replayed_and_resumed() {
         "reading changed the store"
     );
 
-    // Resumed (extended): the same results as a fresh run of the longer configuration. The run
-    // store was migrated to schema version 2 when the resume opened it; the run index, whose
-    // schema has not changed, is still the file it was.
-    let out = run(
-        "modbots",
-        &["resume", d, "--generations", "4", "--threads", "1"],
-        None,
+    // Resumed: refused, naming both model versions, and neither the store (still schema
+    // version 1) nor the run index is touched.
+    resume_is_refused(&dir, 4);
+    assert_eq!(user_version(&store), 0);
+    assert_eq!(
+        std::fs::read(root.join("index.sqlite")).unwrap(),
+        index_before
     );
-    assert!(out.status.success(), "{}", stderr(&out));
-    let fresh = root.join("fresh");
-    fresh_run(&fresh, "copy", 2, 4, 4);
-    assert_eq!(stored_results(&dir), stored_results(&fresh));
-    assert_eq!(user_version(&store), 2);
-    assert_eq!(user_version(&root.join("index.sqlite")), 0);
-    let outcome: String = rusqlite::Connection::open(root.join("index.sqlite"))
-        .unwrap()
-        .query_row(
-            "SELECT outcome FROM runs WHERE dir LIKE '%copy-seed2'",
-            [],
-            |r| r.get(0),
-        )
-        .unwrap();
-    assert_eq!(outcome, "finished");
     std::fs::remove_dir_all(root).unwrap();
 }
 
@@ -138,7 +129,7 @@ fn replays_identically(dir: &Path) {
 }
 
 #[test]
-fn a_schema_version_1_store_reads_the_same_after_migration_and_resumes_like_a_fresh_run() {
+fn a_schema_version_1_store_reads_and_replays_the_same_after_migration() {
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("golden/schema1/runs/decentralized-seed3/run.sqlite");
     let root = scratch_dir("schema1");
@@ -203,34 +194,11 @@ fn a_schema_version_1_store_reads_the_same_after_migration_and_resumes_like_a_fr
     assert!(stderr(&out).contains("already"), "{}", stderr(&out));
     assert_eq!(std::fs::read(migrated.join("run.sqlite")).unwrap(), once);
 
-    // Resumed (extended) from version 1 directly and from the migrated file: both the same as
-    // a fresh run of the longer configuration.
-    for dir in [&resumed, &migrated] {
-        let out = run(
-            "modbots",
-            &[
-                "resume",
-                dir.to_str().unwrap(),
-                "--generations",
-                "5",
-                "--threads",
-                "1",
-            ],
-            None,
-        );
-        assert!(out.status.success(), "{}", stderr(&out));
-        assert_eq!(user_version(&dir.join("run.sqlite")), 2);
-    }
-    let fresh = root.join("fresh");
-    fresh_run(&fresh, "decentralized", 3, 6, 5);
-    let expected = stored_results(&fresh);
-    assert_eq!(stored_results(&resumed), expected);
-    assert_eq!(stored_results(&migrated), expected);
-    // The exports agree too, and what was exported of the version 1 file begins them.
-    let fresh_csv = export(&fresh, &root.join("csv3"));
-    assert_eq!(export(&resumed, &root.join("csv4")), fresh_csv);
-    for (before, after) in v1.iter().zip(&fresh_csv) {
-        assert!(after.starts_with(before));
-    }
+    // Resumed, from version 1 directly and from the migrated file: refused (the run is of
+    // model version 1), and neither file is touched.
+    resume_is_refused(&resumed, 5);
+    assert_eq!(std::fs::read(resumed.join("run.sqlite")).unwrap(), original);
+    resume_is_refused(&migrated, 5);
+    assert_eq!(std::fs::read(migrated.join("run.sqlite")).unwrap(), once);
     std::fs::remove_dir_all(root).unwrap();
 }

@@ -35,7 +35,18 @@ fn stored_individuals_replay_exactly_and_tampering_is_caught() {
     assert!(best.status.success(), "{}", stderr(&best));
     let r = report(&best);
     assert_eq!(r["identical"], true);
-    assert_eq!(r["generation"], 3);
+    let (generation, index): (i64, i64) = rusqlite::Connection::open(dir.join("run.sqlite"))
+        .unwrap()
+        .query_row(
+            "SELECT best_so_far_generation, best_so_far_index FROM generations WHERE generation = 3",
+            [],
+            |row| Ok((row.get(0)?, row.get(1)?)),
+        )
+        .unwrap();
+    assert_eq!(
+        (&r["generation"], &r["individual"]),
+        (&generation.into(), &index.into())
+    );
     assert_eq!(r["stored_fitness"], r["replayed_fitness"]);
 
     // Every individual of generation 1, with a trace for one of them.

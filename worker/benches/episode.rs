@@ -1,7 +1,7 @@
 //! `cargo bench -p modbots-worker`: CPU cost of a full 22 s episode (early stop off) for
 //! bodies of 3, 6, 10 and 15 modules under sine control, with the joint accuracy, using the
-//! same measurement as `modbots-worker bench --modules K`: for the model, then for the candidate
-//! solver of the next model version (`Solver::SPECULATIVE`, `bench --candidate`).
+//! same measurement as `modbots-worker bench --modules K`: for the model (version 2), then for
+//! model version 1 (`Solver::VERSION_1`, `bench --model-version 1`).
 //!
 //! Quote speed only as a ratio against a MuJoCo benchmark of the same bodies measured in the
 //! same run (`docs/simulation.md`): these machines vary about 2× from day to day.
@@ -17,7 +17,7 @@ fn main() {
     println!(
         "solver     modules  episode_ms_median  episode_ms_p90  episodes_per_core_s  limit_excess_deg_p90  anchor_gap_p90"
     );
-    for (name, solver) in [("model", Solver::MODEL), ("candidate", Solver::SPECULATIVE)] {
+    for (name, solver) in [("model 2", Solver::MODEL), ("model 1", Solver::VERSION_1)] {
         for modules in [3, 6, 10, 15] {
             let r = run(&BenchConfig {
                 count,

@@ -29,43 +29,51 @@ impl Cli {
 }
 
 /// Solver settings other than the model's, for studies of speed and joint accuracy
-/// (`docs/simulation.md`). With any of them the results are not the model version's: only
-/// `eval` and `bench` take them.
+/// (`docs/simulation.md`), and earlier model versions, for comparisons with them. With any
+/// setting the results are not a model version's: only `eval` and `bench` take these.
 #[derive(Debug, clap::Args)]
 struct SolverArgs {
-    /// Rapier substeps per physics step (the model: 3).
+    /// Simulate this model version (default: this build's); alone it gives that version's
+    /// results bit for bit, and the flags below change its solver.
+    #[arg(long, value_name = "N")]
+    model_version: Option<u32>,
+    /// Rapier substeps per physics step (model version 2: 1; version 1: 3).
     #[arg(long, value_name = "N")]
     substeps: Option<usize>,
-    /// PGS iterations per substep (the model: 2).
+    /// PGS iterations per substep (model version 2: 5; version 1: 2).
     #[arg(long, value_name = "N")]
     pgs_iterations: Option<usize>,
-    /// Stabilization iterations per substep (the model: 1).
+    /// Stabilization iterations per substep (every model version: 1).
     #[arg(long, value_name = "N")]
     stabilization_iterations: Option<usize>,
-    /// Speculative joint limits (the vendored rapier's switch; off in the model).
-    #[arg(long)]
-    speculative_limits: bool,
-    /// Start from the candidate for the next model version instead of the model: 1 substep of
-    /// 5 PGS iterations with speculative limits (the flags above change its parts).
-    #[arg(long)]
-    candidate: bool,
+    /// Speculative joint limits, the vendored rapier's switch: `--speculative-limits` or
+    /// `--speculative-limits=false` (model version 2: on; version 1: off).
+    #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
+    speculative_limits: Option<bool>,
 }
 
 impl SolverArgs {
-    /// The solver asked for; a count out of range is refused by name.
+    /// The solver asked for; an unknown model version or a count out of range is refused by
+    /// name.
     fn resolve(&self) -> Result<crate::model::Solver, String> {
-        use crate::model::Solver;
+        use crate::model::{Solver, simulated_versions};
+        use modbots_common::ModelVersion;
         let SolverArgs {
+            model_version,
             substeps,
             pgs_iterations,
             stabilization_iterations,
             speculative_limits,
-            candidate,
         } = *self;
-        let base = if candidate {
-            Solver::SPECULATIVE
-        } else {
-            Solver::MODEL
+        let base = match model_version {
+            None => Solver::MODEL,
+            Some(v) => Solver::of(ModelVersion(v)).ok_or_else(|| {
+                let known: Vec<String> = simulated_versions().map(|v| v.0.to_string()).collect();
+                format!(
+                    "--model-version {v}: this build simulates model versions {}",
+                    known.join(", ")
+                )
+            })?,
         };
         let count = |name: &str, value: Option<usize>, min: usize, default: usize| match value {
             None => Ok(default),
@@ -81,7 +89,7 @@ impl SolverArgs {
                 0,
                 base.stabilization_iterations,
             )?,
-            speculative_limits: speculative_limits || base.speculative_limits,
+            speculative_limits: speculative_limits.unwrap_or(base.speculative_limits),
         })
     }
 }
@@ -240,11 +248,10 @@ pub fn run(
             write,
             threads,
         } => match (check, write) {
-            (Some(path), _) => crate::golden::check(&path, threads).map(|n| {
+            (Some(path), _) => crate::golden::check(&path, threads).map(|(n, version)| {
                 println!(
-                    "{n} golden evaluations identical to {} (model version {})",
+                    "{n} golden evaluations identical to {} ({version})",
                     path.display(),
-                    modbots_common::MODEL_VERSION
                 );
                 ExitCode::SUCCESS
             }),

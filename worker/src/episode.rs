@@ -87,7 +87,17 @@ pub struct Probes<'a> {
 /// the health guard sees it) becomes a `failed` result with the panic's message: it is as
 /// deterministic as any other outcome, and a run must be able to record it and go on.
 pub fn evaluate(genome: &Genome, settings: &EvalSettings) -> Evaluation {
-    let run = std::panic::AssertUnwindSafe(|| evaluate_with(genome, settings, Probes::default()));
+    evaluate_variant(genome, settings, Variant::MODEL)
+}
+
+/// [`evaluate`] under a variant of the model, such as an earlier model version's
+/// ([`Variant::of_model`]).
+pub fn evaluate_variant(genome: &Genome, settings: &EvalSettings, variant: Variant) -> Evaluation {
+    let probes = Probes {
+        variant,
+        ..Probes::default()
+    };
+    let run = std::panic::AssertUnwindSafe(|| evaluate_with(genome, settings, probes));
     std::panic::catch_unwind(run).unwrap_or_else(|panic| {
         let message = panic
             .downcast_ref::<&str>()

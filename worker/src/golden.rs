@@ -1,5 +1,8 @@
 //! Golden evaluations: the committed record (`worker/tests/golden/evaluations.json`) of what this
-//! model returns for a fixed set of genomes, made under one [`MODEL_VERSION`].
+//! model returns for a fixed set of genomes, made under one [`MODEL_VERSION`]. The records of
+//! earlier versions are kept beside it (`evaluations-v1.json`) and checked too: this build
+//! simulates every earlier version ([`crate::model::Solver::of`]), so it must still give their
+//! results bit for bit.
 //!
 //! The set covers every controller, failed, early-stopped, heavily pruned and 50-module bodies,
 //! under every evaluation preset. Its genomes are built without simulation, so the same recipe
@@ -11,14 +14,17 @@
 //! differ from the recorded ones under an unchanged model version: a result that moves needs a
 //! new model version (`docs/architecture.md`).
 
-use crate::episode::evaluate;
+use crate::episode::evaluate_variant;
 use crate::layout::Layout;
+use crate::model::Variant;
 use crate::prune;
 use modbots_common::body::{Angle, Body, MAX_MODULES, SLOTS, TreeNode};
 use modbots_common::controller::neat_genome::{Activation, Network};
 use modbots_common::rng::{Rng, Stream};
 use modbots_common::settings::EvalPreset;
-use modbots_common::{ControllerKind, EvalSettings, Evaluation, Genome, MODEL_VERSION};
+use modbots_common::{
+    ControllerKind, EvalSettings, Evaluation, Genome, MODEL_VERSION, ModelVersion,
+};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -228,8 +234,10 @@ fn case(kind: ControllerKind, genome: &str, g: &Genome, settings: &str, e: &Eval
     }
 }
 
-/// Evaluates the whole record with this build, on `threads` threads.
-pub fn evaluate_all(threads: usize) -> Golden {
+/// Evaluates the whole record with this build under `version`, on `threads` threads; `None`
+/// if this build does not simulate that version.
+pub fn evaluate_all(threads: usize, version: ModelVersion) -> Option<Golden> {
+    let variant = Variant::of_model(version)?;
     let mut work = Vec::new();
     for kind in ControllerKind::ALL {
         for (i, (name, genome)) in genomes(kind).into_iter().enumerate() {
@@ -251,7 +259,7 @@ pub fn evaluate_all(threads: usize) -> Golden {
                         else {
                             return out;
                         };
-                        let e = evaluate(genome, settings);
+                        let e = evaluate_variant(genome, settings, variant);
                         out.push((i, case(*kind, name, genome, settings_name, &e)));
                     }
                 })
@@ -263,11 +271,11 @@ pub fn evaluate_all(threads: usize) -> Golden {
             .collect()
     });
     done.sort_by_key(|(i, _)| *i);
-    Golden {
-        model_version: MODEL_VERSION,
+    Some(Golden {
+        model_version: version.0,
         note: "Written by `modbots-worker golden --write`; checked by worker/tests/golden_evaluations.rs (debug) and the tests crate (release). Regenerate only with a new MODEL_VERSION.".into(),
         cases: done.into_iter().map(|(_, c)| c).collect(),
-    }
+    })
 }
 
 /// What differs between two records, case by case (empty: identical).
@@ -323,13 +331,20 @@ pub fn read(path: &Path) -> Result<Golden, String> {
     serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-/// Checks this build against the record at `path`; the error lists every difference.
-pub fn check(path: &Path, threads: usize) -> Result<usize, String> {
+/// Checks this build against the record at `path`, under the model version it was made
+/// under; the error lists every difference. Gives the number of cases and that version.
+pub fn check(path: &Path, threads: usize) -> Result<(usize, ModelVersion), String> {
     let recorded = read(path)?;
-    let now = evaluate_all(threads);
+    let version = ModelVersion(recorded.model_version);
+    let now = evaluate_all(threads, version).ok_or_else(|| {
+        format!(
+            "{} was made under {version}, which this build (model version {MODEL_VERSION}) does not simulate",
+            path.display()
+        )
+    })?;
     let diff = differences(&recorded, &now);
     if diff.is_empty() {
-        Ok(now.cases.len())
+        Ok((now.cases.len(), version))
     } else {
         Err(format!(
             "this build's evaluations differ from {}:\n  {}",
@@ -342,7 +357,8 @@ pub fn check(path: &Path, threads: usize) -> Result<usize, String> {
 /// Writes the record to `path`, unless that would change the results recorded there under the
 /// same model version (then nothing is written and the error says to bump the version).
 pub fn write(path: &Path, threads: usize) -> Result<String, String> {
-    let now = evaluate_all(threads);
+    let now =
+        evaluate_all(threads, ModelVersion::CURRENT).expect("a build simulates its own model");
     if path.exists() {
         let recorded = read(path)?;
         if recorded.model_version > MODEL_VERSION {

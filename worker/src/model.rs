@@ -34,7 +34,7 @@ use crate::geometry::{
 };
 use crate::layout::Layout;
 use crate::prune::FLOOR_Y;
-use modbots_common::EvalSettings;
+use modbots_common::{EvalSettings, ModelVersion};
 use rapier3d::prelude::*;
 
 /// Hinge drive stiffness, torque per radian (the original's 200, force-based).
@@ -51,16 +51,9 @@ pub const FLOOR_FRICTION: f32 = 1.0;
 pub const PROXIMAL_ANGULAR_DAMPING: f32 = 0.05;
 /// Gravity along world y.
 pub const GRAVITY: f32 = -9.81;
-/// Solver iterations (rapier's substeps), each with [`PGS_ITERATIONS`] internal PGS
-/// iterations. Chosen with `modbots-worker bench --count 100` on seeds 1–3 (see
-/// `docs/simulation.md`): 3 × 2 keeps the p90 joint-limit overshoot at 2.2–2.5° and anchor gaps
-/// under 0.02. Cheaper settings fail: 2 × 2 reached 3.5–3.6° on seeds 2 and 3, and 3 × 1 lets
-/// a passive robot creep (1.2 units in 6 s, `tests/physics.rs`).
-pub const SOLVER_ITERATIONS: usize = 3;
-/// Internal PGS iterations per solver iteration.
-pub const PGS_ITERATIONS: usize = 2;
-/// Internal stabilization iterations (rapier's default). 0 would save ~15 %, but then a resting
-/// robot never comes to rest: it jitters by tenths of a unit (see `docs/simulation.md`).
+/// Internal stabilization iterations per substep (rapier's default), in every model version. 0
+/// would save ~15 %, but then a resting robot never comes to rest: it jitters by tenths of a
+/// unit (see `docs/simulation.md`).
 pub const STABILIZATION_ITERATIONS: usize = 1;
 /// The fastest a penetration (or a joint's position error) is corrected, units/s. Unity's
 /// default maximum depenetration velocity is 10; rapier's default of 3 corrects a joint pushed
@@ -87,26 +80,52 @@ pub struct Solver {
 }
 
 impl Solver {
-    /// The model's.
-    pub const MODEL: Solver = Solver {
-        substeps: SOLVER_ITERATIONS,
-        pgs_iterations: PGS_ITERATIONS,
+    /// Model version 1's: 3 substeps of 2 PGS iterations, with upstream rapier's limits, which
+    /// act only once a hinge is past its stop. Chosen with `modbots-worker bench --count 100` on
+    /// seeds 1–3: it keeps the p90 limit overshoot at 2.2–2.5° and anchor gaps under 0.02;
+    /// 2 × 2 reached 3.5–3.6° on seeds 2 and 3, and 3 × 1 let a passive robot creep.
+    pub const VERSION_1: Solver = Solver {
+        substeps: 3,
+        pgs_iterations: 2,
         stabilization_iterations: STABILIZATION_ITERATIONS,
         speculative_limits: false,
     };
 
-    /// The candidate for the next model version: one substep of five PGS iterations with
-    /// speculative limits. On bench seeds 1–3 it keeps the p90 limit overshoot at 1.4–1.6° and
-    /// anchor gaps at 0.025–0.027 (the model: 2.2–2.5° and 0.014–0.018) for 1.3–1.5 times
-    /// the model's episode rate (`docs/simulation.md`, "Speculative limits"); `tests/physics.rs`
-    /// holds it to the model's bounds. Releasing it moves results, so it waits for a new model
-    /// version.
-    pub const SPECULATIVE: Solver = Solver {
+    /// Model version 2's: one substep of five PGS iterations with speculative limits. On bench
+    /// seeds 1–3 it keeps the p90 limit overshoot at 1.4–1.6° and anchor gaps at 0.025–0.027
+    /// (version 1: 2.2–2.5° and 0.014–0.018) for 1.3–1.5 times version 1's episode rate
+    /// (`docs/simulation.md`, "Speculative limits"); `tests/physics.rs` holds both versions to
+    /// the same joint and rest bounds.
+    pub const VERSION_2: Solver = Solver {
         substeps: 1,
         pgs_iterations: 5,
-        stabilization_iterations: 1,
+        stabilization_iterations: STABILIZATION_ITERATIONS,
         speculative_limits: true,
     };
+
+    /// This build's model's ([`MODEL_VERSION`](modbots_common::MODEL_VERSION)).
+    pub const MODEL: Solver = Solver::VERSION_2;
+
+    /// The solver of a model version, if this build can simulate it. Model versions differ
+    /// only in their solver so far, and the vendored rapier with its switch off is upstream's
+    /// to the bit, so this build reproduces every earlier version's results
+    /// (`worker/tests/golden/evaluations-v1.json`).
+    pub fn of(version: ModelVersion) -> Option<Solver> {
+        SOLVERS
+            .iter()
+            .find(|(v, _)| *v == version.0)
+            .map(|&(_, solver)| solver)
+    }
+}
+
+/// Every model version this build can simulate, oldest first, with its solver; the last is
+/// this build's own ([`MODEL_VERSION`](modbots_common::MODEL_VERSION)).
+const SOLVERS: [(u32, Solver); 2] = [(1, Solver::VERSION_1), (2, Solver::VERSION_2)];
+
+/// The model versions this build can simulate, oldest first: what `modbots replay` and
+/// `modbots-worker eval --model-version` accept.
+pub fn simulated_versions() -> impl Iterator<Item = ModelVersion> {
+    SOLVERS.iter().map(|&(v, _)| ModelVersion(v))
 }
 
 /// A variation of the model, for studies of how much results depend on it (`docs/engines.md`)
@@ -127,6 +146,15 @@ impl Variant {
         module_friction: MODULE_FRICTION,
         solver: Solver::MODEL,
     };
+
+    /// A model version's own model, if this build can simulate it: the same results, bit for
+    /// bit, as a build of that version gave.
+    pub fn of_model(version: ModelVersion) -> Option<Variant> {
+        Solver::of(version).map(|solver| Variant {
+            solver,
+            ..Variant::MODEL
+        })
+    }
 }
 
 impl Default for Variant {
@@ -576,4 +604,26 @@ fn child_frame_in_distal(layout: &Layout, p: usize, c: usize, slot: usize) -> (V
     let cf = &layout.frames[c];
     let rel_rot = pf.rot.transpose().mul(&cf.rot);
     (sub(SITES[slot], HINGE), rel_rot)
+}
+
+#[cfg(test)]
+mod version_tests {
+    use super::*;
+    use modbots_common::MODEL_VERSION;
+
+    #[test]
+    fn the_last_simulated_version_is_this_builds_model() {
+        assert_eq!(SOLVERS.last().map(|s| s.0), Some(MODEL_VERSION));
+        assert_eq!(Solver::of(ModelVersion::CURRENT), Some(Solver::MODEL));
+        assert_eq!(
+            Variant::of_model(ModelVersion::CURRENT),
+            Some(Variant::MODEL)
+        );
+        assert_eq!(Variant::of_model(ModelVersion(0)), None);
+        assert_eq!(Variant::of_model(ModelVersion(MODEL_VERSION + 1)), None);
+        assert_eq!(
+            simulated_versions().collect::<Vec<_>>(),
+            (1..=MODEL_VERSION).map(ModelVersion).collect::<Vec<_>>()
+        );
+    }
 }

@@ -1,6 +1,8 @@
 //! The golden evaluations (`tests/golden/evaluations.json`) hold in this build: every result
-//! bit for bit, under the recorded model version, and the record covers what it must. The tests
-//! crate checks the same record with a release binary, so debug and release builds agree.
+//! bit for bit, under the recorded model version, and the record covers what it must. So do
+//! model version 1's (`tests/golden/evaluations-v1.json`), which this build still simulates.
+//! The tests crate checks the same records with a release binary, so debug and release builds
+//! agree.
 
 use modbots_worker::golden::{check, coverage, read};
 use std::path::Path;
@@ -9,6 +11,13 @@ fn record() -> &'static Path {
     Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/tests/golden/evaluations.json"
+    ))
+}
+
+fn record_v1() -> &'static Path {
+    Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/golden/evaluations-v1.json"
     ))
 }
 
@@ -26,8 +35,37 @@ fn the_record_covers_every_controller_preset_and_kind_of_body() {
 
 #[test]
 fn this_build_reproduces_every_golden_evaluation_bit_for_bit() {
-    let n = check(record(), 2).unwrap_or_else(|e| panic!("{e}"));
+    let (n, version) = check(record(), 2).unwrap_or_else(|e| panic!("{e}"));
     assert!(n >= 48, "only {n} cases");
+    assert_eq!(version, modbots_common::ModelVersion::CURRENT);
+}
+
+/// Model version 1's record, made by the last build of that version, is still reproduced by
+/// this one, and differs from the model's in (almost) every fitness: the versions are
+/// different models, and a store of one is never resumed by the other.
+#[test]
+fn this_build_reproduces_model_version_1_and_it_is_another_model() {
+    let (n, version) = check(record_v1(), 2).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        (n, version),
+        (
+            read(record()).unwrap().cases.len(),
+            modbots_common::ModelVersion(1)
+        )
+    );
+    let (v1, v2) = (read(record_v1()).unwrap(), read(record()).unwrap());
+    assert!(coverage(&v1).is_empty());
+    let moved = v1
+        .cases
+        .iter()
+        .zip(&v2.cases)
+        .filter(|(a, b)| a.fitness_bits != b.fitness_bits)
+        .count();
+    let with_fitness = v1.cases.iter().filter(|c| c.fitness.is_some()).count();
+    assert!(
+        moved * 10 >= with_fitness * 9,
+        "only {moved} of {with_fitness} fitnesses differ between model versions 1 and 2"
+    );
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! The rapier model: resting height, hinge drive, limits, drift, angular-speed cap, health
 //! guard, passive robots and determinism. Everything runs on the same model `eval` uses; the
-//! joint and rest bounds also hold the candidate solver for the next model version
-//! (`Solver::SPECULATIVE`) to the model's bounds.
+//! joint and rest bounds hold every model version this build simulates (version 1's solver,
+//! `Solver::VERSION_1`, as well as the model's) to the same bounds.
 
 use modbots_common::body::{Angle, Body, TreeNode};
 use modbots_common::controller::sine::SineParams;
@@ -126,13 +126,13 @@ fn a_hinge_reaches_a_one_radian_target_within_0_3_s() {
     );
 }
 
-/// The model, and the model with the candidate solver for its next version.
+/// The model, and model version 1.
 const SOLVERS: [(&str, Variant); 2] = [
     ("the model", Variant::MODEL),
     (
-        "the speculative candidate",
+        "model version 1",
         Variant {
-            solver: Solver::SPECULATIVE,
+            solver: Solver::VERSION_1,
             ..Variant::MODEL
         },
     ),
@@ -341,11 +341,11 @@ fn evaluations_are_bit_identical_across_runs_and_threads() {
     }
 }
 
-/// The vendored rapier's switch works: at the model's substeps, speculative limits cut the
-/// p90 limit overshoot of the bench bodies by at least 40 % (2.3° to 0.8° on 100 of them), and
-/// the candidate solver stays within the model's joint bounds (3°, 0.05).
+/// The vendored rapier's switch works: at model version 1's substeps, speculative limits cut
+/// the p90 limit overshoot of the bench bodies by at least 40 % (2.3° to 0.8° on 100 of them),
+/// and the model's solver stays within the joint bounds (3°, 0.05).
 #[test]
-fn speculative_limits_hold_the_stops_and_the_candidate_keeps_the_bounds() {
+fn speculative_limits_hold_the_stops_and_the_model_keeps_the_bounds() {
     use modbots_worker::bench::{BenchConfig, run};
     let bench = |solver: Solver| {
         run(&BenchConfig {
@@ -359,23 +359,24 @@ fn speculative_limits_hold_the_stops_and_the_candidate_keeps_the_bounds() {
             },
         })
     };
-    let model = bench(Solver::MODEL);
+    let upstream = bench(Solver::VERSION_1);
     let speculative = bench(Solver {
         speculative_limits: true,
-        ..Solver::MODEL
+        ..Solver::VERSION_1
     });
     assert!(
-        speculative.limit_excess_deg_p90 < 0.6 * model.limit_excess_deg_p90,
+        speculative.limit_excess_deg_p90 < 0.6 * upstream.limit_excess_deg_p90,
         "speculative {}° against upstream {}°",
         speculative.limit_excess_deg_p90,
-        model.limit_excess_deg_p90
+        upstream.limit_excess_deg_p90
     );
-    assert!(model.model_solver && !speculative.model_solver);
-    let candidate = bench(Solver::SPECULATIVE);
+    assert!(!upstream.model_solver && !speculative.model_solver);
+    let model = bench(Solver::MODEL);
+    assert!(model.model_solver);
     assert!(
-        candidate.limit_excess_deg_p90 < 3.0 && candidate.anchor_gap_p90 < 0.05,
-        "candidate: {}°, gap {}",
-        candidate.limit_excess_deg_p90,
-        candidate.anchor_gap_p90
+        model.limit_excess_deg_p90 < 3.0 && model.anchor_gap_p90 < 0.05,
+        "the model: {}°, gap {}",
+        model.limit_excess_deg_p90,
+        model.anchor_gap_p90
     );
 }

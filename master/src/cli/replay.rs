@@ -1,11 +1,11 @@
 //! `modbots replay RUN [--generation G] [--best | --individual I] [--trace FILE.csv]
 //! [--gltf FILE.glb] [--svg FILE.svg] [--mjcf OUT.xml] [--urdf OUT.urdf]`:
-//! re-simulates a stored genome with the run's stored settings and checks that the result is
-//! the stored one bit for bit. A result that does not reproduce is an error that says what
+//! re-simulates a stored genome with the run's stored settings, under the model version the run
+//! was made with, and checks that the result is the stored one bit for bit. A result that does not reproduce is an error that says what
 //! differs: it means the store, the build or the machine cannot be trusted for this run.
 
 #[cfg(feature = "simulator")]
-use crate::run::check_model;
+use crate::run::replay_model;
 #[cfg(feature = "simulator")]
 use crate::store::{RunStore, STORE_FILE};
 #[cfg(feature = "simulator")]
@@ -90,7 +90,7 @@ pub(crate) fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(super::EXIT_INVALID));
     }
     let store = RunStore::open_read_only(&path)?;
-    check_model(&store, "reproduced")?;
+    let variant = replay_model(&store.meta("engine")?.unwrap_or_default())?;
     let config = store.config()?;
     let (generation, index) = match choose(&store, &args) {
         Ok(c) => c,
@@ -118,6 +118,7 @@ pub(crate) fn main(args: ReplayArgs) -> anyhow::Result<ExitCode> {
         Probes {
             trace: args.trace.is_some().then_some(&mut trace),
             motion: args.gltf.is_some().then_some(&mut motion),
+            variant,
             ..Probes::default()
         },
     );

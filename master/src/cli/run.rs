@@ -124,6 +124,10 @@ pub(crate) fn run_main(args: RunArgs, cx: &Context) -> anyhow::Result<ExitCode> 
 }
 
 pub(crate) fn resume_main(args: ResumeArgs, cx: &Context) -> anyhow::Result<ExitCode> {
+    // Before the store is opened for writing, which would migrate an old schema.
+    if let Err(e) = crate::run::refuse_other_model(&args.run.join(STORE_FILE)) {
+        return invalid(format!("{}: {e:#}", args.run.display()));
+    }
     let Some(stored) = stored_run(&args.run)? else {
         return invalid(format!(
             "{} holds no run to resume (no committed generation in {})",

@@ -172,17 +172,57 @@ fn check_resumable(
     Ok(())
 }
 
-/// Refuses to continue or re-simulate a run made under another model version.
-pub fn check_model(store: &RunStore, doing: &str) -> anyhow::Result<()> {
+/// Refuses to continue a run made under another model version: its generations and this
+/// build's would come from two models. (An older version's run can still be read, and
+/// replayed under its own version: `replay_model`.)
+fn check_model(store: &RunStore, doing: &str) -> anyhow::Result<()> {
     let stored = store.meta("engine")?.unwrap_or_default();
     let ours = ModelVersion::CURRENT;
     if !ours.accepts(&stored) {
+        let older = ModelVersion::from_identity(&stored).is_some_and(|v| v < ours);
         bail!(
-            "this run was made with {}, this build is {ours}: its results would differ, so it cannot be {doing} here (use a build of the run's model version)",
-            model::describe(&stored)
+            "this run was made with {}, this build is {ours}: its results would differ, so it cannot be {doing} here (use a build of the run's model version{})",
+            model::describe(&stored),
+            if older {
+                "; this build can still report, export and replay it"
+            } else {
+                ""
+            }
         );
     }
     Ok(())
+}
+
+/// Refuses a run of another model version before its store is opened for writing, which
+/// would migrate an old schema: a refused resume leaves the file exactly as it was. A store
+/// that is missing or cannot be read here is left to the writable open to report.
+pub(crate) fn refuse_other_model(path: &Path) -> anyhow::Result<()> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let Ok(store) = RunStore::open_read_only(path) else {
+        return Ok(());
+    };
+    if store.last_generation()?.is_some() {
+        check_model(&store, "resumed")?;
+    }
+    Ok(())
+}
+
+/// The model to re-simulate a run made under `identity` (a store's `meta.engine`) with: that
+/// model version's own, so that a replay gives the stored results bit for bit, if this build
+/// simulates that version.
+#[cfg(feature = "simulator")]
+pub fn replay_model(identity: &str) -> anyhow::Result<modbots_worker::model::Variant> {
+    ModelVersion::from_identity(identity)
+        .and_then(modbots_worker::model::Variant::of_model)
+        .with_context(|| {
+            format!(
+                "this run was made with {}, which this build ({}) does not simulate, so it cannot be reproduced here (use a build of the run's model version)",
+                model::describe(identity),
+                ModelVersion::CURRENT
+            )
+        })
 }
 
 /// Why `dir` cannot take a new run of `config`, if it cannot: it already holds this run
@@ -282,6 +322,7 @@ pub fn run(
     std::fs::create_dir_all(dir)
         .with_context(|| format!("cannot create the run directory {}", dir.display()))?;
     let path = dir.join(STORE_FILE);
+    refuse_other_model(&path)?;
     let mut store = RunStore::open(&path)?;
     let identity = ModelVersion::CURRENT.identity();
     let settings_json = serde_json::to_string(&config.eval).expect("settings serialize");

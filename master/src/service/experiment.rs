@@ -105,6 +105,10 @@ pub(crate) struct Experiment {
     pub(crate) weight: u32,
     /// Its run directory.
     pub(crate) dir: PathBuf,
+    /// The model it was made under (a store's `meta.engine`): this build's for a new
+    /// experiment, and what its store says for one the service found stored, which may be
+    /// an earlier version's (the viewer replays it under that version).
+    pub(crate) engine: String,
     stop: Stop,
     /// Whether the service has started its thread (admission).
     launched: AtomicBool,
@@ -133,9 +137,11 @@ impl Experiment {
     ) -> anyhow::Result<Experiment> {
         // A resumed experiment starts with the generations its store already holds.
         let mut history = Vec::new();
+        let mut engine = None;
         if dir.join(STORE_FILE).exists() {
             let store = RunStore::open(&dir.join(STORE_FILE))?;
             history = store.generations()?;
+            engine = store.meta("engine")?;
             store.close()?;
         }
         Ok(Experiment {
@@ -146,6 +152,7 @@ impl Experiment {
             submitted_unix: row.submitted_unix,
             weight: row.weight,
             dir,
+            engine: engine.unwrap_or_else(|| modbots_common::ModelVersion::CURRENT.identity()),
             stop,
             launched: AtomicBool::new(false),
             cancelled: AtomicBool::new(false),

@@ -50,6 +50,7 @@ impl Replays {
         key: Key,
         row: IndividualRow,
         eval: modbots_common::EvalSettings,
+        engine: String,
     ) -> Result<Arc<Replay>, ApiError> {
         if let Some(r) = self.kept(&key) {
             return Ok(r);
@@ -59,7 +60,7 @@ impl Replays {
         if let Some(r) = self.kept(&key) {
             return Ok(r);
         }
-        let replay = tokio::task::spawn_blocking(move || replay(&row, &eval))
+        let replay = tokio::task::spawn_blocking(move || replay(&row, &eval, &engine))
             .await
             .map_err(|e| ApiError(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))??;
         let replay = Arc::new(replay);
@@ -72,10 +73,17 @@ impl Replays {
     }
 }
 
-/// Re-simulates a stored individual with its experiment's settings, recording its motion.
+/// Re-simulates a stored individual with its experiment's settings, under the model version
+/// its experiment was made with (`engine`), recording its motion.
 #[cfg(feature = "simulator")]
-fn replay(row: &IndividualRow, eval: &modbots_common::EvalSettings) -> Result<Replay, ApiError> {
+fn replay(
+    row: &IndividualRow,
+    eval: &modbots_common::EvalSettings,
+    engine: &str,
+) -> Result<Replay, ApiError> {
     use modbots_worker::episode::{Probes, evaluate_with};
+    let variant = crate::run::replay_model(engine)
+        .map_err(|e| ApiError(StatusCode::CONFLICT, format!("{e:#}")))?;
     let genome = genome(row)?;
     let mut motion = modbots_worker::motion::Motion::default();
     let replayed = evaluate_with(
@@ -83,6 +91,7 @@ fn replay(row: &IndividualRow, eval: &modbots_common::EvalSettings) -> Result<Re
         eval,
         Probes {
             motion: Some(&mut motion),
+            variant,
             ..Probes::default()
         },
     );
@@ -103,7 +112,11 @@ fn replay(row: &IndividualRow, eval: &modbots_common::EvalSettings) -> Result<Re
 
 /// Without the simulator nothing is replayed.
 #[cfg(not(feature = "simulator"))]
-fn replay(_: &IndividualRow, _: &modbots_common::EvalSettings) -> Result<Replay, ApiError> {
+fn replay(
+    _: &IndividualRow,
+    _: &modbots_common::EvalSettings,
+    _: &str,
+) -> Result<Replay, ApiError> {
     Err(ApiError(
         StatusCode::NOT_IMPLEMENTED,
         "this modbots was built without the simulator, so it cannot replay episodes".into(),
@@ -212,7 +225,8 @@ pub(crate) async fn episode_glb(
     let eval = experiment.config.eval.clone();
     let key = (id.clone(), row.generation, row.index);
     let name = format!("{id}-g{}-i{}.glb", row.generation, row.index);
-    let replay = d.replays.get(key, row, eval).await?;
+    let engine = experiment.engine.clone();
+    let replay = d.replays.get(key, row, eval, engine).await?;
     let mut response = (
         [(header::CONTENT_TYPE, "model/gltf-binary")],
         replay.glb.clone(),
