@@ -168,6 +168,49 @@ fn a_report_over_small_runs_has_every_file_and_the_right_numbers() {
         .map(|l| l.split(',').map(str::to_string).collect())
         .collect();
     assert_eq!(rows.len(), 8);
+    // The work columns, counted here from each store's individuals, and summed per group in
+    // stats.md.
+    let mut sine_work = [0u64; 5];
+    for r in &rows {
+        let c = rusqlite::Connection::open_with_flags(
+            Path::new(&r[1]).join("run.sqlite"),
+            rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY,
+        )
+        .unwrap();
+        let count = |filter: &str| -> u64 {
+            c.query_row(
+                &format!("SELECT COUNT(*) FROM individuals WHERE {filter}"),
+                [],
+                |row| row.get::<_, i64>(0),
+            )
+            .unwrap() as u64
+        };
+        let want = [
+            count("1"),
+            count("cached = 0"),
+            count("cached = 1"),
+            count("early_stopped = 1 AND cached = 0"),
+            count("status = 'failed'"),
+        ];
+        let got: Vec<u64> = r[9..14].iter().map(|v| v.parse().unwrap()).collect();
+        assert_eq!(got, want, "{r:?}");
+        assert!(want[0] > 0 && want[3] > 0, "{r:?}");
+        if r[0] == "sine" {
+            for (s, w) in sine_work.iter_mut().zip(want) {
+                *s += w;
+            }
+        }
+    }
+    let [evaluations, simulated, hits, early, failed] = sine_work;
+    let row = format!("| sine | {evaluations} | {simulated} | {hits} (");
+    assert!(md.contains(&row), "{row} in {md}");
+    let tail = format!(") | {early} (");
+    let failed_cell = format!(" | {failed} |");
+    let line = md.lines().find(|l| l.starts_with(&row)).unwrap();
+    assert!(
+        line.contains(&tail) && line.ends_with(&failed_cell),
+        "{line}"
+    );
     let column = |group: &str, i: usize| -> Vec<f64> {
         rows.iter()
             .filter(|r| r[0] == group)

@@ -28,6 +28,40 @@ pub(crate) struct RunData {
     pub(crate) best_expressed: Option<usize>,
     /// Generations (1..=last) at which the Fig. 10 walk counts a morphology change.
     pub(crate) changes: Vec<u64>,
+    /// What the run cost, over generations 0..=last.
+    pub(crate) work: Work,
+}
+
+/// What a run cost: its evaluations, and how many of them were simulated, reused, stopped
+/// early or failed. Two model versions can evolve differently, and these say by how much
+/// the work differs, beside the fitness.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(crate) struct Work {
+    /// Individuals evaluated.
+    pub(crate) evaluations: u64,
+    /// Of those, fitnesses reused from an identical genome (not simulated).
+    pub(crate) cache_hits: u64,
+    /// Simulated episodes that stopped early.
+    pub(crate) early_stops: u64,
+    /// Evaluations that failed (no fitness).
+    pub(crate) failures: u64,
+}
+
+impl Work {
+    /// The episodes simulated.
+    pub(crate) fn simulated(&self) -> u64 {
+        self.evaluations - self.cache_hits
+    }
+
+    /// The sum of `runs`' work.
+    pub(crate) fn total<'a>(runs: impl IntoIterator<Item = &'a RunData>) -> Work {
+        runs.into_iter().fold(Work::default(), |a, r| Work {
+            evaluations: a.evaluations + r.work.evaluations,
+            cache_hits: a.cache_hits + r.work.cache_hits,
+            early_stops: a.early_stops + r.work.early_stops,
+            failures: a.failures + r.work.failures,
+        })
+    }
 }
 
 /// The expressed body as the Fig. 10 comparison sees it: modules in breadth-first order, each
@@ -116,10 +150,17 @@ pub(crate) fn read_run(dir: &Path) -> anyhow::Result<RunData> {
     let mut bests = Vec::new();
     // The best so far replaces its predecessor only when strictly fitter, as the store's.
     let mut champion: Option<(f64, usize)> = None;
+    let mut work = Work {
+        early_stops: store.early_stops(last)?,
+        ..Work::default()
+    };
     for g in 0..=last {
         let stats = store
             .generation(g)?
             .with_context(|| format!("{}: generation {g} is missing", dir.display()))?;
+        work.evaluations += stats.evaluations as u64;
+        work.cache_hits += stats.cache_hits as u64;
+        work.failures += stats.failures as u64;
         best_so_far.push(stats.best_so_far.map(|b| b.fitness));
         let best = store.generation_best(g)?;
         if let Some(b) = &best {
@@ -166,6 +207,7 @@ pub(crate) fn read_run(dir: &Path) -> anyhow::Result<RunData> {
         best_expressed: best_so_far_expressed.last().copied().flatten(),
         best_so_far_expressed,
         changes: morphology_changes(&bests),
+        work,
     })
 }
 

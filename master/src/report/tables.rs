@@ -1,6 +1,7 @@
 //! The report's tables: `stats.md` (for reading), `stats.csv` (one row per test), `runs.csv`
 //! (one row per run, the values the tests use) and `changes.csv` (Fig. 10's numbers).
 
+use super::data::Work;
 use super::stats::{mean_sem, percentile};
 use super::{Contents, Group};
 use crate::table::CsvFile;
@@ -55,6 +56,11 @@ struct RunCsv<'a> {
     fitness_final: Option<f64>,
     best_expressed: Option<usize>,
     morphology_changes: usize,
+    evaluations: u64,
+    simulated: u64,
+    cache_hits: u64,
+    early_stops: u64,
+    failures: u64,
 }
 
 /// A row of `stats.csv`: one test.
@@ -116,6 +122,11 @@ pub(crate) fn write(out: &Path, contents: &Contents) -> anyhow::Result<Vec<Strin
                 fitness_final: r.best_so_far.last().copied().flatten(),
                 best_expressed: r.best_expressed,
                 morphology_changes: r.changes.len(),
+                evaluations: r.work.evaluations,
+                simulated: r.work.simulated(),
+                cache_hits: r.work.cache_hits,
+                early_stops: r.work.early_stops,
+                failures: r.work.failures,
             })?;
         }
     }
@@ -200,6 +211,29 @@ fn markdown(contents: &Contents) -> String {
             cell(&fitness_50),
             cell(&fitness_final),
             cell(&best_expressed)
+        );
+    }
+    md.push_str("\n## Work\n\nEvaluations of all runs of a group, and of them: simulated (the rest reused the fitness of an identical genome), cache hits, simulated episodes that stopped early, and failed evaluations.\n\n| group | evaluations | simulated | cache hits | early stops (of simulated) | failed |\n|---|---|---|---|---|---|\n");
+    for g in groups {
+        let work = Work::total(&g.runs);
+        let share = |n: u64, of: u64| {
+            if of == 0 {
+                "–".to_string()
+            } else {
+                format!("{:.1} %", 100.0 * n as f64 / of as f64)
+            }
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} ({}) | {} ({}) | {} |",
+            g.label,
+            work.evaluations,
+            work.simulated(),
+            work.cache_hits,
+            share(work.cache_hits, work.evaluations),
+            work.early_stops,
+            share(work.early_stops, work.simulated()),
+            work.failures
         );
     }
     // A controller with several configurations: say how each differs from its first.

@@ -875,6 +875,18 @@ impl RunStore {
             .optional()?)
     }
 
+    /// Simulated episodes that stopped early, over generations 0..=`last` (a cached
+    /// individual, whose fitness was reused, is not an episode).
+    pub fn early_stops(&self, last: u64) -> anyhow::Result<u64> {
+        let n: i64 = self.conn.query_row(
+            "SELECT COUNT(*) FROM individuals
+             WHERE generation <= ?1 AND early_stopped <> 0 AND cached = 0",
+            [last as i64],
+            |r| r.get(0),
+        )?;
+        Ok(n as u64)
+    }
+
     /// Every committed generation's statistics, in order.
     pub fn generations(&self) -> anyhow::Result<Vec<GenerationRow>> {
         let last = self.last_generation()?;
