@@ -28,7 +28,8 @@ fn main() {
                     solver,
                     ..Variant::MODEL
                 },
-            });
+            })
+            .expect("the initial distribution draws bodies of 3 to 15 modules");
             println!(
                 "{name:<9}  {modules:>7}  {:>17.2}  {:>14.2}  {:>19.1}  {:>20.2}  {:>14.4}",
                 r.episode_ms_median,

@@ -98,11 +98,23 @@ fn percentile(values: &mut [f64], p: f64) -> f64 {
     values[lo] + (values[hi] - values[lo]) * (pos - lo as f64)
 }
 
-/// The bodies of a benchmark configuration.
-pub fn bodies(config: &BenchConfig) -> Vec<Genome> {
+/// Draws of the initial distribution after which a body size is given up.
+const MAX_DRAWS: u64 = 10_000_000;
+
+/// The bodies of a benchmark configuration: the first `count` initial genomes of the seed, or
+/// the first of exactly `modules` modules. A size the initial distribution (almost) never
+/// draws is refused after [`MAX_DRAWS`] draws, naming the largest size drawn.
+pub fn bodies(config: &BenchConfig) -> Result<Vec<Genome>, String> {
     let shape = InitialBody::default();
+    if let Some(k) = config.modules.filter(|&k| k < shape.min_modules) {
+        return Err(format!(
+            "--modules {k}: the initial distribution draws bodies of at least {} modules",
+            shape.min_modules
+        ));
+    }
     let mut out = Vec::new();
     let mut i = 0u64;
+    let mut largest = 0;
     while (out.len() as u64) < config.count {
         let g = Genome::random(
             config.controller,
@@ -110,24 +122,29 @@ pub fn bodies(config: &BenchConfig) -> Vec<Genome> {
             &mut Rng::new(config.seed, Stream::Initial { individual: i }),
         );
         i += 1;
+        largest = largest.max(g.module_count());
         if config.modules.is_none_or(|k| g.module_count() == k) {
             out.push(g);
         }
-        assert!(
-            i < 10_000_000,
-            "no body of the requested size in 10 million draws"
-        );
+        if i >= MAX_DRAWS {
+            return Err(format!(
+                "--modules {}: only {} of the {} bodies found in {MAX_DRAWS} draws of the initial distribution (the largest drawn had {largest} modules)",
+                config.modules.unwrap_or(0),
+                out.len(),
+                config.count
+            ));
+        }
     }
-    out
+    Ok(out)
 }
 
-/// Runs the benchmark.
-pub fn run(config: &BenchConfig) -> BenchReport {
+/// Runs the benchmark; the error says why the bodies could not be drawn.
+pub fn run(config: &BenchConfig) -> Result<BenchReport, String> {
     let settings = EvalSettings {
         early_stop: false,
         ..EvalSettings::default()
     };
-    let genomes = bodies(config);
+    let genomes = bodies(config)?;
     let (mut episode_ms, mut build_ms, mut excess, mut gaps) = (vec![], vec![], vec![], vec![]);
     let (mut steps, mut failed, mut modules, mut expressed, mut max_w) =
         (0u64, 0u64, 0usize, 0usize, 0.0f64);
@@ -163,7 +180,7 @@ pub fn run(config: &BenchConfig) -> BenchReport {
     let n = genomes.len() as f64;
     let evaluation_ms_mean = (total_ms + build_ms.iter().sum::<f64>()) / n;
     let median = percentile(&mut episode_ms.clone(), 0.5);
-    BenchReport {
+    Ok(BenchReport {
         episodes_per_core_second: 1000.0 / median,
         episode_ms_median: median,
         episode_ms_p90: percentile(&mut episode_ms, 0.9),
@@ -181,5 +198,5 @@ pub fn run(config: &BenchConfig) -> BenchReport {
         seed: config.seed,
         solver: config.variant.solver,
         model_solver: config.variant.solver == Solver::MODEL,
-    }
+    })
 }

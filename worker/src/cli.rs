@@ -215,7 +215,7 @@ pub fn run(
                         solver: solver.resolve()?,
                         ..crate::model::Variant::MODEL
                     },
-                });
+                })?;
                 println!(
                     "{}",
                     serde_json::to_string_pretty(&report).expect("report serializes")

@@ -1,4 +1,5 @@
-//! `modbots-worker settings`: the evaluation settings as flags, files and presets resolve them.
+//! `modbots-worker settings`: the evaluation settings as flags, files and presets resolve them;
+//! `eval` and `bench` refuse model versions and body sizes they cannot give, by name.
 
 use std::process::Command;
 
@@ -55,4 +56,27 @@ fn settings_resolve_from_presets_files_and_flags() {
     assert_eq!(code, Some(2));
     assert!(err.contains("eval.physics_step"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn unknown_model_versions_and_body_sizes_are_refused_by_name() {
+    let (code, _, err) = worker(&["bench", "--count", "1", "--model-version", "9"]);
+    assert_eq!(code, Some(2), "{err}");
+    let known: Vec<String> = modbots_worker::model::simulated_versions()
+        .map(|v| v.0.to_string())
+        .collect();
+    let said = format!(
+        "--model-version 9: this build simulates model versions {}",
+        known.join(", ")
+    );
+    assert!(err.contains(&said), "{said:?} in {err}");
+    let (code, _, err) = worker(&["bench", "--count", "1", "--modules", "2"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("--modules 2: the initial distribution draws bodies of at least 3 modules"),
+        "{err}"
+    );
+    let (code, _, err) = worker(&["eval", "-", "--model-version", "0"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--model-version 0"), "{err}");
 }

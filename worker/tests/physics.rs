@@ -358,6 +358,7 @@ fn speculative_limits_hold_the_stops_and_the_model_keeps_the_bounds() {
                 ..Variant::MODEL
             },
         })
+        .unwrap()
     };
     let upstream = bench(Solver::VERSION_1);
     let speculative = bench(Solver {

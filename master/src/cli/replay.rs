@@ -1,8 +1,9 @@
 //! `modbots replay RUN [--generation G] [--best | --individual I] [--trace FILE.csv]
 //! [--gltf FILE.glb] [--svg FILE.svg] [--mjcf OUT.xml] [--urdf OUT.urdf]`:
 //! re-simulates a stored genome with the run's stored settings, under the model version the run
-//! was made with, and checks that the result is the stored one bit for bit. A result that does not reproduce is an error that says what
-//! differs: it means the store, the build or the machine cannot be trusted for this run.
+//! was made with, and checks that the result is the stored one bit for bit. A result that does
+//! not reproduce is an error that says what differs: it means the store, the build or the
+//! machine cannot be trusted for this run.
 
 #[cfg(feature = "simulator")]
 use crate::run::replay_model;
