@@ -125,12 +125,8 @@ pub struct Prepared {
     genome_modules: usize,
 }
 
-/// Lays out, prunes and builds the robot of `genome`.
-pub fn prepare(genome: &Genome, settings: &EvalSettings) -> Prepared {
-    prepare_variant(genome, settings, Variant::MODEL)
-}
-
-/// [`prepare`] for a variant of the model.
+/// Lays out, prunes and builds the robot of `genome` under `variant` ([`Variant::MODEL`] for
+/// the model itself).
 pub fn prepare_variant(genome: &Genome, settings: &EvalSettings, variant: Variant) -> Prepared {
     let layout = Layout::new(&genome.shape());
     let expressed = prune::expressed(&layout);
@@ -185,8 +181,8 @@ fn after_physics_step(
     Ok(())
 }
 
-/// Runs an already prepared robot (see [`prepare`]); building is kept out so benchmarks can
-/// time the episode alone.
+/// Runs an already prepared robot (see [`prepare_variant`]); building is kept out so
+/// benchmarks can time the episode alone.
 pub fn run_prepared(
     prepared: Prepared,
     genome: &Genome,

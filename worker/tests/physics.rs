@@ -6,7 +6,9 @@
 use modbots_common::body::{Angle, Body, TreeNode};
 use modbots_common::controller::sine::SineParams;
 use modbots_common::{EvalSettings, Genome};
-use modbots_worker::episode::{Accuracy, Fault, Probes, Status, evaluate, evaluate_with};
+use modbots_worker::episode::{
+    Accuracy, Fault, Probes, Status, evaluate, evaluate_variant, evaluate_with,
+};
 use modbots_worker::layout::Layout;
 use modbots_worker::model::{Robot, Solver, Variant};
 use modbots_worker::prune;
@@ -189,14 +191,7 @@ fn joints_hold_over_a_full_episode_of_a_15_module_body() {
 fn a_passive_robot_stops_early_at_six_seconds() {
     let g = sine_genome(chain(4, 1, Angle::D90), still);
     for (name, variant) in SOLVERS {
-        let r = evaluate_with(
-            &g,
-            &EvalSettings::default(),
-            Probes {
-                variant,
-                ..Probes::default()
-            },
-        );
+        let r = evaluate_variant(&g, &EvalSettings::default(), variant);
         assert_eq!(r.status, Status::Ok, "{name}");
         assert!(r.fitness.unwrap() < 0.05, "{name}: fitness {:?}", r.fitness);
         assert!(r.early_stopped, "{name}");

@@ -214,15 +214,15 @@ fn markdown(contents: &Contents) -> String {
         );
     }
     md.push_str("\n## Work\n\nEvaluations of all runs of a group, and of them: simulated (the rest reused the fitness of an identical genome), cache hits, simulated episodes that stopped early, and failed evaluations.\n\n| group | evaluations | simulated | cache hits | early stops (of simulated) | failed |\n|---|---|---|---|---|---|\n");
+    let share = |n: u64, of: u64| {
+        if of == 0 {
+            "–".to_string()
+        } else {
+            format!("{:.1} %", 100.0 * n as f64 / of as f64)
+        }
+    };
     for g in groups {
         let work = Work::total(&g.runs);
-        let share = |n: u64, of: u64| {
-            if of == 0 {
-                "–".to_string()
-            } else {
-                format!("{:.1} %", 100.0 * n as f64 / of as f64)
-            }
-        };
         let _ = writeln!(
             md,
             "| {} | {} | {} | {} ({}) | {} ({}) | {} |",

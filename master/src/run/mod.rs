@@ -175,13 +175,13 @@ fn check_resumable(
 /// Refuses to continue a run made under another model version: its generations and this
 /// build's would come from two models. (An older version's run can still be read, and
 /// replayed under its own version: `replay_model`.)
-fn check_model(store: &RunStore, doing: &str) -> anyhow::Result<()> {
+fn check_model(store: &RunStore) -> anyhow::Result<()> {
     let stored = store.meta("engine")?.unwrap_or_default();
     let ours = ModelVersion::CURRENT;
     if !ours.accepts(&stored) {
         let older = ModelVersion::from_identity(&stored).is_some_and(|v| v < ours);
         bail!(
-            "this run was made with {}, this build is {ours}: its results would differ, so it cannot be {doing} here (use a build of the run's model version{})",
+            "this run was made with {}, this build is {ours}: its results would differ, so it cannot be resumed here (use a build of the run's model version{})",
             model::describe(&stored),
             if older {
                 "; this build can still report, export and replay it"
@@ -193,9 +193,10 @@ fn check_model(store: &RunStore, doing: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Refuses a run of another model version before its store is opened for writing, which
-/// would migrate an old schema: a refused resume leaves the file exactly as it was. A store
-/// that is missing or cannot be read here is left to the writable open to report.
+/// Refuses a run of another model version before `resume` first opens its store for writing
+/// (`store::stored_run`), which would migrate an old schema: a refused resume leaves the file
+/// exactly as it was. A store that is missing or cannot be read here is left to the writable
+/// open to report, and [`run`] checks the model again once it holds the store.
 pub(crate) fn refuse_other_model(path: &Path) -> anyhow::Result<()> {
     if !path.exists() {
         return Ok(());
@@ -204,7 +205,7 @@ pub(crate) fn refuse_other_model(path: &Path) -> anyhow::Result<()> {
         return Ok(());
     };
     if store.last_generation()?.is_some() {
-        check_model(&store, "resumed")?;
+        check_model(&store)?;
     }
     Ok(())
 }
@@ -322,7 +323,6 @@ pub fn run(
     std::fs::create_dir_all(dir)
         .with_context(|| format!("cannot create the run directory {}", dir.display()))?;
     let path = dir.join(STORE_FILE);
-    refuse_other_model(&path)?;
     let mut store = RunStore::open(&path)?;
     let identity = ModelVersion::CURRENT.identity();
     let settings_json = serde_json::to_string(&config.eval).expect("settings serialize");
@@ -345,7 +345,7 @@ pub fn run(
         Some(last) => {
             let refusal = store.config().and_then(|stored| {
                 check_resumable(&stored, &config, last)?;
-                check_model(&store, "resumed")
+                check_model(&store)
             });
             if let Err(e) = refusal {
                 // Left as it was found: closed, so readers can open it alone.
