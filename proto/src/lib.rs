@@ -30,6 +30,33 @@ pub fn uri(address: &str) -> String {
     }
 }
 
+/// HTTP/2 flow-control windows for the evaluation traffic, in bytes: the most a sender may have
+/// unacknowledged on one stream, and on one connection. h2's default (64 KiB each) is smaller
+/// than one message of batched jobs (a centralized job is about 9 KB, and a message holds up to
+/// 64), so with it a message stalls on the receiver's window updates several times on its way:
+/// `modbots bench-scheduler --controller centralized` dispatched batched jobs at under half the
+/// rate of one call per job (docs/proto.md, "Speed"). A receiver buffers at most this much per
+/// stream, so it bounds memory as the message size limits already do.
+const STREAM_WINDOW: u32 = 8 << 20;
+/// See [`STREAM_WINDOW`].
+const CONNECTION_WINDOW: u32 = 32 << 20;
+
+/// The server for an `Evaluator` service (a worker, or a benchmark's stand-in), with the
+/// evaluation traffic's flow-control windows ([`STREAM_WINDOW`]): the worker receives the jobs.
+pub fn evaluator_server() -> tonic::transport::Server {
+    tonic::transport::Server::builder()
+        .initial_stream_window_size(STREAM_WINDOW)
+        .initial_connection_window_size(CONNECTION_WINDOW)
+}
+
+/// `endpoint` with the evaluation traffic's flow-control windows: the master's side of an
+/// `Evaluator` connection, which receives the results.
+pub fn evaluator_endpoint(endpoint: tonic::transport::Endpoint) -> tonic::transport::Endpoint {
+    endpoint
+        .initial_stream_window_size(STREAM_WINDOW)
+        .initial_connection_window_size(CONNECTION_WINDOW)
+}
+
 pub mod auth;
 mod convert;
 pub mod join;

@@ -435,7 +435,7 @@ async fn start_workers(
         };
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
         let address = listener.local_addr()?.to_string();
-        let server = tonic::transport::Server::builder()
+        let server = modbots_proto::evaluator_server()
             .add_service(EvaluatorServer::new(worker).max_decoding_message_size(256 << 20))
             .serve_with_incoming(tokio_stream::wrappers::TcpListenerStream::new(listener));
         tasks.spawn(async move {

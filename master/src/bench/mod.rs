@@ -175,7 +175,7 @@ pub fn serve_on_loopback<S: Evaluator>(
                     .expect("send address");
                 let incoming = tokio_stream::wrappers::TcpListenerStream::new(listener);
                 servers.push(tokio::spawn(
-                    tonic::transport::Server::builder()
+                    modbots_proto::evaluator_server()
                         .add_service(
                             EvaluatorServer::new(make()).max_decoding_message_size(256 << 20),
                         )

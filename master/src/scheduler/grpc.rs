@@ -214,8 +214,9 @@ impl Session for GrpcSession {
 /// Connects to `address` presenting `token`, and checks that the worker runs this build's
 /// model version. Returns the link (batched dispatch) and the worker's thread count.
 pub async fn dial(address: &str, token: Option<&Token>) -> anyhow::Result<(GrpcLink, usize)> {
-    let channel = Endpoint::from_shared(modbots_proto::uri(address))
-        .with_context(|| format!("bad worker address {address:?}"))?
+    let endpoint = Endpoint::from_shared(modbots_proto::uri(address))
+        .with_context(|| format!("bad worker address {address:?}"))?;
+    let channel = modbots_proto::evaluator_endpoint(endpoint)
         .connect_timeout(Duration::from_secs(10))
         .tcp_nodelay(true)
         .connect()

@@ -45,7 +45,7 @@ pub(crate) const MAX_DEPTH: u32 = 127;
 /// zstd level of a frame compressed against its parent's text. Level 1 is the smallest of the
 /// fast levels for these texts; levels that beat it (12 and up) spend over 30 times as long
 /// indexing the parent (`docs/store.md`, "Compression").
-const DELTA_LEVEL: i32 = 1;
+pub(crate) const DELTA_LEVEL: i32 = 1;
 /// zstd level of a frame compressed alone.
 const WHOLE_LEVEL: i32 = 9;
 
@@ -73,20 +73,38 @@ pub(crate) struct StoredGenome {
 
 /// Compresses genomes into the table and reads them back.
 pub(crate) struct GenomeCodec {
+    /// For frames compressed alone.
     compressor: zstd::bulk::Compressor<'static>,
     decompressor: zstd::bulk::Decompressor<'static>,
     cache: TextCache,
+    /// Parents' texts prepared as zstd dictionaries, by genome id, until
+    /// [`GenomeCodec::end_generation`]. Tournament selection gives a generation's 50 children
+    /// some 22 distinct parents, and preparing a dictionary (indexing the parent's text) was
+    /// most of the cost of compressing a child: 12 % of the master's CPU in
+    /// `modbots bench-cluster` when it was done for every child (docs/campaign.md).
+    dictionaries: HashMap<i64, zstd::dict::EncoderDictionary<'static>>,
 }
 
 impl GenomeCodec {
     pub(crate) fn new() -> anyhow::Result<GenomeCodec> {
+        let mut compressor =
+            zstd::bulk::Compressor::new(WHOLE_LEVEL).context("cannot set up zstd compression")?;
+        compressor
+            .include_checksum(true)
+            .context("cannot set zstd's checksum flag")?;
         Ok(GenomeCodec {
-            compressor: zstd::bulk::Compressor::new(WHOLE_LEVEL)
-                .context("cannot set up zstd compression")?,
+            compressor,
             decompressor: zstd::bulk::Decompressor::new()
                 .context("cannot set up zstd decompression")?,
             cache: TextCache::default(),
+            dictionaries: HashMap::new(),
         })
+    }
+
+    /// Drops the prepared dictionaries: their genomes are parents no more once a generation is
+    /// committed (or its transaction failed).
+    pub(crate) fn end_generation(&mut self) {
+        self.dictionaries.clear();
     }
 
     /// Stores `text` (unless an identical genome is stored already), compressed against
@@ -117,21 +135,21 @@ impl GenomeCodec {
             }
         }
         let base = parent.filter(|p| p.depth < MAX_DEPTH);
-        let (level, dictionary) = match base {
-            Some(p) => (DELTA_LEVEL, p.text.as_bytes()),
-            None => (WHOLE_LEVEL, &[][..]),
-        };
-        // Setting a dictionary resets the parameters, so the checksum flag follows it.
-        self.compressor
-            .set_dictionary(level, dictionary)
-            .context("cannot load a zstd dictionary")?;
-        self.compressor
-            .include_checksum(true)
-            .context("cannot set zstd's checksum flag")?;
-        let frame = self
-            .compressor
-            .compress(text.as_bytes())
-            .context("cannot compress a genome")?;
+        let frame = match base {
+            Some(p) => {
+                let dictionary = self.dictionaries.entry(p.id).or_insert_with(|| {
+                    zstd::dict::EncoderDictionary::copy(p.text.as_bytes(), DELTA_LEVEL)
+                });
+                let mut compressor = zstd::bulk::Compressor::with_prepared_dictionary(dictionary)
+                    .context("cannot load a zstd dictionary")?;
+                compressor
+                    .include_checksum(true)
+                    .context("cannot set zstd's checksum flag")?;
+                compressor.compress(text.as_bytes())
+            }
+            None => self.compressor.compress(text.as_bytes()),
+        }
+        .context("cannot compress a genome")?;
         let depth = base.map_or(0, |p| p.depth + 1);
         conn.prepare_cached(
             "INSERT INTO genomes (key, base, depth, length, frame) VALUES (?1, ?2, ?3, ?4, ?5)",

@@ -586,7 +586,9 @@ impl RunStore {
         individuals: &[IndividualRow],
     ) -> anyhow::Result<()> {
         self.load_parents(stats.generation)?;
-        match self.write_generation(stats, individuals) {
+        let written = self.write_generation(stats, individuals);
+        self.codecs.get_mut().genomes.end_generation();
+        match written {
             Ok(current) => {
                 self.parents = current;
                 Ok(())
@@ -1081,6 +1083,67 @@ mod tests {
 
     fn count(store: &RunStore, sql: &str) -> i64 {
         store.conn.query_row(sql, [], |r| r.get(0)).unwrap()
+    }
+
+    /// Siblings are compressed against one dictionary prepared from their parent's text, kept
+    /// for the generation's commit only: each frame is the one a dictionary loaded for that
+    /// child alone gives, and every text reads back exactly, in this generation and the next.
+    #[test]
+    fn siblings_share_their_parent_s_prepared_dictionary() {
+        let path = scratch("siblings");
+        let mut s = RunStore::open(&path).unwrap();
+        let parents = vec![
+            child(0, 0, &text(1, &[]), None),
+            child(0, 1, &text(2, &[]), None),
+        ];
+        s.commit_generation(&stats(0), &parents).unwrap();
+        let children = vec![
+            child(1, 0, &text(1, &[3]), Some(0)),
+            child(1, 1, &text(2, &[5, 9]), Some(1)),
+            child(1, 2, &text(1, &[100, 200]), Some(0)),
+            child(1, 3, &text(1, &[399]), Some(0)),
+        ];
+        s.commit_generation(&stats(1), &children).unwrap();
+        let grandchildren = vec![
+            child(2, 0, &text(1, &[3, 4]), Some(0)),
+            child(2, 1, &text(1, &[100, 201]), Some(2)),
+        ];
+        s.commit_generation(&stats(2), &grandchildren).unwrap();
+        assert_eq!(s.individuals(0).unwrap(), parents);
+        assert_eq!(s.individuals(1).unwrap(), children);
+        assert_eq!(s.individuals(2).unwrap(), grandchildren);
+        // Each delta frame, against a dictionary loaded for it alone.
+        let frames: Vec<(Option<i64>, Vec<u8>, i64)> = s
+            .conn
+            .prepare("SELECT base, frame, id FROM genomes ORDER BY id")
+            .unwrap()
+            .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        let texts: std::collections::HashMap<i64, String> = frames
+            .iter()
+            .map(|&(_, _, id)| {
+                let text = s.codecs.get_mut().genomes.get(&s.conn, id).unwrap().text;
+                (id, text.to_string())
+            })
+            .collect();
+        let mut deltas = 0;
+        for (base, frame, id) in &frames {
+            let Some(base) = base else { continue };
+            let mut alone = zstd::bulk::Compressor::with_dictionary(
+                genomes::DELTA_LEVEL,
+                texts[base].as_bytes(),
+            )
+            .unwrap();
+            alone.include_checksum(true).unwrap();
+            let expected = alone.compress(texts[id].as_bytes()).unwrap();
+            assert!(*frame == expected, "genome {id}'s frame differs");
+            deltas += 1;
+        }
+        assert_eq!(deltas, 6);
+        s.close().unwrap();
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 
     #[test]

@@ -263,7 +263,7 @@ pub async fn serve(
         .await;
     let guard = RequireToken(access.token.clone());
     let health_guard = RequireToken(access.token.clone().filter(|_| access.protect_health));
-    tonic::transport::Server::builder()
+    modbots_proto::evaluator_server()
         .add_service(InterceptedService::new(health_service, health_guard))
         .add_service(InterceptedService::new(
             EvaluatorService::new(threads).server(),
