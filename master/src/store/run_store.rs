@@ -1085,9 +1085,9 @@ mod tests {
         store.conn.query_row(sql, [], |r| r.get(0)).unwrap()
     }
 
-    /// Siblings are compressed against one dictionary prepared from their parent's text, kept
-    /// for the generation's commit only: each frame is the one a dictionary loaded for that
-    /// child alone gives, and every text reads back exactly, in this generation and the next.
+    /// Siblings are compressed against one dictionary prepared from their parent's text: each
+    /// frame is the one a dictionary loaded for that child alone gives, and every text reads
+    /// back exactly, in this generation and the next.
     #[test]
     fn siblings_share_their_parent_s_prepared_dictionary() {
         let path = scratch("siblings");
