@@ -203,8 +203,10 @@ pub fn run(
             modules,
             solver,
         } => {
-            if count == 0 || modules.is_some_and(|k| !(1..=50).contains(&k)) {
-                Err("--count must be at least 1 and --modules 1..=50".to_string())
+            // Too small a body is refused by `bench::bodies`, which names the distribution's
+            // smallest size; too large a one here, before millions of futile draws.
+            if count == 0 || modules.is_some_and(|k| k > 50) {
+                Err("--count must be at least 1 and --modules at most 50".to_string())
             } else {
                 let report = crate::bench::run(&crate::bench::BenchConfig {
                     count,

@@ -76,6 +76,15 @@ fn unknown_model_versions_and_body_sizes_are_refused_by_name() {
         err.contains("--modules 2: the initial distribution draws bodies of at least 3 modules"),
         "{err}"
     );
+    let (code, _, err) = worker(&["bench", "--count", "1", "--modules", "0"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("--modules 0: the initial distribution draws bodies of at least 3 modules"),
+        "{err}"
+    );
+    let (code, _, err) = worker(&["bench", "--count", "1", "--modules", "51"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--modules at most 50"), "{err}");
     let (code, _, err) = worker(&["eval", "-", "--model-version", "0"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("--model-version 0"), "{err}");
