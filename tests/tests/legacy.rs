@@ -202,3 +202,93 @@ fn a_schema_version_1_store_reads_and_replays_the_same_after_migration() {
     assert_eq!(std::fs::read(migrated.join("run.sqlite")).unwrap(), once);
     std::fs::remove_dir_all(root).unwrap();
 }
+
+/// A restarted service does not resume an experiment whose store is of model version 1: the
+/// experiment fails with the reason, and its store (schema version 1) is left exactly as it
+/// was, not migrated.
+#[test]
+fn a_service_fails_a_model_1_experiment_and_leaves_its_store_as_it_was() {
+    use modbots_tests::ServiceProcess;
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("golden/schema1/runs/decentralized-seed3/run.sqlite");
+    let root = scratch_dir("service-model1");
+    let data = root.join("data");
+    std::fs::create_dir_all(&root).unwrap();
+    let spec = root.join("spec.toml");
+    std::fs::write(
+        &spec,
+        "controller = \"decentralized\"\nseed = 3\npopulation = 8\ngenerations = 40\n",
+    )
+    .unwrap();
+    // Without workers the experiment starts, creates its store and waits; the service's
+    // shutdown leaves it running, to be resumed by the next service.
+    let service = ServiceProcess::start(&data, &["--local-workers", "0"], None);
+    let out = run(
+        "modbots",
+        &[
+            "submit",
+            spec.to_str().unwrap(),
+            "--server",
+            &service.address,
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let id = stdout(&out).trim().to_string();
+    let store = data.join("runs").join(&id).join("run.sqlite");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while !store.exists() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no store at {}",
+            store.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    assert!(service.terminate().success());
+    let state = |data: &Path| -> (String, String) {
+        rusqlite::Connection::open_with_flags(
+            data.join("experiments.sqlite"),
+            rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY,
+        )
+        .unwrap()
+        .query_row(
+            "SELECT state, error FROM experiments WHERE id = ?1",
+            [&id],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
+        .unwrap()
+    };
+    assert_eq!(state(&data).0, "running");
+
+    // The experiment's store is now a model version 1 run.
+    for leftover in ["run.sqlite-wal", "run.sqlite-shm"] {
+        let _ = std::fs::remove_file(store.with_file_name(leftover));
+    }
+    std::fs::copy(&fixture, &store).unwrap();
+    let original = std::fs::read(&fixture).unwrap();
+    let service = ServiceProcess::start(&data, &["--local-workers", "0"], None);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let (state, error) = loop {
+        let (state, error) = state(&data);
+        if state != "running" && state != "queued" {
+            break (state, error);
+        }
+        assert!(std::time::Instant::now() < deadline, "still {state}");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    assert!(service.terminate().success());
+    assert_eq!(state, "failed", "{error}");
+    for said in [
+        "this run was made with model version 1",
+        "this build can still report, export and replay it",
+    ] {
+        assert!(error.contains(said), "{said:?} in {error}");
+    }
+    assert!(
+        std::fs::read(&store).unwrap() == original,
+        "the refused experiment's store changed"
+    );
+    assert_eq!(user_version(&store), 1);
+}

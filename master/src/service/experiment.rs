@@ -139,7 +139,15 @@ impl Experiment {
         let mut history = Vec::new();
         let mut engine = None;
         if dir.join(STORE_FILE).exists() {
-            let store = RunStore::open(&dir.join(STORE_FILE))?;
+            // Only read, so that an old schema is not migrated here: a run of another model
+            // version is refused when it would be resumed, and its file kept as it is. A store
+            // that cannot be opened read-only (say, a crashed run's write-ahead log without
+            // its shared memory) is opened as its owner would open it.
+            let path = dir.join(STORE_FILE);
+            let store = match RunStore::open_read_only(&path) {
+                Ok(store) => store,
+                Err(_) => RunStore::open(&path)?,
+            };
             history = store.generations()?;
             engine = store.meta("engine")?;
             store.close()?;
@@ -322,6 +330,14 @@ impl Experiment {
         table: &Mutex<ExperimentTable>,
     ) -> Result<(), anyhow::Error> {
         if self.stop.requested() {
+            return Ok(());
+        }
+        // A run of another model version is not resumed, and, as `modbots resume` does, the
+        // service refuses it before opening its store for writing, which would migrate an old
+        // schema: the file stays exactly as it was.
+        if let Err(e) = crate::run::refuse_other_model(&self.dir.join(STORE_FILE)) {
+            tracing::error!(id = %self.id, "experiment not resumed: {e:#}");
+            self.set_state(table, State::Failed, &format!("{e:#}"));
             return Ok(());
         }
         self.set_state(table, State::Running, "");
