@@ -193,10 +193,11 @@ fn check_model(store: &RunStore) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Refuses a run of another model version before `resume` first opens its store for writing
-/// (`store::stored_run`), which would migrate an old schema: a refused resume leaves the file
-/// exactly as it was. A store that is missing or cannot be read here is left to the writable
-/// open to report, and [`run`] checks the model again once it holds the store.
+/// Refuses a run of another model version before its store is first opened for writing (by
+/// [`run`], and by `resume`'s `store::stored_run` before that), which would migrate an old
+/// schema: a refused run leaves the file exactly as it was. A store that is missing or cannot
+/// be read here is left to the writable open to report, and [`run`] checks the model again
+/// once it holds the store.
 pub(crate) fn refuse_other_model(path: &Path) -> anyhow::Result<()> {
     if !path.exists() {
         return Ok(());
@@ -323,6 +324,9 @@ pub fn run(
     std::fs::create_dir_all(dir)
         .with_context(|| format!("cannot create the run directory {}", dir.display()))?;
     let path = dir.join(STORE_FILE);
+    // Before the writable open, which would migrate an old schema: a refused run (of
+    // `modbots serve`, say) leaves its file exactly as it was.
+    refuse_other_model(&path)?;
     let mut store = RunStore::open(&path)?;
     let identity = ModelVersion::CURRENT.identity();
     let settings_json = serde_json::to_string(&config.eval).expect("settings serialize");

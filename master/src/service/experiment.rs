@@ -140,7 +140,7 @@ impl Experiment {
         let mut engine = None;
         if dir.join(STORE_FILE).exists() {
             // Only read, so that an old schema is not migrated here: a run of another model
-            // version is refused when it would be resumed, and its file kept as it is. A store
+            // version is refused by `run` before it writes, and its file kept as it is. A store
             // that cannot be opened read-only (say, a crashed run's write-ahead log without
             // its shared memory) is opened as its owner would open it.
             let path = dir.join(STORE_FILE);
@@ -330,14 +330,6 @@ impl Experiment {
         table: &Mutex<ExperimentTable>,
     ) -> Result<(), anyhow::Error> {
         if self.stop.requested() {
-            return Ok(());
-        }
-        // A run of another model version is not resumed, and, as `modbots resume` does, the
-        // service refuses it before opening its store for writing, which would migrate an old
-        // schema: the file stays exactly as it was.
-        if let Err(e) = crate::run::refuse_other_model(&self.dir.join(STORE_FILE)) {
-            tracing::error!(id = %self.id, "experiment not resumed: {e:#}");
-            self.set_state(table, State::Failed, &format!("{e:#}"));
             return Ok(());
         }
         self.set_state(table, State::Running, "");
