@@ -131,6 +131,7 @@ fn workers_reject_invalid_jobs_keep_serving_and_stop_on_sigterm() {
                 genome: Some(g),
                 settings: Some(settings.clone()),
             }],
+            ..Default::default()
         };
         let err = client
             .evaluate(request(bad))

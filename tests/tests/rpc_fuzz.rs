@@ -245,6 +245,14 @@ fn job(r: &mut Rng, k: usize) -> pb::EvalJob {
 fn evaluate_request(r: &mut Rng) -> pb::EvaluateRequest {
     pb::EvaluateRequest {
         jobs: (0..r.below(5)).map(|k| job(r, k)).collect(),
+        // Cancellations of jobs of this message, of jobs never sent, and of hostile ids.
+        cancel: (0..r.below(4))
+            .map(|_| match r.below(3) {
+                0 => format!("job-{}", r.below(5)),
+                1 => format!("job-{}", 5 + r.below(1000)),
+                _ => string_hostile(r),
+            })
+            .collect(),
     }
 }
 

@@ -265,6 +265,7 @@ fn a_thousand_bad_requests_leave_the_worker_healthy() {
             genome: g,
             settings: s,
         }],
+        ..Default::default()
     };
     let expected =
         modbots_worker::episode::evaluate(&genome, &modbots_common::EvalSettings::default());

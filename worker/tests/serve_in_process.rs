@@ -81,10 +81,12 @@ fn evaluate_stream_answers_every_job_as_evaluate_does() {
             .into_inner();
         tx.send(pb::EvaluateRequest {
             jobs: (0..5).map(job).collect(),
+            ..Default::default()
         })
         .unwrap();
         tx.send(pb::EvaluateRequest {
             jobs: (5..8).map(job).collect(),
+            ..Default::default()
         })
         .unwrap();
         let mut streamed = std::collections::BTreeMap::new();
@@ -100,7 +102,10 @@ fn evaluate_stream_answers_every_job_as_evaluate_does() {
         }
         for i in 0..8u64 {
             let mut one = client
-                .evaluate(pb::EvaluateRequest { jobs: vec![job(i)] })
+                .evaluate(pb::EvaluateRequest {
+                    jobs: vec![job(i)],
+                    ..Default::default()
+                })
                 .await
                 .unwrap()
                 .into_inner();
@@ -116,6 +121,7 @@ fn evaluate_stream_answers_every_job_as_evaluate_does() {
         bad.genome.as_mut().unwrap().modules[0].angle = 45;
         tx.send(pb::EvaluateRequest {
             jobs: vec![job(8), bad],
+            ..Default::default()
         })
         .unwrap();
         let status = loop {
@@ -187,6 +193,7 @@ fn an_identical_job_joins_the_copy_the_worker_holds() {
                     modbots_proto::job_to_proto("a".into(), &genome(1), &short),
                     modbots_proto::job_to_proto("c".into(), &genome(2), &short),
                 ],
+                ..Default::default()
             })
             .await
             .unwrap()
@@ -194,6 +201,7 @@ fn an_identical_job_joins_the_copy_the_worker_holds() {
         let mut b = second
             .evaluate(pb::EvaluateRequest {
                 jobs: vec![modbots_proto::job_to_proto("b".into(), &genome(1), &short)],
+                ..Default::default()
             })
             .await
             .unwrap()
@@ -220,5 +228,104 @@ fn an_identical_job_joins_the_copy_the_worker_holds() {
         );
         assert_ne!(from_a["a"].wall_ms, from_a["c"].wall_ms);
         server.abort();
+    });
+}
+
+/// On a call that stays open (the master keeps one per worker), a job cancelled before it
+/// starts is skipped while the others run; and when the server shuts down, the open call
+/// stops taking jobs, answers those it queued, and ends, so that the shutdown completes
+/// although the client never closed its side.
+#[test]
+fn a_cancelled_job_is_skipped_and_shutdown_ends_an_open_call_after_its_queued_jobs() {
+    use modbots_common::body::InitialBody;
+    use modbots_common::rng::{Rng, Stream};
+    use modbots_common::{ControllerKind, EvalSettings, Genome};
+
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let address = listener.local_addr().unwrap();
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(serve(listener, 1, Access::default(), async {
+            let _ = stopped.await;
+        }));
+        let genome = |i: u64| {
+            Genome::random(
+                ControllerKind::Sine,
+                &InitialBody::default(),
+                &mut Rng::new(8, Stream::Initial { individual: i }),
+            )
+        };
+        // A long episode holds the worker's one thread, so the jobs after it wait queued.
+        let long = EvalSettings {
+            controller_steps: 1500,
+            early_stop: false,
+            ..EvalSettings::default()
+        };
+        let short = EvalSettings {
+            controller_steps: 20,
+            ..EvalSettings::default()
+        };
+        let job = |id: &str, i: u64, s: &EvalSettings| {
+            modbots_proto::job_to_proto(id.into(), &genome(i), s)
+        };
+        let mut client = EvaluatorClient::connect(format!("http://{address}"))
+            .await
+            .unwrap();
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        let mut replies = client
+            .evaluate_stream(tokio_stream::wrappers::UnboundedReceiverStream::new(rx))
+            .await
+            .unwrap()
+            .into_inner();
+        tx.send(pb::EvaluateRequest {
+            jobs: vec![job("blocker", 0, &long), job("x", 1, &short)],
+            ..Default::default()
+        })
+        .unwrap();
+        tx.send(pb::EvaluateRequest {
+            jobs: vec![job("y", 2, &short)],
+            cancel: vec!["x".into(), "never-sent".into()],
+        })
+        .unwrap();
+        let mut answered = Vec::new();
+        while answered.len() < 2 {
+            let reply = replies.message().await.unwrap().expect("a reply");
+            answered.extend(reply.results.into_iter().map(|r| r.job_id));
+        }
+        // One thread takes jobs in order: had x run, its result would have come before y's.
+        assert_eq!(
+            answered,
+            ["blocker", "y"],
+            "x was cancelled before it started"
+        );
+
+        // A job queued behind a running one, then the shutdown: both are answered, the call
+        // ends, and so does the server, while `tx` (the client's side) is still open.
+        tx.send(pb::EvaluateRequest {
+            jobs: vec![job("running", 3, &long), job("queued", 4, &short)],
+            ..Default::default()
+        })
+        .unwrap();
+        let first = replies.message().await.unwrap().expect("a reply");
+        answered = first.results.into_iter().map(|r| r.job_id).collect();
+        stop.send(()).unwrap();
+        let ended = tokio::time::timeout(Duration::from_secs(60), async {
+            while let Some(reply) = replies.message().await.unwrap() {
+                answered.extend(reply.results.into_iter().map(|r| r.job_id));
+            }
+        })
+        .await;
+        assert!(
+            ended.is_ok(),
+            "the open call did not end after the shutdown"
+        );
+        assert_eq!(answered, ["running", "queued"]);
+        tokio::time::timeout(Duration::from_secs(10), server)
+            .await
+            .expect("the server stops once its calls have ended")
+            .unwrap()
+            .unwrap();
+        drop(tx);
     });
 }

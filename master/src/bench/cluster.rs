@@ -28,9 +28,10 @@ use modbots_common::experiment::ExperimentConfig;
 use modbots_common::{ControllerKind, Genome, Status};
 use modbots_proto::pb;
 use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::{Semaphore, mpsc};
 use tokio_stream::StreamExt;
@@ -230,10 +231,13 @@ struct SimWorker {
 
 impl SimWorker {
     /// Queues every job of a message; each sends its result on `results` when it has slept.
+    /// `unstarted` holds the call's jobs not yet started; the message's cancellations leave it,
+    /// and a job no longer in it when it gets a slot is skipped, as a real worker skips it.
     fn enqueue(
         &self,
         message: &pb::EvaluateRequest,
         results: &mpsc::Sender<Result<pb::EvaluateReply, tonic::Status>>,
+        unstarted: &Arc<Mutex<HashSet<String>>>,
     ) -> Result<(), tonic::Status> {
         self.tally.messages.fetch_add(1, Ordering::Relaxed);
         for job in &message.jobs {
@@ -263,13 +267,14 @@ impl SimWorker {
                 )],
             };
             let (slots, tally, results) = (self.slots.clone(), self.tally.clone(), results.clone());
+            let (unstarted, id) = (unstarted.clone(), job.job_id.clone());
+            lock(&unstarted).insert(id.clone());
             tokio::spawn(async move {
                 let Ok(_slot) = slots.acquire_owned().await else {
                     return;
                 };
-                // A job whose call was dropped before it started is skipped, as a real worker
-                // skips it.
-                if results.is_closed() {
+                // A job cancelled, or whose call was dropped, before it started is skipped.
+                if !lock(&unstarted).remove(&id) || results.is_closed() {
                     return;
                 }
                 tokio::time::sleep(sleep).await;
@@ -307,8 +312,16 @@ impl Evaluator for SimWorker {
         let (tx, rx) = mpsc::channel(1024);
         let worker = self.clone();
         tokio::spawn(async move {
+            let unstarted = Arc::default();
             while let Some(message) = requests.next().await {
-                let queued = message.and_then(|m| worker.enqueue(&m, &tx));
+                let queued = message.and_then(|m| {
+                    worker.enqueue(&m, &tx, &unstarted)?;
+                    let mut unstarted = lock(&unstarted);
+                    for id in &m.cancel {
+                        unstarted.remove(id);
+                    }
+                    Ok(())
+                });
                 if let Err(status) = queued {
                     let _ = tx.send(Err(status)).await;
                     return;
@@ -324,6 +337,12 @@ impl Evaluator for SimWorker {
     ) -> Result<Response<pb::InfoResponse>, tonic::Status> {
         Ok(super::info_response("simulated", self.threads))
     }
+}
+
+fn lock(unstarted: &Mutex<HashSet<String>>) -> std::sync::MutexGuard<'_, HashSet<String>> {
+    unstarted
+        .lock()
+        .expect("a simulated call's jobs' lock is never poisoned")
 }
 
 /// The `modbots serve` child: killed if the benchmark ends early.

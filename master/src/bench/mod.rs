@@ -50,7 +50,9 @@ pub(crate) fn null_evaluation(modules: usize) -> Evaluation {
 
 /// The null worker's answers to a message of jobs: each job decoded as a real worker decodes
 /// it, then answered.
-fn null_results(request: &pb::EvaluateRequest) -> Result<Vec<pb::EvalResult>, tonic::Status> {
+pub(crate) fn null_results(
+    request: &pb::EvaluateRequest,
+) -> Result<Vec<pb::EvalResult>, tonic::Status> {
     request
         .jobs
         .iter()

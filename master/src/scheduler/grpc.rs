@@ -2,11 +2,16 @@
 //! here: jobs go out through `modbots_proto::job_to_proto`, results come back through
 //! `modbots_proto::evaluation_from_proto`, which checks them against the genome.
 //!
-//! A session is one `EvaluateStream` call ([`Dispatch::Batched`]): the jobs the pool hands over
-//! at once go out as one message, and the worker replies with whatever results are ready
-//! together. [`Dispatch::PerJob`], one `Evaluate` call per job, is how the scheduler worked
-//! before; `modbots bench-scheduler` measures it beside the batched one, and a worker that does
-//! not serve `EvaluateStream` is spoken to that way.
+//! With [`Dispatch::Batched`], a link keeps one `EvaluateStream` call open to its worker, shared
+//! by every session (every batch, of every experiment, that has jobs there): a session is a
+//! number on that call, its jobs go out with ids `"<session>.<job>"`, and a task reading the
+//! call's replies routes each result to its session. Jobs waiting to go out together, from any
+//! sessions, share a message. A session dropped with jobs unanswered cancels them on the
+//! worker (those not started are skipped). When the call ends or fails, every session on it
+//! gets the loss, and the next session opens a new call. [`Dispatch::PerJob`], one `Evaluate`
+//! call per job, is how the scheduler worked before; `modbots bench-scheduler` measures it
+//! beside the batched one, and a worker that does not serve `EvaluateStream` is spoken to that
+//! way.
 
 use super::link::{Job, Link, Lost, Session};
 use anyhow::{Context, bail};
@@ -16,12 +21,14 @@ use modbots_proto::pb;
 use modbots_proto::pb::evaluator_client::EvaluatorClient;
 use modbots_proto::{evaluation_from_proto, job_to_proto};
 use std::collections::HashMap;
-use std::sync::Arc;
+use std::pin::Pin;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::task::{Context as TaskContext, Poll};
 use std::time::Duration;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinSet;
-use tokio_stream::wrappers::UnboundedReceiverStream;
+use tokio_stream::Stream;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
 
@@ -34,13 +41,14 @@ const MAX_JOBS_PER_MESSAGE: usize = 64;
 /// How jobs travel to a worker.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Dispatch {
-    /// One `EvaluateStream` call per batch and worker, several jobs per message.
+    /// One `EvaluateStream` call per worker, shared by all sessions, several jobs per message.
     Batched,
     /// One `Evaluate` call per job.
     PerJob,
 }
 
-/// The gRPC client to a worker, presenting the master's token.
+/// The gRPC client to a worker, presenting the master's token. Its clones share the worker's
+/// open `EvaluateStream` call.
 #[derive(Clone)]
 pub struct GrpcLink {
     client: Client,
@@ -48,12 +56,52 @@ pub struct GrpcLink {
     /// Set when the worker answered `EvaluateStream` with `UNIMPLEMENTED` (a build from before
     /// batched dispatch): from then on it gets one call per job.
     per_job_only: Arc<AtomicBool>,
+    /// The open call, if any (it may have ended since: sessions then open another). An async
+    /// lock, held while a call is opened, so that sessions opening together share one call.
+    call: Arc<tokio::sync::Mutex<Option<SharedCall>>>,
 }
 
 impl GrpcLink {
-    /// The same worker, spoken to with `dispatch`.
+    /// The same worker, spoken to with `dispatch` (on a call of its own).
     pub fn dispatching(self, dispatch: Dispatch) -> GrpcLink {
-        GrpcLink { dispatch, ..self }
+        GrpcLink {
+            dispatch,
+            call: Arc::default(),
+            ..self
+        }
+    }
+
+    /// Opens an `EvaluateStream` call whose replies a task routes; None when the worker does
+    /// not serve the method (it then gets one call per job).
+    async fn open_call(&self) -> Result<Option<SharedCall>, Lost> {
+        let (out, outgoing) = mpsc::unbounded_channel();
+        match self
+            .client
+            .clone()
+            .evaluate_stream(Messages(outgoing))
+            .await
+        {
+            Ok(replies) => {
+                let routes = Arc::new(Mutex::new(Routes {
+                    open: true,
+                    next: 0,
+                    sessions: HashMap::new(),
+                }));
+                let (alive, gone) = oneshot::channel();
+                tokio::spawn(read_replies(routes.clone(), replies.into_inner(), gone));
+                let out = Arc::new(Outbound { out, _alive: alive });
+                Ok(Some(SharedCall { out, routes }))
+            }
+            Err(status) if status.code() == tonic::Code::Unimplemented => {
+                tracing::info!(
+                    "a worker does not serve EvaluateStream; it gets one call per job ({})",
+                    status.message()
+                );
+                self.per_job_only.store(true, Ordering::Relaxed);
+                Ok(None)
+            }
+            Err(status) => Err(Lost::Failed(status.to_string())),
+        }
     }
 }
 
@@ -61,40 +109,190 @@ impl Link for GrpcLink {
     type Session = GrpcSession;
 
     async fn open(&mut self) -> Result<GrpcSession, Lost> {
-        let per_job = || Way::Calls {
-            client: self.client.clone(),
-            calls: JoinSet::new(),
-        };
-        let way = if self.dispatch == Dispatch::PerJob || self.per_job_only.load(Ordering::Relaxed)
-        {
-            per_job()
-        } else {
-            let (jobs, outgoing) = mpsc::unbounded_channel();
-            match self
-                .client
-                .clone()
-                .evaluate_stream(UnboundedReceiverStream::new(outgoing))
-                .await
-            {
-                Ok(replies) => Way::Stream {
-                    jobs,
-                    replies: replies.into_inner(),
-                },
-                Err(status) if status.code() == tonic::Code::Unimplemented => {
-                    tracing::info!(
-                        "a worker does not serve EvaluateStream; it gets one call per job ({})",
-                        status.message()
-                    );
-                    self.per_job_only.store(true, Ordering::Relaxed);
-                    per_job()
-                }
-                Err(status) => return Err(Lost::Failed(status.to_string())),
-            }
-        };
-        Ok(GrpcSession {
+        let session = |way| GrpcSession {
             outstanding: HashMap::new(),
             way,
+        };
+        let per_job = || {
+            session(Way::Calls {
+                client: self.client.clone(),
+                calls: JoinSet::new(),
+            })
+        };
+        if self.dispatch == Dispatch::PerJob || self.per_job_only.load(Ordering::Relaxed) {
+            return Ok(per_job());
+        }
+        let mut call = self.call.lock().await;
+        if let Some(joined) = call.as_ref().and_then(SharedCall::join) {
+            return Ok(session(joined));
+        }
+        let Some(opened) = self.open_call().await? else {
+            return Ok(per_job());
+        };
+        let joined = opened.join();
+        *call = Some(opened);
+        // None only if the new call ended at once: the session is lost like its call.
+        joined.map(session).ok_or(Lost::Closed)
+    }
+}
+
+/// An open `EvaluateStream` call: where its sessions' jobs go out, and its routing table.
+struct SharedCall {
+    out: Arc<Outbound>,
+    routes: Arc<Mutex<Routes>>,
+}
+
+/// The sending side of a call, shared by the link and the sessions on the call. Once the last
+/// of them is gone, the call's messages end (the worker then ends its replies once it has
+/// answered), and its reader stops at once, so a call is not kept open by a worker that
+/// never ends it.
+struct Outbound {
+    out: mpsc::UnboundedSender<Outgoing>,
+    _alive: oneshot::Sender<()>,
+}
+
+impl Outbound {
+    fn send(&self, item: Outgoing) -> Result<(), Lost> {
+        self.out.send(item).map_err(|_| Lost::Closed)
+    }
+}
+
+impl SharedCall {
+    /// A new session on the call; None once the call has ended.
+    fn join(&self) -> Option<Way> {
+        let (deliver, deliveries) = mpsc::unbounded_channel();
+        let id = {
+            let mut routes = lock(&self.routes);
+            if !routes.open {
+                return None;
+            }
+            let id = routes.next;
+            routes.next += 1;
+            routes.sessions.insert(id, deliver);
+            id
+        };
+        Some(Way::Stream {
+            out: self.out.clone(),
+            routes: self.routes.clone(),
+            id,
+            deliveries,
         })
+    }
+}
+
+/// Which session each result of a call goes to.
+struct Routes {
+    /// False once the call has ended: no session joins it any more.
+    open: bool,
+    /// The next session's number.
+    next: u64,
+    /// The sessions on the call.
+    sessions: HashMap<u64, mpsc::UnboundedSender<Delivery>>,
+}
+
+/// What a session gets from its call: results of its jobs, or the call's end.
+type Delivery = Result<Vec<pb::EvalResult>, Lost>;
+
+fn lock(routes: &Mutex<Routes>) -> std::sync::MutexGuard<'_, Routes> {
+    routes
+        .lock()
+        .expect("a call's routes' lock is never poisoned")
+}
+
+/// The session (and the job) a job id of a shared call names.
+fn parse_job_id(id: &str) -> Option<(u64, usize)> {
+    let (session, job) = id.split_once('.')?;
+    Some((session.parse().ok()?, job.parse().ok()?))
+}
+
+/// Reads a call's replies and routes each result to its session until the call ends (or
+/// `gone` says that no one can send on it any more); then every session on it gets the loss.
+/// A result for a session that has ended (an abandoned job's) is dropped; one naming no
+/// session the call ever had ends the call as malformed.
+async fn read_replies(
+    routes: Arc<Mutex<Routes>>,
+    mut replies: tonic::Streaming<pb::EvaluateReply>,
+    mut gone: oneshot::Receiver<()>,
+) {
+    let end = loop {
+        let reply = tokio::select! {
+            reply = replies.message() => reply,
+            _ = &mut gone => return,
+        };
+        let results = match reply {
+            Ok(Some(reply)) => reply.results,
+            Ok(None) => break Lost::Closed,
+            Err(status) => break Lost::Failed(status.to_string()),
+        };
+        let mut routes = lock(&routes);
+        let mut by_session: HashMap<u64, Vec<pb::EvalResult>> = HashMap::new();
+        let mut malformed = None;
+        for r in results {
+            match parse_job_id(&r.job_id) {
+                Some((session, _)) if session < routes.next => {
+                    by_session.entry(session).or_default().push(r)
+                }
+                _ => {
+                    malformed = Some(Lost::Malformed(format!(
+                        "answered job {:?}, which it does not hold",
+                        r.job_id
+                    )));
+                    break;
+                }
+            }
+        }
+        for (session, results) in by_session {
+            if let Some(deliver) = routes.sessions.get(&session) {
+                let _ = deliver.send(Ok(results));
+            }
+        }
+        if let Some(lost) = malformed {
+            routes.open = false;
+            for (_, deliver) in routes.sessions.drain() {
+                let _ = deliver.send(Err(lost.clone()));
+            }
+            // Dropping the replies ends the call.
+            return;
+        }
+    };
+    let mut routes = lock(&routes);
+    routes.open = false;
+    for (_, deliver) in routes.sessions.drain() {
+        let _ = deliver.send(Err(end.clone()));
+    }
+}
+
+/// What goes out on a shared call: a session's job, or a job it abandoned.
+enum Outgoing {
+    Job(Box<pb::EvalJob>),
+    Cancel(String),
+}
+
+/// A shared call's outgoing messages: whatever its sessions queued when the transport is
+/// ready for the next message, up to [`MAX_JOBS_PER_MESSAGE`] jobs and cancellations together.
+struct Messages(mpsc::UnboundedReceiver<Outgoing>);
+
+impl Stream for Messages {
+    type Item = pb::EvaluateRequest;
+
+    fn poll_next(self: Pin<&mut Self>, cx: &mut TaskContext<'_>) -> Poll<Option<Self::Item>> {
+        let mut ready = Vec::new();
+        if std::task::ready!(
+            self.get_mut()
+                .0
+                .poll_recv_many(cx, &mut ready, MAX_JOBS_PER_MESSAGE)
+        ) == 0
+        {
+            return Poll::Ready(None);
+        }
+        let mut message = pb::EvaluateRequest::default();
+        for item in ready {
+            match item {
+                Outgoing::Job(job) => message.jobs.push(*job),
+                Outgoing::Cancel(id) => message.cancel.push(id),
+            }
+        }
+        Poll::Ready(Some(message))
     }
 }
 
@@ -107,10 +305,12 @@ pub struct GrpcSession {
 }
 
 enum Way {
-    /// One `EvaluateStream` call.
+    /// Session `id` on the worker's shared `EvaluateStream` call.
     Stream {
-        jobs: mpsc::UnboundedSender<pb::EvaluateRequest>,
-        replies: tonic::Streaming<pb::EvaluateReply>,
+        out: Arc<Outbound>,
+        routes: Arc<Mutex<Routes>>,
+        id: u64,
+        deliveries: mpsc::UnboundedReceiver<Delivery>,
     },
     /// One `Evaluate` call per job, each a task; dropping the set cancels them.
     Calls {
@@ -122,11 +322,13 @@ enum Way {
 impl GrpcSession {
     /// Checks one result against the job it names, which must be in flight on this session.
     fn accept(&mut self, r: &pb::EvalResult) -> Result<(usize, Evaluation), Lost> {
-        let modules = r
-            .job_id
-            .parse::<usize>()
-            .ok()
-            .and_then(|i| self.outstanding.remove(&i).map(|m| (i, m)));
+        let index = match &self.way {
+            Way::Stream { id, .. } => parse_job_id(&r.job_id)
+                .filter(|(session, _)| session == id)
+                .map(|(_, job)| job),
+            Way::Calls { .. } => r.job_id.parse::<usize>().ok(),
+        };
+        let modules = index.and_then(|i| self.outstanding.remove(&i).map(|m| (i, m)));
         let Some((index, modules)) = modules else {
             return Err(Lost::Malformed(format!(
                 "answered job {:?}, which it does not hold",
@@ -136,6 +338,21 @@ impl GrpcSession {
         evaluation_from_proto(r, modules)
             .map(|e| (index, e))
             .map_err(|e| Lost::Malformed(format!("sent a malformed result ({e})")))
+    }
+}
+
+impl Drop for GrpcSession {
+    /// Leaves the shared call, cancelling the jobs the worker still holds for the session.
+    fn drop(&mut self) {
+        if let Way::Stream {
+            out, routes, id, ..
+        } = &self.way
+        {
+            lock(routes).sessions.remove(id);
+            for index in self.outstanding.keys() {
+                let _ = out.send(Outgoing::Cancel(format!("{id}.{index}")));
+            }
+        }
     }
 }
 
@@ -149,26 +366,24 @@ impl Session for GrpcSession {
             self.outstanding
                 .insert(job.index, job.genome.module_count());
         }
-        let message = |j: &Job<'_>| job_to_proto(j.index.to_string(), j.genome, j.settings);
         match &mut self.way {
-            Way::Stream { jobs: out, .. } => {
-                for chunk in jobs.chunks(MAX_JOBS_PER_MESSAGE) {
-                    out.send(pb::EvaluateRequest {
-                        jobs: chunk.iter().map(message).collect(),
-                    })
-                    .map_err(|_| Lost::Closed)?;
+            Way::Stream { out, id, .. } => {
+                for j in jobs {
+                    let job = job_to_proto(format!("{id}.{}", j.index), j.genome, j.settings);
+                    out.send(Outgoing::Job(Box::new(job)))?;
                 }
                 Ok(())
             }
             Way::Calls { client, calls } => {
                 for job in jobs {
-                    let message = message(job);
+                    let message = job_to_proto(job.index.to_string(), job.genome, job.settings);
                     let mut client = client.clone();
                     calls.spawn(async move {
                         let id = message.job_id.clone();
                         let mut results = client
                             .evaluate(pb::EvaluateRequest {
                                 jobs: vec![message],
+                                cancel: Vec::new(),
                             })
                             .await
                             .map_err(|s| Lost::Failed(s.to_string()))?
@@ -192,10 +407,9 @@ impl Session for GrpcSession {
     async fn receive(&mut self) -> Result<Vec<(usize, Evaluation)>, Lost> {
         loop {
             let results = match &mut self.way {
-                Way::Stream { replies, .. } => match replies.message().await {
-                    Ok(Some(reply)) => reply.results,
-                    Ok(None) => return Err(Lost::Closed),
-                    Err(status) => return Err(Lost::Failed(status.to_string())),
+                Way::Stream { deliveries, .. } => match deliveries.recv().await {
+                    Some(delivery) => delivery?,
+                    None => return Err(Lost::Closed),
                 },
                 Way::Calls { calls, .. } => match calls.join_next().await {
                     Some(Ok(result)) => vec![result?],
@@ -252,6 +466,178 @@ pub async fn dial(address: &str, token: Option<&Token>) -> anyhow::Result<(GrpcL
         client,
         dispatch: Dispatch::Batched,
         per_job_only: Arc::new(AtomicBool::new(false)),
+        call: Arc::default(),
     };
     Ok((link, info.threads.max(1) as usize))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use modbots_common::rng::{Rng, Stream as RngStream};
+    use modbots_common::{ControllerKind, EvalSettings, Genome};
+    use modbots_proto::pb::evaluator_server::Evaluator;
+    use tokio_stream::StreamExt;
+    use tokio_stream::wrappers::ReceiverStream;
+    use tonic::{Request, Response, Status, Streaming};
+
+    /// What the recording worker saw, over all its calls.
+    #[derive(Default)]
+    struct Seen {
+        calls: usize,
+        jobs: Vec<String>,
+        cancelled: Vec<String>,
+    }
+
+    /// A worker that answers at once every job whose index (after the session's number) is
+    /// even, holds the odd ones, and ends the call it is on when a job of index 99 arrives.
+    #[derive(Clone)]
+    struct Recording(Arc<Mutex<Seen>>);
+
+    #[tonic::async_trait]
+    impl Evaluator for Recording {
+        type EvaluateStream = ReceiverStream<Result<pb::EvalResult, Status>>;
+        type EvaluateStreamStream = ReceiverStream<Result<pb::EvaluateReply, Status>>;
+
+        async fn evaluate(
+            &self,
+            _: Request<pb::EvaluateRequest>,
+        ) -> Result<Response<Self::EvaluateStream>, Status> {
+            Err(Status::unimplemented("jobs come on EvaluateStream"))
+        }
+
+        async fn evaluate_stream(
+            &self,
+            request: Request<Streaming<pb::EvaluateRequest>>,
+        ) -> Result<Response<Self::EvaluateStreamStream>, Status> {
+            self.0.lock().unwrap().calls += 1;
+            let mut requests = request.into_inner();
+            let (tx, rx) = tokio::sync::mpsc::channel(64);
+            let seen = self.0.clone();
+            tokio::spawn(async move {
+                while let Some(Ok(mut message)) = requests.next().await {
+                    let hang_up = message.jobs.iter().any(|j| j.job_id.ends_with(".99"));
+                    {
+                        let mut seen = seen.lock().unwrap();
+                        seen.jobs
+                            .extend(message.jobs.iter().map(|j| j.job_id.clone()));
+                        seen.cancelled.append(&mut message.cancel);
+                    }
+                    if hang_up {
+                        return;
+                    }
+                    message
+                        .jobs
+                        .retain(|j| parse_job_id(&j.job_id).is_some_and(|(_, i)| i % 2 == 0));
+                    let results = crate::bench::null_results(&message).unwrap();
+                    if !results.is_empty()
+                        && tx.send(Ok(pb::EvaluateReply { results })).await.is_err()
+                    {
+                        return;
+                    }
+                }
+            });
+            Ok(Response::new(ReceiverStream::new(rx)))
+        }
+
+        async fn info(
+            &self,
+            _: Request<pb::InfoRequest>,
+        ) -> Result<Response<pb::InfoResponse>, Status> {
+            Ok(crate::bench::info_response("recording", 4))
+        }
+    }
+
+    /// Sessions opened together or one after another share one `EvaluateStream` call, each
+    /// getting only its own results; a session dropped with jobs unanswered cancels them on the
+    /// worker; when the call ends, the sessions on it are lost and the next one opens a new call.
+    #[test]
+    fn sessions_share_one_call_cancel_what_they_abandon_and_survive_its_end() {
+        let seen = Arc::new(Mutex::new(Seen::default()));
+        let recording = Recording(seen.clone());
+        let address = crate::bench::serve_on_loopback(1, move || recording.clone()).remove(0);
+        let genomes: Vec<Genome> = (0..100)
+            .map(|i| {
+                Genome::random(
+                    ControllerKind::ALL[i as usize % 4],
+                    &Default::default(),
+                    &mut Rng::new(1, RngStream::Initial { individual: i }),
+                )
+            })
+            .collect();
+        let settings = EvalSettings::default();
+        let jobs = |indices: &[usize]| -> Vec<Job<'_>> {
+            indices
+                .iter()
+                .map(|&index| Job {
+                    index,
+                    genome: &genomes[index],
+                    settings: &settings,
+                })
+                .collect()
+        };
+        let indices = |answers: Vec<(usize, Evaluation)>| -> Vec<usize> {
+            let mut i: Vec<usize> = answers.into_iter().map(|(i, _)| i).collect();
+            i.sort_unstable();
+            i
+        };
+        let runtime = tokio::runtime::Runtime::new().unwrap();
+        runtime.block_on(async {
+            let (link, threads) = dial(&address, None).await.unwrap();
+            assert_eq!(threads, 4);
+            let (mut a, mut b) = (link.clone(), link.clone());
+            let (mut first, mut second) = tokio::join!(a.open(), b.open());
+            let (first, second) = (first.as_mut().unwrap(), second.as_mut().unwrap());
+            first.send(&jobs(&[0, 2, 4])).unwrap();
+            second.send(&jobs(&[2, 6, 7])).unwrap();
+            // Results may come over several replies.
+            async fn receive(session: &mut GrpcSession, n: usize) -> Vec<(usize, Evaluation)> {
+                let mut got = Vec::new();
+                while got.len() < n {
+                    got.extend(session.receive().await.unwrap());
+                }
+                got
+            }
+            let got = receive(first, 3).await;
+            assert_eq!(indices(got), [0, 2, 4], "the first session's results only");
+            let got = receive(second, 2).await;
+            assert_eq!(indices(got), [2, 6], "the second session's; 7 is held");
+            assert_eq!(seen.lock().unwrap().calls, 1, "one call for both sessions");
+
+            // Dropping the second session cancels its job 7, which the worker still holds: the
+            // cancellation goes out before the third session's job, so the worker has seen it
+            // once that job is answered.
+            let second_id = match &second.way {
+                Way::Stream { id, .. } => *id,
+                Way::Calls { .. } => panic!("a per-job session"),
+            };
+            let mut third = link.clone().open().await.unwrap();
+            drop(std::mem::replace(
+                second,
+                link.clone().open().await.unwrap(),
+            ));
+            third.send(&jobs(&[8])).unwrap();
+            assert_eq!(indices(third.receive().await.unwrap()), [8]);
+            assert_eq!(
+                seen.lock().unwrap().cancelled,
+                [format!("{second_id}.7")],
+                "the abandoned job is cancelled, and only it"
+            );
+            assert_eq!(seen.lock().unwrap().calls, 1, "still one call");
+
+            // The worker ends the call: every session on it is lost, and the next session
+            // opens a new call, on which it gets its results.
+            third.send(&jobs(&[99])).unwrap();
+            assert_eq!(third.receive().await.unwrap_err(), Lost::Closed);
+            assert_eq!(first.receive().await.unwrap_err(), Lost::Closed);
+            let mut fourth = link.clone().open().await.unwrap();
+            fourth.send(&jobs(&[10])).unwrap();
+            assert_eq!(indices(fourth.receive().await.unwrap()), [10]);
+            assert_eq!(
+                seen.lock().unwrap().calls,
+                2,
+                "a new call after the first ended"
+            );
+        });
+    }
 }

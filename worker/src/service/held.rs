@@ -10,8 +10,8 @@
 
 use modbots_common::{EvalSettings, Genome};
 use modbots_proto::pb;
-use std::collections::HashMap;
-use std::sync::Mutex;
+use std::collections::{HashMap, HashSet};
+use std::sync::{Arc, Mutex};
 use tonic::Status;
 
 /// Where a call's results go. Unbounded: a call has at most the jobs it sent outstanding, so
@@ -30,12 +30,58 @@ pub(crate) fn key(genome: &Genome, settings: &EvalSettings) -> Key {
     key
 }
 
+/// One call's side of the jobs held: where its results go, and which of its jobs have not
+/// started, so that the call can cancel them. A call that stays open for as long as its master
+/// is connected (`EvaluateStream`) outlives many of its jobs, so a job abandoned by the master
+/// is skipped because it is cancelled, not because its call went away.
+pub(crate) struct Call {
+    results: Results,
+    /// The ids of the call's jobs admitted and not yet started or answered.
+    unstarted: Mutex<HashSet<String>>,
+}
+
+impl Call {
+    /// A call whose results go to `results`.
+    pub(crate) fn new(results: Results) -> Arc<Call> {
+        Arc::new(Call {
+            results,
+            unstarted: Mutex::default(),
+        })
+    }
+
+    /// Where the call's results go.
+    pub(crate) fn results(&self) -> &Results {
+        &self.results
+    }
+
+    /// The caller no longer wants job `job_id`: if it has not started, it will not start for
+    /// this call. False when the call holds no such job unstarted (answered, running or never
+    /// sent), which is not an error: the master cannot know which of its jobs have started.
+    pub(crate) fn cancel(&self, job_id: &str) -> bool {
+        self.unstarted().remove(job_id)
+    }
+
+    fn unstarted(&self) -> std::sync::MutexGuard<'_, HashSet<String>> {
+        self.unstarted
+            .lock()
+            .expect("a call's unstarted jobs' lock is never poisoned")
+    }
+}
+
 /// One caller waiting for a computation's result.
 pub(crate) struct Waiting {
     /// The caller's id for the job, echoed in its result.
     pub(crate) job_id: String,
-    /// The caller's results.
-    pub(crate) results: Results,
+    /// The call that sent it.
+    pub(crate) call: Arc<Call>,
+}
+
+impl Waiting {
+    /// Whether the episode is still wanted for this caller as it starts; from then on the job
+    /// cannot be cancelled.
+    fn starts(&self) -> bool {
+        !self.call.results.is_closed() && self.call.unstarted().remove(&self.job_id)
+    }
 }
 
 /// The computations held, each with the callers waiting for it.
@@ -52,10 +98,12 @@ impl Held {
             .expect("the held jobs' lock is never poisoned");
         match held.get_mut(key) {
             Some(callers) => {
+                waiting.call.unstarted().insert(waiting.job_id.clone());
                 callers.push(waiting);
                 false
             }
             None => {
+                waiting.call.unstarted().insert(waiting.job_id.clone());
                 held.insert(key.clone(), vec![waiting]);
                 true
             }
@@ -63,7 +111,7 @@ impl Held {
     }
 
     /// Before an episode starts: whether anyone still waits for it. If every caller has gone
-    /// away, the computation is dropped (a later identical job is then new).
+    /// away or cancelled it, the computation is dropped (a later identical job is then new).
     pub(crate) fn start(&self, key: &Key) -> bool {
         let mut held = self
             .0
@@ -72,7 +120,7 @@ impl Held {
         let Some(callers) = held.get_mut(key) else {
             return false;
         };
-        callers.retain(|w| !w.results.is_closed());
+        callers.retain(Waiting::starts);
         if callers.is_empty() {
             held.remove(key);
             return false;
@@ -81,12 +129,18 @@ impl Held {
     }
 
     /// After the episode: every caller waiting for it (the computation is no longer held).
+    /// Callers that joined it while it ran get the result too, cancelled or not.
     pub(crate) fn finish(&self, key: &Key) -> Vec<Waiting> {
-        self.0
+        let callers = self
+            .0
             .lock()
             .expect("the held jobs' lock is never poisoned")
             .remove(key)
-            .unwrap_or_default()
+            .unwrap_or_default();
+        for w in &callers {
+            w.call.unstarted().remove(&w.job_id);
+        }
+        callers
     }
 
     /// How many computations are held.
@@ -110,7 +164,7 @@ mod tests {
         (
             Waiting {
                 job_id: id.into(),
-                results,
+                call: Call::new(results),
             },
             receive,
         )
@@ -194,5 +248,56 @@ mod tests {
         assert!(held.start(&k));
         let ids: Vec<String> = held.finish(&k).into_iter().map(|w| w.job_id).collect();
         assert_eq!(ids, ["5"]);
+    }
+
+    #[test]
+    fn a_cancelled_job_is_not_started_unless_another_caller_still_waits_for_it() {
+        let held = Held::default();
+        let g = |i| {
+            Genome::random(
+                modbots_common::ControllerKind::Sine,
+                &Default::default(),
+                &mut modbots_common::rng::Rng::new(
+                    4,
+                    modbots_common::rng::Stream::Initial { individual: i },
+                ),
+            )
+        };
+        let s = EvalSettings::default();
+        // One long-lived call sends two jobs and cancels the first before it starts.
+        let (results, _receive) = tokio::sync::mpsc::unbounded_channel();
+        let call = Call::new(results);
+        let job = |id: &str| Waiting {
+            job_id: id.into(),
+            call: call.clone(),
+        };
+        assert!(held.admit(&key(&g(0), &s), job("1.0")));
+        assert!(held.admit(&key(&g(1), &s), job("1.1")));
+        assert!(call.cancel("1.0"));
+        assert!(!call.cancel("1.0"), "a job is cancelled once");
+        assert!(!call.cancel("9.9"), "an id never sent is ignored");
+        assert!(!held.start(&key(&g(0), &s)), "the cancelled job is skipped");
+        assert!(held.start(&key(&g(1), &s)), "the other one runs");
+        assert!(!call.cancel("1.1"), "a running job cannot be cancelled");
+        let ids: Vec<String> = held
+            .finish(&key(&g(1), &s))
+            .into_iter()
+            .map(|w| w.job_id)
+            .collect();
+        assert_eq!(ids, ["1.1"]);
+        assert!(call.unstarted().is_empty(), "nothing is left to cancel");
+
+        // Cancelled by one caller and still wanted by another: the episode runs for the other.
+        let (b, _rb) = caller("7");
+        assert!(held.admit(&key(&g(2), &s), job("1.2")));
+        assert!(!held.admit(&key(&g(2), &s), b));
+        assert!(call.cancel("1.2"));
+        assert!(held.start(&key(&g(2), &s)));
+        let ids: Vec<String> = held
+            .finish(&key(&g(2), &s))
+            .into_iter()
+            .map(|w| w.job_id)
+            .collect();
+        assert_eq!(ids, ["7"]);
     }
 }

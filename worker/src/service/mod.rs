@@ -8,8 +8,12 @@
 //! `Evaluate` takes one message of jobs per call; `EvaluateStream` (batched dispatch, what the
 //! master uses) takes any number of messages on one call, queues each message's jobs as it
 //! arrives, and sends the results ready at each moment as one reply, so neither side pays a
-//! call per job. A bad message ends that call with `INVALID_ARGUMENT`, and the call's jobs not
-//! yet started are skipped.
+//! call per job. The master keeps one such call open per worker, shared by all its
+//! experiments, and names in a message's `cancel` the jobs it no longer wants: those not yet
+//! started are skipped. A bad message ends that call with `INVALID_ARGUMENT`, and the call's
+//! jobs not yet started are skipped. When the server shuts down, its open calls stop reading,
+//! answer the jobs they queued and end, so that a graceful shutdown ends although the master
+//! would keep the call open.
 //!
 //! The evaluation threads are plain threads that take their next job themselves: a thread that
 //! finishes an episode starts the next queued one at once, without waiting for the async
@@ -27,7 +31,7 @@ use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 use std::time::Instant;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, watch};
 use tokio_stream::wrappers::UnboundedReceiverStream;
 use tokio_stream::{Stream, StreamExt};
 use tonic::service::interceptor::InterceptedService;
@@ -35,7 +39,7 @@ use tonic::{Request, Response, Status, Streaming};
 
 mod held;
 
-use held::{Held, Key, Results, Waiting};
+use held::{Call, Held, Key, Waiting};
 
 /// One queued computation: its job (the first caller's; the callers waiting for it are in
 /// [`Held`]) and its key.
@@ -53,12 +57,16 @@ pub struct EvaluatorService {
     threads: usize,
     queue: std::sync::mpsc::Sender<Task>,
     held: Arc<Held>,
+    /// Becomes true (or its sender goes away) when the server shuts down.
+    closing: watch::Receiver<bool>,
 }
 
 impl EvaluatorService {
-    /// A service running at most `threads` episodes at once, on that many threads. The threads
-    /// end when the service (every clone of it) is dropped and the queue is empty.
-    pub fn new(threads: usize) -> Self {
+    /// A service running at most `threads` episodes at once, on that many threads. Its
+    /// `EvaluateStream` calls stop taking jobs once `closing` turns true or its sender is
+    /// dropped. The threads end when the service (every clone of it) is dropped and the queue
+    /// is empty.
+    pub fn new(threads: usize, closing: watch::Receiver<bool>) -> Self {
         let threads = threads.max(1);
         let (queue, tasks) = std::sync::mpsc::channel::<Task>();
         let tasks = Arc::new(Mutex::new(tasks));
@@ -74,12 +82,13 @@ impl EvaluatorService {
             threads,
             queue,
             held,
+            closing,
         }
     }
 
-    /// Validates every job of `request`, then queues them in order with `results` as their
-    /// destination (a job identical to one held joins it instead).
-    fn enqueue(&self, request: &pb::EvaluateRequest, results: &Results) -> Result<(), Status> {
+    /// Validates every job of `request`, then queues them in order for `call` (a job identical
+    /// to one held joins it instead).
+    fn enqueue(&self, request: &pb::EvaluateRequest, call: &Arc<Call>) -> Result<(), Status> {
         let jobs = request
             .jobs
             .iter()
@@ -91,7 +100,7 @@ impl EvaluatorService {
             let key = held::key(&job.genome, &job.settings);
             let waiting = Waiting {
                 job_id: job.id.clone(),
-                results: results.clone(),
+                call: call.clone(),
             };
             if !self.held.admit(&key, waiting) {
                 tracing::debug!(job = %job.id, "joins the identical job this worker holds");
@@ -120,7 +129,7 @@ impl Evaluator for EvaluatorService {
         request: Request<pb::EvaluateRequest>,
     ) -> Result<Response<Self::EvaluateStream>, Status> {
         let (tx, rx) = mpsc::unbounded_channel();
-        self.enqueue(&request.into_inner(), &tx)?;
+        self.enqueue(&request.into_inner(), &Call::new(tx))?;
         Ok(Response::new(UnboundedReceiverStream::new(rx)))
     }
 
@@ -131,13 +140,34 @@ impl Evaluator for EvaluatorService {
         let mut requests = request.into_inner();
         let (tx, rx) = mpsc::unbounded_channel();
         let service = self.clone();
-        // Reads the client's messages until it half-closes or goes away; the replies end once
-        // this task and every queued job of the call have dropped their senders.
+        let mut closing = self.closing.clone();
+        // Reads the client's messages until it half-closes or goes away, or the server shuts
+        // down; the replies end once this task and every queued job of the call have dropped
+        // their senders.
         tokio::spawn(async move {
-            while let Some(message) = requests.next().await {
-                let queued = message.and_then(|m| service.enqueue(&m, &tx));
+            let call = Call::new(tx);
+            loop {
+                let message = tokio::select! {
+                    message = requests.next() => message,
+                    _ = closing.wait_for(|closing| *closing) => {
+                        tracing::debug!("shutting down: a call takes no more jobs");
+                        return;
+                    }
+                };
+                let Some(message) = message else {
+                    return;
+                };
+                let queued = message.and_then(|m| {
+                    service.enqueue(&m, &call)?;
+                    for id in &m.cancel {
+                        if call.cancel(id) {
+                            tracing::debug!(job = %id, "cancelled before it started");
+                        }
+                    }
+                    Ok(())
+                });
                 if let Err(status) = queued {
-                    let _ = tx.send(Err(status));
+                    let _ = call.results().send(Err(status));
                     return;
                 }
             }
@@ -176,9 +206,11 @@ fn evaluation_thread(tasks: &Mutex<std::sync::mpsc::Receiver<Task>>, held: &Held
         let started = Instant::now();
         let r = evaluate(&job.genome, &job.settings);
         let wall_ms = started.elapsed().as_secs_f64() * 1000.0;
-        for Waiting { job_id, results } in held.finish(&key) {
+        for Waiting { job_id, call } in held.finish(&key) {
             // A closed channel means that caller left, and its result is not needed.
-            let _ = results.send(Ok(evaluation_to_proto(&job_id, &r, wall_ms)));
+            let _ = call
+                .results()
+                .send(Ok(evaluation_to_proto(&job_id, &r, wall_ms)));
         }
     }
 }
@@ -262,11 +294,12 @@ pub async fn serve(
         .set_serving::<EvaluatorServer<EvaluatorService>>()
         .await;
     let guard = RequireToken(access.token.clone());
+    let (close, closing) = watch::channel(false);
     let health_guard = RequireToken(access.token.clone().filter(|_| access.protect_health));
     modbots_proto::evaluator_server()
         .add_service(InterceptedService::new(health_service, health_guard))
         .add_service(InterceptedService::new(
-            EvaluatorService::new(threads).server(),
+            EvaluatorService::new(threads, closing).server(),
             guard.clone(),
         ))
         .add_service(InterceptedService::new(
@@ -277,9 +310,10 @@ pub async fn serve(
             modbots_proto::reflection().build_v1alpha()?,
             guard,
         ))
-        .serve_with_incoming_shutdown(incoming, async {
+        .serve_with_incoming_shutdown(incoming, async move {
             shutdown.await;
             tracing::info!("shutting down: finishing in-flight evaluations");
+            let _ = close.send(true);
         })
         .await?;
     Ok(())
