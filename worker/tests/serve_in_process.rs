@@ -11,12 +11,7 @@ use std::time::Duration;
 fn a_worker_server_stops_when_its_shutdown_completes() {
     let runtime = tokio::runtime::Runtime::new().unwrap();
     runtime.block_on(async {
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let address = listener.local_addr().unwrap();
-        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-        let server = tokio::spawn(serve(listener, 1, Access::default(), async {
-            let _ = stopped.await;
-        }));
+        let (address, stop, server) = start_stoppable().await;
         let mut client = EvaluatorClient::connect(format!("http://{address}"))
             .await
             .unwrap();
@@ -151,10 +146,6 @@ fn evaluate_stream_answers_every_job_as_evaluate_does() {
 /// genome is a different job.
 #[test]
 fn an_identical_job_joins_the_copy_the_worker_holds() {
-    use modbots_common::body::InitialBody;
-    use modbots_common::rng::{Rng, Stream};
-    use modbots_common::{ControllerKind, EvalSettings, Genome};
-
     let runtime = tokio::runtime::Runtime::new().unwrap();
     runtime.block_on(async {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
@@ -165,23 +156,9 @@ fn an_identical_job_joins_the_copy_the_worker_holds() {
             Access::default(),
             std::future::pending(),
         ));
-        let genome = |i: u64| {
-            Genome::random(
-                ControllerKind::Sine,
-                &InitialBody::default(),
-                &mut Rng::new(6, Stream::Initial { individual: i }),
-            )
-        };
+        let genome = |i: u64| sine_genome(6, i);
         // A long episode first holds the worker's one thread, so the jobs after it wait queued.
-        let long = EvalSettings {
-            controller_steps: 1500,
-            early_stop: false,
-            ..EvalSettings::default()
-        };
-        let short = EvalSettings {
-            controller_steps: 20,
-            ..EvalSettings::default()
-        };
+        let (long, short) = long_and_short();
         let mut first = EvaluatorClient::connect(format!("http://{address}"))
             .await
             .unwrap();
@@ -237,35 +214,14 @@ fn an_identical_job_joins_the_copy_the_worker_holds() {
 /// although the client never closed its side.
 #[test]
 fn a_cancelled_job_is_skipped_and_shutdown_ends_an_open_call_after_its_queued_jobs() {
-    use modbots_common::body::InitialBody;
-    use modbots_common::rng::{Rng, Stream};
-    use modbots_common::{ControllerKind, EvalSettings, Genome};
+    use modbots_common::EvalSettings;
 
     let runtime = tokio::runtime::Runtime::new().unwrap();
     runtime.block_on(async {
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let address = listener.local_addr().unwrap();
-        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-        let server = tokio::spawn(serve(listener, 1, Access::default(), async {
-            let _ = stopped.await;
-        }));
-        let genome = |i: u64| {
-            Genome::random(
-                ControllerKind::Sine,
-                &InitialBody::default(),
-                &mut Rng::new(8, Stream::Initial { individual: i }),
-            )
-        };
+        let (address, stop, server) = start_stoppable().await;
+        let genome = |i: u64| sine_genome(8, i);
         // A long episode holds the worker's one thread, so the jobs after it wait queued.
-        let long = EvalSettings {
-            controller_steps: 1500,
-            early_stop: false,
-            ..EvalSettings::default()
-        };
-        let short = EvalSettings {
-            controller_steps: 20,
-            ..EvalSettings::default()
-        };
+        let (long, short) = long_and_short();
         let job = |id: &str, i: u64, s: &EvalSettings| {
             modbots_proto::job_to_proto(id.into(), &genome(i), s)
         };
@@ -328,4 +284,46 @@ fn a_cancelled_job_is_skipped_and_shutdown_ends_an_open_call_after_its_queued_jo
             .unwrap();
         drop(tx);
     });
+}
+
+/// Settings for an episode long enough to hold a worker's thread while jobs queue behind it,
+/// and for a short one.
+fn long_and_short() -> (modbots_common::EvalSettings, modbots_common::EvalSettings) {
+    use modbots_common::EvalSettings;
+    let long = EvalSettings {
+        controller_steps: 1500,
+        early_stop: false,
+        ..EvalSettings::default()
+    };
+    let short = EvalSettings {
+        controller_steps: 20,
+        ..EvalSettings::default()
+    };
+    (long, short)
+}
+
+/// Individual `i` of a random initial sine population of `seed`.
+fn sine_genome(seed: u64, i: u64) -> modbots_common::Genome {
+    use modbots_common::rng::{Rng, Stream};
+    modbots_common::Genome::random(
+        modbots_common::ControllerKind::Sine,
+        &modbots_common::body::InitialBody::default(),
+        &mut Rng::new(seed, Stream::Initial { individual: i }),
+    )
+}
+
+/// A server of one thread on a loopback port that stops when `stop` is sent: its address,
+/// `stop`, and its task.
+async fn start_stoppable() -> (
+    std::net::SocketAddr,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<Result<(), modbots_worker::service::ServeError>>,
+) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let address = listener.local_addr().unwrap();
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(serve(listener, 1, Access::default(), async {
+        let _ = stopped.await;
+    }));
+    (address, stop, server)
 }

@@ -170,19 +170,22 @@ mod tests {
         )
     }
 
+    /// Individual `i` of a random initial population of `kind` and `seed`.
+    fn genome(kind: modbots_common::ControllerKind, seed: u64, i: u64) -> Genome {
+        Genome::random(
+            kind,
+            &Default::default(),
+            &mut modbots_common::rng::Rng::new(
+                seed,
+                modbots_common::rng::Stream::Initial { individual: i },
+            ),
+        )
+    }
+
     #[test]
     fn an_identical_job_joins_the_one_held_and_a_different_one_does_not() {
         let held = Held::default();
-        let g = |i| {
-            Genome::random(
-                modbots_common::ControllerKind::Sine,
-                &Default::default(),
-                &mut modbots_common::rng::Rng::new(
-                    1,
-                    modbots_common::rng::Stream::Initial { individual: i },
-                ),
-            )
-        };
+        let g = |i| genome(modbots_common::ControllerKind::Sine, 1, i);
         let s = EvalSettings::default();
         let (a, _ra) = caller("3");
         let (b, _rb) = caller("7");
@@ -223,14 +226,7 @@ mod tests {
     fn a_computation_whose_callers_all_left_is_not_started_but_one_still_waited_for_is() {
         let held = Held::default();
         let k = key(
-            &Genome::random(
-                modbots_common::ControllerKind::Copy,
-                &Default::default(),
-                &mut modbots_common::rng::Rng::new(
-                    2,
-                    modbots_common::rng::Stream::Initial { individual: 0 },
-                ),
-            ),
+            &genome(modbots_common::ControllerKind::Copy, 2, 0),
             &EvalSettings::default(),
         );
         let (a, ra) = caller("0");
@@ -253,16 +249,7 @@ mod tests {
     #[test]
     fn a_cancelled_job_is_not_started_unless_another_caller_still_waits_for_it() {
         let held = Held::default();
-        let g = |i| {
-            Genome::random(
-                modbots_common::ControllerKind::Sine,
-                &Default::default(),
-                &mut modbots_common::rng::Rng::new(
-                    4,
-                    modbots_common::rng::Stream::Initial { individual: i },
-                ),
-            )
-        };
+        let g = |i| genome(modbots_common::ControllerKind::Sine, 4, i);
         let s = EvalSettings::default();
         // One long-lived call sends two jobs and cancels the first before it starts.
         let (results, _receive) = tokio::sync::mpsc::unbounded_channel();
