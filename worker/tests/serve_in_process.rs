@@ -68,12 +68,7 @@ fn evaluate_stream_answers_every_job_as_evaluate_does() {
             );
             modbots_proto::job_to_proto(i.to_string(), &genome, &settings)
         };
-        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-        let mut replies = client
-            .evaluate_stream(tokio_stream::wrappers::UnboundedReceiverStream::new(rx))
-            .await
-            .unwrap()
-            .into_inner();
+        let (tx, mut replies) = open_stream(&mut client).await;
         tx.send(pb::EvaluateRequest {
             jobs: (0..5).map(job).collect(),
             ..Default::default()
@@ -228,12 +223,7 @@ fn a_cancelled_job_is_skipped_and_shutdown_ends_an_open_call_after_its_queued_jo
         let mut client = EvaluatorClient::connect(format!("http://{address}"))
             .await
             .unwrap();
-        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
-        let mut replies = client
-            .evaluate_stream(tokio_stream::wrappers::UnboundedReceiverStream::new(rx))
-            .await
-            .unwrap()
-            .into_inner();
+        let (tx, mut replies) = open_stream(&mut client).await;
         tx.send(pb::EvaluateRequest {
             jobs: vec![job("blocker", 0, &long), job("x", 1, &short)],
             ..Default::default()
@@ -326,4 +316,20 @@ async fn start_stoppable() -> (
         let _ = stopped.await;
     }));
     (address, stop, server)
+}
+
+/// Opens an `EvaluateStream` call: the sender of its messages, and its replies.
+async fn open_stream(
+    client: &mut EvaluatorClient<tonic::transport::Channel>,
+) -> (
+    tokio::sync::mpsc::UnboundedSender<pb::EvaluateRequest>,
+    tonic::Streaming<pb::EvaluateReply>,
+) {
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    let replies = client
+        .evaluate_stream(tokio_stream::wrappers::UnboundedReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    (tx, replies)
 }

@@ -224,7 +224,7 @@ async fn read_replies(
             Ok(None) => break Lost::Closed,
             Err(status) => break Lost::Failed(status.to_string()),
         };
-        let mut routes = lock(&routes);
+        let routes = lock(&routes);
         let mut by_session: HashMap<u64, Vec<pb::EvalResult>> = HashMap::new();
         let mut malformed = None;
         for r in results {
@@ -247,12 +247,8 @@ async fn read_replies(
             }
         }
         if let Some(lost) = malformed {
-            routes.open = false;
-            for (_, deliver) in routes.sessions.drain() {
-                let _ = deliver.send(Err(lost.clone()));
-            }
-            // Dropping the replies ends the call.
-            return;
+            // The replies are dropped on return, which ends the call.
+            break lost;
         }
     };
     let mut routes = lock(&routes);
