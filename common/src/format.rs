@@ -122,7 +122,9 @@ impl Genome {
     /// Checks a genome built in memory (not decoded) against every rule of the format, e.g.
     /// after converting it from another representation.
     pub fn validate(&self) -> Result<(), GenomeError> {
-        let errors = validate::genome_json(&to_json(self));
+        let document: GenomeJson =
+            serde_json::from_str(&self.to_json()).expect("a genome prints a document");
+        let errors = validate::genome_json(&document);
         if errors.is_empty() {
             Ok(())
         } else {
@@ -131,80 +133,148 @@ impl Genome {
     }
 
     /// The genome as compact JSON (one line).
+    ///
+    /// The master prints every child it breeds, so this is on its hot path: it borrows the
+    /// genome's networks instead of copying them into a [`GenomeJson`], and sizes its buffer
+    /// from the genome instead of growing it (together a twentieth of the master's CPU in
+    /// `modbots bench-cluster`). The text is the one `GenomeJson` prints, byte for byte.
     pub fn to_json(&self) -> String {
-        serde_json::to_string(&to_json(self)).expect("genomes serialize")
+        let mut out = Vec::with_capacity(text_size_hint(self));
+        serde_json::to_writer(&mut out, &view::of(self)).expect("genomes serialize");
+        String::from_utf8(out).expect("serde_json writes UTF-8")
     }
 
     /// The genome's JSON form as a value, without printing it (for converters that walk it).
     pub fn to_json_value(&self) -> serde_json::Value {
-        serde_json::to_value(to_json(self)).expect("genomes serialize")
+        serde_json::to_value(view::of(self)).expect("genomes serialize")
     }
 
     /// The genome as indented JSON.
     pub fn to_json_pretty(&self) -> String {
-        serde_json::to_string_pretty(&to_json(self)).expect("genomes serialize")
+        serde_json::to_string_pretty(&view::of(self)).expect("genomes serialize")
     }
 }
 
-fn module_json<L>(m: &Module<L>) -> ModuleJson {
-    ModuleJson {
-        angle: m.angle,
-        children: m.children.to_vec(),
-        sine: None,
-        network: None,
-        clone: None,
+/// About the length of a genome's compact JSON, a little over for most genomes: the printing
+/// buffer's first size. (A node prints in about 95 bytes, a connection in about 70, a module's own
+/// fields in about 50; a sine module's parameters add about 80.)
+fn text_size_hint(g: &Genome) -> usize {
+    fn network(n: &Network) -> usize {
+        32 + 100 * n.nodes.len() + 75 * n.connections.len()
     }
+    let modules = g.module_count();
+    128 + 56 * modules
+        + match g {
+            Genome::Sine { .. } => 84 * modules,
+            Genome::Decentralized { body } => {
+                body.modules().iter().map(|m| network(&m.local)).sum()
+            }
+            Genome::Copy { clones, .. } => clones.iter().map(network).sum(),
+            Genome::Centralized { network: n, .. } => network(n),
+        }
 }
 
-fn to_json(g: &Genome) -> GenomeJson {
-    let (modules, clones, network): (Vec<ModuleJson>, _, _) = match g {
-        Genome::Sine { body } => (
-            body.modules()
-                .iter()
-                .map(|m| ModuleJson {
-                    sine: Some(m.local),
-                    ..module_json(m)
-                })
-                .collect(),
-            None,
-            None,
-        ),
-        Genome::Decentralized { body } => (
-            body.modules()
-                .iter()
-                .map(|m| ModuleJson {
-                    network: Some(m.local.clone()),
-                    ..module_json(m)
-                })
-                .collect(),
-            None,
-            None,
-        ),
-        Genome::Copy { body, clones } => (
-            body.modules()
-                .iter()
-                .map(|m| ModuleJson {
-                    clone: Some(u64::from(m.local)),
-                    ..module_json(m)
-                })
-                .collect(),
-            Some(clones.to_vec()),
-            None,
-        ),
-        Genome::Centralized { body, network } => (
-            body.modules().iter().map(module_json).collect(),
-            None,
-            Some(network.clone()),
-        ),
-    };
-    GenomeJson {
-        format_version: FORMAT_VERSION,
-        controller: ControllerJson {
-            kind: g.kind(),
-            clones,
-            network,
-        },
-        body: BodyJson { modules },
+/// The JSON document borrowed from a genome: the same fields, names and order as [`GenomeJson`]
+/// (a test reads what it prints as a `GenomeJson`, prints that and compares), for printing
+/// without copying the networks.
+mod view {
+    use super::{Angle, ControllerKind, FORMAT_VERSION, Genome, Module, Network, SineParams};
+    use serde::Serialize;
+
+    #[derive(Serialize)]
+    pub(super) struct GenomeView<'a> {
+        format_version: u32,
+        controller: ControllerView<'a>,
+        body: BodyView<'a>,
+    }
+
+    #[derive(Serialize)]
+    struct ControllerView<'a> {
+        #[serde(rename = "type")]
+        kind: ControllerKind,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        clones: Option<&'a [Network; 2]>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        network: Option<&'a Network>,
+    }
+
+    #[derive(Serialize)]
+    struct BodyView<'a> {
+        modules: Vec<ModuleView<'a>>,
+    }
+
+    #[derive(Serialize)]
+    struct ModuleView<'a> {
+        angle: Angle,
+        children: &'a [Option<usize>],
+        #[serde(skip_serializing_if = "Option::is_none")]
+        sine: Option<&'a SineParams>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        network: Option<&'a Network>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        clone: Option<u64>,
+    }
+
+    fn module<L>(m: &Module<L>) -> ModuleView<'_> {
+        ModuleView {
+            angle: m.angle,
+            children: &m.children,
+            sine: None,
+            network: None,
+            clone: None,
+        }
+    }
+
+    pub(super) fn of(g: &Genome) -> GenomeView<'_> {
+        let (modules, clones, network): (Vec<ModuleView>, _, _) = match g {
+            Genome::Sine { body } => (
+                body.modules()
+                    .iter()
+                    .map(|m| ModuleView {
+                        sine: Some(&m.local),
+                        ..module(m)
+                    })
+                    .collect(),
+                None,
+                None,
+            ),
+            Genome::Decentralized { body } => (
+                body.modules()
+                    .iter()
+                    .map(|m| ModuleView {
+                        network: Some(&m.local),
+                        ..module(m)
+                    })
+                    .collect(),
+                None,
+                None,
+            ),
+            Genome::Copy { body, clones } => (
+                body.modules()
+                    .iter()
+                    .map(|m| ModuleView {
+                        clone: Some(u64::from(m.local)),
+                        ..module(m)
+                    })
+                    .collect(),
+                Some(clones),
+                None,
+            ),
+            Genome::Centralized { body, network } => (
+                body.modules().iter().map(module).collect(),
+                None,
+                Some(network),
+            ),
+        };
+        GenomeView {
+            format_version: FORMAT_VERSION,
+            controller: ControllerView {
+                kind: g.kind(),
+                clones,
+                network,
+            },
+            body: BodyView { modules },
+        }
     }
 }
 
@@ -287,4 +357,50 @@ pub fn decode_documents(text: &str) -> Vec<Result<Genome, GenomeError>> {
         errors: vec![ValidationError::new("", format!("invalid JSON: {error}"))],
     }));
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::GenomeJson;
+    use crate::body::InitialBody;
+    use crate::presets::ControllerKind;
+    use crate::rng::{Rng, Stream};
+    use crate::{Genome, MutationRates};
+
+    /// The borrowed view prints what the typed document prints, byte for byte, for every
+    /// controller (with hidden nodes and disabled connections after a few mutations), and the
+    /// size hint is within a factor of two of the text.
+    #[test]
+    fn the_borrowed_view_prints_the_document_exactly() {
+        for kind in ControllerKind::ALL {
+            for i in 0..12 {
+                let mut g = Genome::random(
+                    kind,
+                    &InitialBody::default(),
+                    &mut Rng::new(7, Stream::Initial { individual: i }),
+                );
+                let rates = MutationRates::paper(kind);
+                for generation in 0..i {
+                    let mut rng = Rng::new(
+                        7,
+                        Stream::Mutation {
+                            generation,
+                            individual: i,
+                        },
+                    );
+                    crate::mutation::mutate(&mut g, &rates, &mut rng);
+                }
+                let text = g.to_json();
+                let document: GenomeJson = serde_json::from_str(&text).unwrap();
+                let owned = serde_json::to_string(&document).unwrap();
+                assert!(text == owned, "{kind} genome {i} prints differently");
+                let hint = super::text_size_hint(&g);
+                assert!(
+                    hint / 2 <= text.len() && text.len() <= hint * 2,
+                    "{kind} genome {i}: {} bytes, hint {hint}",
+                    text.len()
+                );
+            }
+        }
+    }
 }

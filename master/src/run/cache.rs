@@ -2,6 +2,7 @@
 //! a genome identical to one already evaluated reuses its result. Results are identical with or
 //! without it (`reuse_fitness`); it only saves episodes.
 
+use crate::store::GenomeDigest;
 use modbots_common::Evaluation;
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
@@ -23,12 +24,17 @@ impl FitnessCache {
         }
     }
 
-    /// The key of a genome (its JSON).
-    pub(crate) fn key(&self, genome_json: &str) -> [u8; 32] {
+    /// The key of a genome, given its JSON's digest (which the store keys on as well, so the
+    /// text is hashed once).
+    pub(crate) fn key(&self, genome: &GenomeDigest) -> [u8; 32] {
         let mut h = Sha256::new();
-        for part in [self.model.as_str(), &self.settings_json, genome_json] {
+        for part in [
+            self.model.as_bytes(),
+            self.settings_json.as_bytes(),
+            &genome.0,
+        ] {
             h.update((part.len() as u64).to_le_bytes());
-            h.update(part.as_bytes());
+            h.update(part);
         }
         h.finalize().into()
     }

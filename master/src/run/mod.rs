@@ -11,7 +11,8 @@ pub mod ga;
 use crate::scheduler::Evaluate;
 use crate::stop::{Stop, Stopped};
 use crate::store::{
-    Best, GenerationRow, IndividualRow, Outcome, RunStore, SCHEMA_VERSION, STORE_FILE, unix_now,
+    Best, GenerationRow, GenomeDigest, IndividualRow, Outcome, RunStore, SCHEMA_VERSION,
+    STORE_FILE, unix_now,
 };
 use anyhow::{Context, bail};
 use cache::FitnessCache;
@@ -45,9 +46,9 @@ fn evaluate_generation(
     stop: &Stop,
     cache: &mut FitnessCache,
     genomes: &[Genome],
-    json: &[String],
+    digests: &[GenomeDigest],
 ) -> anyhow::Result<Vec<(Evaluation, bool)>> {
-    let keys: Vec<[u8; 32]> = json.iter().map(|j| cache.key(j)).collect();
+    let keys: Vec<[u8; 32]> = digests.iter().map(|d| cache.key(d)).collect();
     let mut out: Vec<Option<(Evaluation, bool)>> = vec![None; genomes.len()];
     let mut todo: Vec<usize> = Vec::new();
     let mut first_of: HashMap<[u8; 32], usize> = HashMap::new();
@@ -390,7 +391,7 @@ pub fn run(
             let stats = store.generation(last)?.context("missing statistics")?;
             if config.reuse_fitness {
                 for r in store.all_individuals()? {
-                    let key = cache.key(&r.genome);
+                    let key = cache.key(&GenomeDigest::of(&r.genome));
                     cache.insert(key, r.evaluation);
                 }
             }
@@ -423,8 +424,9 @@ pub fn run(
                 (c, p, l)
             };
         let json: Vec<String> = children.iter().map(Genome::to_json).collect();
+        let digests: Vec<GenomeDigest> = json.iter().map(|j| GenomeDigest::of(j)).collect();
         let results = match evaluate_generation(
-            &config, evaluator, stop, &mut cache, &children, &json,
+            &config, evaluator, stop, &mut cache, &children, &digests,
         ) {
             Ok(r) => r,
             Err(e) if e.is::<Stopped>() => {
@@ -460,7 +462,7 @@ pub fn run(
             })
             .collect();
         let stats_row = stats(generation, &rows, best, started.elapsed().as_secs_f64());
-        if let Err(e) = store.commit_generation(&stats_row, &rows) {
+        if let Err(e) = store.commit_digested(&stats_row, &rows, &digests) {
             let _ = store.set_outcome(&Outcome::Failed(format!("{e:#}")));
             return Err(e);
         }

@@ -61,7 +61,44 @@ struct Worker<L> {
     capacity: Arc<Semaphore>,
     /// What it has done, over every batch.
     tally: Arc<Tally>,
+    /// How slowly it answers, over every batch.
+    pace: Arc<Pace>,
     joined: Instant,
+}
+
+/// How slowly a worker answers, over every batch it served: a moving average of its jobs' times
+/// in flight, each divided by its batch's median at the time (at least
+/// [`PACE_UNIT_FLOOR`]). A worker of ordinary speed stays near 1 however the master or the
+/// network lags, since every worker's times stretch alike; one of a tenth the speed goes to
+/// about 10. A batch waiting on many jobs re-issues only those held by a slow worker (at or
+/// above [`SLOW_PACE`]; see [`State::stragglers`]).
+#[derive(Debug)]
+struct Pace(AtomicU64);
+
+impl Default for Pace {
+    fn default() -> Self {
+        Pace(AtomicU64::new(1f64.to_bits()))
+    }
+}
+
+impl Pace {
+    fn get(&self) -> f64 {
+        f64::from_bits(self.0.load(Ordering::Relaxed))
+    }
+
+    /// Adds one job's time in flight in batch medians; true when the worker became slow with
+    /// it. (Each worker's answers are booked by one session at a time, so updates rarely race;
+    /// one lost to a race costs nothing.)
+    fn record(&self, medians: f64) -> bool {
+        let old = self.get();
+        let new = old + (medians - old) * PACE_WEIGHT;
+        self.0.store(new.to_bits(), Ordering::Relaxed);
+        old < SLOW_PACE && new >= SLOW_PACE
+    }
+
+    fn slow(&self) -> bool {
+        self.get() >= SLOW_PACE
+    }
 }
 
 /// A worker's counts over its life in the pool (the dashboard's workers page).
@@ -138,6 +175,8 @@ struct State {
     booked_by: Vec<Option<u64>>,
     /// The address of every worker feeding the batch, by id (for messages).
     names: HashMap<u64, String>,
+    /// The pace of every worker feeding the batch, by id.
+    paces: HashMap<u64, Arc<Pace>>,
     /// How long each answered job was in flight, for the straggler threshold.
     answered_after: Vec<Duration>,
 }
@@ -155,6 +194,7 @@ impl State {
             holder: vec![None; n],
             booked_by: vec![None; n],
             names: HashMap::new(),
+            paces: HashMap::new(),
             answered_after: Vec::new(),
         }
     }
@@ -169,25 +209,44 @@ impl State {
     /// How long a job must have been in flight to be a straggler: [`REISSUE_AFTER_MEDIANS`]
     /// times the median of the answered jobs (None until [`REISSUE_MIN_ANSWERED`] are).
     fn straggler_age(&self) -> Option<Duration> {
+        Some((self.median_answer()? * REISSUE_AFTER_MEDIANS).max(REISSUE_MIN_AGE))
+    }
+
+    /// The median time in flight of the answered jobs (None until [`REISSUE_MIN_ANSWERED`]
+    /// are).
+    fn median_answer(&self) -> Option<Duration> {
         if self.answered_after.len() < REISSUE_MIN_ANSWERED {
             return None;
         }
         let mut times = self.answered_after.clone();
         let middle = times.len() / 2;
         let (_, median, _) = times.select_nth_unstable(middle);
-        Some((*median * REISSUE_AFTER_MEDIANS).max(REISSUE_MIN_AGE))
+        Some(*median)
+    }
+
+    /// Whether worker `id` is slow ([`Pace`]).
+    fn slow(&self, id: Option<u64>) -> bool {
+        id.and_then(|w| self.paces.get(&w))
+            .is_some_and(|p| p.slow())
     }
 
     /// With nothing queued: the stragglers a feeder holding `held` may take now (oldest first,
     /// at most `room`), and when the next one will be old enough.
     fn stragglers(&self, held: &Held, room: usize, now: Instant) -> (Vec<usize>, Option<Instant>) {
-        // Only a generation waiting on a few jobs has stragglers. When many are late at once,
-        // the cause is not a slow worker (the master itself lagging behind its results, or a
-        // lost node, which the deadline and the heartbeats handle), and copies would only add
-        // load: `modbots bench-cluster` with an overloaded master ran 32 % more jobs than
-        // individuals before this rule.
+        // A generation waiting on a few jobs re-issues any that are late. When many are late
+        // at once, the cause is rarely a slow worker (rather the master itself lagging behind
+        // its results, or a lost node, which the deadline and the heartbeats handle), and
+        // copies would only add load: `modbots bench-cluster` with an overloaded master ran
+        // 32 % more jobs than individuals before this rule. Then only the late jobs of workers
+        // known to be slow are re-issued: a slow worker can hold more of a batch than the few
+        // (its threads and lookahead), and one run in five of a cluster with one slow worker
+        // in 64 took 30-50 % longer waiting for it (docs/campaign.md).
         let few = REISSUE_FEW.max(self.results.len() / 8);
-        if room == 0 || !self.pending.is_empty() || self.remaining > few {
+        if room == 0 || !self.pending.is_empty() {
+            return (Vec::new(), None);
+        }
+        let only_slow = self.remaining > few;
+        if only_slow && !self.holder.iter().any(|&h| self.slow(h)) {
             return (Vec::new(), None);
         }
         let Some(age) = self.straggler_age() else {
@@ -197,7 +256,11 @@ impl State {
         let mut next: Option<Instant> = None;
         for (i, since) in self.since.iter().enumerate() {
             let Some(since) = *since else { continue };
-            if self.results[i].is_some() || self.copies[i] != 1 || held.jobs.contains_key(&i) {
+            if self.results[i].is_some()
+                || self.copies[i] != 1
+                || held.jobs.contains_key(&i)
+                || (only_slow && !self.slow(self.holder[i]))
+            {
                 continue;
             }
             let due = since + age;
@@ -301,6 +364,7 @@ impl<L: Link> WorkerPool<L> {
                 gone: Arc::new(watch::channel(false).0),
                 capacity: Arc::new(Semaphore::new(capacity_of(threads))),
                 tally: Arc::default(),
+                pace: Arc::default(),
                 joined: Instant::now(),
             });
             id
@@ -500,8 +564,20 @@ pub const REISSUE_MIN_AGE: Duration = Duration::from_millis(100);
 /// Answered jobs needed before the median is trusted.
 const REISSUE_MIN_ANSWERED: usize = 5;
 /// Stragglers are re-issued only while a batch waits on at most this many jobs (or an eighth
-/// of it, if more).
+/// of it, if more), unless a slow worker holds them.
 pub const REISSUE_FEW: usize = 4;
+/// A worker whose [`Pace`] reaches this many batch medians is slow. Ordinary workers stay near
+/// 1 (a job in flight waits behind at most a thread's worth of lookahead); a worker a tenth the
+/// speed of the rest goes to about 10.
+const SLOW_PACE: f64 = 4.0;
+/// Each answer's weight in a worker's [`Pace`]: a slow worker is recognized after a few
+/// answers, and one that recovers after a few more.
+const PACE_WEIGHT: f64 = 0.25;
+/// Times in flight are divided by at least this much: with episodes of microseconds (null
+/// workers, tiny tests) a fast worker would otherwise look many medians slow for a network
+/// hiccup. It is half of [`REISSUE_MIN_AGE`], the shortest a straggler waits at twice the
+/// median.
+const PACE_UNIT_FLOOR: Duration = Duration::from_millis(50);
 
 /// What ended a session.
 enum Ended {
@@ -689,12 +765,11 @@ impl<L: Link> Feeder<L> {
         deadline: Duration,
         stop: Stop,
     ) -> Self {
-        batch
-            .state
-            .lock()
-            .expect("batch lock")
-            .names
-            .insert(worker.id, worker.address.clone());
+        {
+            let mut s = batch.state.lock().expect("batch lock");
+            s.names.insert(worker.id, worker.address.clone());
+            s.paces.insert(worker.id, worker.pace.clone());
+        }
         let slots = weight * worker.threads;
         Feeder {
             gone: worker.gone.subscribe(),
@@ -780,7 +855,12 @@ impl<L: Link> Feeder<L> {
                 {
                     return None;
                 }
-                let (ripe, next) = s.stragglers(&Held::default(), self.slots, Instant::now());
+                let room = if self.worker.pace.slow() {
+                    0
+                } else {
+                    self.slots
+                };
+                let (ripe, next) = s.stragglers(&Held::default(), room, Instant::now());
                 let work = (s.pending.len() + ripe.len()).min(self.room(0));
                 if work == 0 {
                     // Nothing to wait for room for.
@@ -882,7 +962,12 @@ impl<L: Link> Feeder<L> {
             s.since[i].get_or_insert(now);
             s.holder[i] = Some(self.worker.id);
         }
-        let room = self.slots.saturating_sub(held.len() + jobs.len());
+        // A slow worker takes no copies: they would be late again.
+        let room = if self.worker.pace.slow() {
+            0
+        } else {
+            self.slots.saturating_sub(held.len() + jobs.len())
+        };
         let (mut ripe, next) = s.stragglers(held, room, now);
         let wanted = jobs.len() + ripe.len();
         permits.add(Permits::try_acquire(
@@ -1019,8 +1104,23 @@ impl<L: Link> Feeder<L> {
                     let failed = answers.iter().filter(|(_, e)| e.fitness.is_none()).count();
                     tally.failed.fetch_add(failed as u64, Ordering::Relaxed);
                     let mut s = batch.state.lock().expect("batch lock");
+                    // Times in flight are measured against the batch's median before this
+                    // message's answers.
+                    let unit = s.median_answer().map(|m| m.max(PACE_UNIT_FLOOR));
                     for (i, e) in answers {
                         let sent = held.remove(i);
+                        if let (Some(sent), Some(unit)) = (sent, unit)
+                            && self.worker.pace.record((now - sent).as_secs_f64() / unit.as_secs_f64())
+                        {
+                            tracing::info!(
+                                "worker {} answers at about {:.1} times its batches' median time: \
+                                 its late jobs are re-issued however many a batch waits on",
+                                self.worker.address,
+                                self.worker.pace.get()
+                            );
+                            // Idle feeders may now find its jobs late.
+                            batch.wake.notify_waiters();
+                        }
                         s.copies[i] = s.copies[i].saturating_sub(1);
                         if s.copies[i] == 0 {
                             s.since[i] = None;
@@ -1536,5 +1636,53 @@ mod tests {
             .expect_err("different copies: no result is chosen")
             .to_string();
         assert!(e.starts_with("every worker was quarantined"), "{e}");
+    }
+
+    /// A worker ten times slower than the rest holds more of a batch than the few jobs that
+    /// allow re-issue (its threads and lookahead). Once its answers have shown it slow, its late
+    /// jobs are re-issued however many the batch waits on: in the second batch the other worker
+    /// gets copies of them. Before [`Pace`], the second batch sent each job exactly once and
+    /// waited for the slow worker.
+    #[test]
+    fn a_slow_worker_s_late_jobs_are_re_issued_however_many_are_left() {
+        let runtime = tokio::runtime::Runtime::new().unwrap();
+        runtime.block_on(async {
+            // The fast worker takes 150 ms a job, so that the slow one has its 16 jobs (8
+            // threads, 8 lookahead) before the fast one has taken the rest.
+            let slow = TestLink::new(Behaviour::Slow(Duration::from_millis(2000)));
+            let fast = TestLink::new(Behaviour::Slow(Duration::from_millis(150)));
+            let pool = WorkerPool::with_links(
+                vec![
+                    ("slow".into(), slow.clone(), 8),
+                    ("fast".into(), fast.clone(), 8),
+                ],
+                Duration::from_secs(3600),
+            )
+            .unwrap();
+            let genomes = genomes(48);
+            for batch in 1..=2 {
+                let settings = EvalSettings {
+                    controller_steps: batch,
+                    ..EvalSettings::default()
+                };
+                let results = tokio::time::timeout(
+                    Duration::from_secs(60),
+                    pool.evaluate_batch(genomes.clone(), settings, &Stop::new(), 1),
+                )
+                .await
+                .expect("the batch ends")
+                .unwrap();
+                assert_eq!(results, genomes.iter().map(answer).collect::<Vec<_>>());
+            }
+            let sent = |link: &TestLink, batch| link.sent.lock().unwrap().get(&batch).copied();
+            let (to_slow, to_fast) = (sent(&slow, 2).unwrap(), sent(&fast, 2).unwrap());
+            // More than a batch's few (an eighth of 48) were on the slow worker ...
+            assert!(to_slow > 6, "the slow worker got only {to_slow} jobs");
+            // ... and the fast one got copies of them.
+            assert!(
+                to_slow + to_fast > 48,
+                "no job was re-issued: {to_slow} to the slow worker, {to_fast} to the fast one"
+            );
+        });
     }
 }

@@ -23,6 +23,7 @@
 use anyhow::{Context, bail};
 use rusqlite::{Connection, OptionalExtension, params};
 use sha2::{Digest, Sha256};
+use std::collections::hash_map::Entry;
 use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
 
@@ -46,18 +47,32 @@ pub(crate) const MAX_DEPTH: u32 = 127;
 /// fast levels for these texts; levels that beat it (12 and up) spend over 30 times as long
 /// indexing the parent (`docs/store.md`, "Compression").
 pub(crate) const DELTA_LEVEL: i32 = 1;
-/// zstd level of a frame compressed alone.
-const WHOLE_LEVEL: i32 = 9;
+/// zstd level of a frame compressed alone. Level 1 is also the smaller of levels 1 and 9 for a
+/// generation of random centralized genomes, the largest whole frames, and ten times as fast as
+/// level 9 (docs/campaign.md, "Hashing once").
+const WHOLE_LEVEL: i32 = 1;
 
 /// Decompressed texts kept for reading, in bytes: a few generations of the largest genomes,
 /// enough for reading generation after generation to find every parent.
 const CACHE_BYTES: usize = 16 << 20;
 
-/// The lookup key of a text: the first 8 bytes of its SHA-256. Keys may collide; a match is
-/// only taken after comparing the texts.
-fn key(text: &str) -> i64 {
-    let hash = Sha256::digest(text.as_bytes());
-    i64::from_le_bytes(hash[..8].try_into().expect("8 bytes"))
+/// The SHA-256 of a genome's JSON text. The store looks genomes up by its first 8 bytes, and the
+/// run's fitness cache keys on it too, so that a new genome's text is hashed once: hashing the
+/// texts twice was a tenth of the master's CPU in `modbots bench-cluster` (docs/campaign.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct GenomeDigest(pub [u8; 32]);
+
+impl GenomeDigest {
+    /// The digest of `text`.
+    pub fn of(text: &str) -> GenomeDigest {
+        GenomeDigest(Sha256::digest(text.as_bytes()).into())
+    }
+
+    /// The lookup key of the text (the `key` column): the first 8 bytes, little-endian. Keys may
+    /// collide; a match is only taken after comparing the texts.
+    fn key(&self) -> i64 {
+        i64::from_le_bytes(self.0[..8].try_into().expect("8 bytes"))
+    }
 }
 
 /// A stored genome and its text: what a child is compressed against.
@@ -77,12 +92,14 @@ pub(crate) struct GenomeCodec {
     compressor: zstd::bulk::Compressor<'static>,
     decompressor: zstd::bulk::Decompressor<'static>,
     cache: TextCache,
-    /// Parents' texts prepared as zstd dictionaries, by genome id, until
+    /// Compressors with a parent's text loaded as their dictionary, by genome id, until
     /// [`GenomeCodec::end_generation`]. Tournament selection gives a generation's 50 children
     /// some 22 distinct parents, and preparing a dictionary (indexing the parent's text) was
     /// most of the cost of compressing a child: 12 % of the master's CPU in
-    /// `modbots bench-cluster` when it was done for every child (docs/campaign.md).
-    dictionaries: HashMap<i64, zstd::dict::EncoderDictionary<'static>>,
+    /// `modbots bench-cluster` when it was done for every child (docs/campaign.md). A
+    /// compressor keeps its prepared dictionary from one frame to the next, so siblings share
+    /// both it and the compressor's context.
+    dictionaries: HashMap<i64, zstd::bulk::Compressor<'static>>,
 }
 
 impl GenomeCodec {
@@ -107,16 +124,18 @@ impl GenomeCodec {
         self.dictionaries.clear();
     }
 
-    /// Stores `text` (unless an identical genome is stored already), compressed against
-    /// `parent` when there is one and its chain is short enough, and returns it as stored.
-    /// Call it inside the transaction that stores the individuals pointing at it.
+    /// Stores `text`, whose digest is `digest` (unless an identical genome is stored already),
+    /// compressed against `parent` when there is one and its chain is short enough, and returns
+    /// it as stored. Call it inside the transaction that stores the individuals pointing at it.
     pub(crate) fn put(
         &mut self,
         conn: &Connection,
         text: &str,
+        digest: &GenomeDigest,
         parent: Option<&StoredGenome>,
     ) -> anyhow::Result<StoredGenome> {
-        let key = key(text);
+        debug_assert_eq!(*digest, GenomeDigest::of(text), "a digest of another text");
+        let key = digest.key();
         // Sorted here, not by `ORDER BY id`: with that clause SQLite (built with STAT4)
         // prepares the statement again on every new key, which was 7 % of the master's CPU in
         // `modbots bench-cluster`.
@@ -137,14 +156,18 @@ impl GenomeCodec {
         let base = parent.filter(|p| p.depth < MAX_DEPTH);
         let frame = match base {
             Some(p) => {
-                let dictionary = self.dictionaries.entry(p.id).or_insert_with(|| {
-                    zstd::dict::EncoderDictionary::copy(p.text.as_bytes(), DELTA_LEVEL)
-                });
-                let mut compressor = zstd::bulk::Compressor::with_prepared_dictionary(dictionary)
-                    .context("cannot load a zstd dictionary")?;
-                compressor
-                    .include_checksum(true)
-                    .context("cannot set zstd's checksum flag")?;
+                let compressor = match self.dictionaries.entry(p.id) {
+                    Entry::Occupied(e) => e.into_mut(),
+                    Entry::Vacant(e) => {
+                        let mut compressor =
+                            zstd::bulk::Compressor::with_dictionary(DELTA_LEVEL, p.text.as_bytes())
+                                .context("cannot load a zstd dictionary")?;
+                        compressor
+                            .include_checksum(true)
+                            .context("cannot set zstd's checksum flag")?;
+                        e.insert(compressor)
+                    }
+                };
                 compressor.compress(text.as_bytes())
             }
             None => self.compressor.compress(text.as_bytes()),

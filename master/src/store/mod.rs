@@ -18,6 +18,7 @@ pub mod run_index;
 mod run_store;
 
 pub use experiments::{EXPERIMENT_TABLE_FILE, ExperimentRow, ExperimentState, ExperimentTable};
+pub use genomes::GenomeDigest;
 pub use run_index::{RUN_INDEX_FILE, RunEntry};
 pub use run_store::{
     Best, DiskFull, FitnessStats, GenerationRow, InUse, IndividualRow, Outcome, RunStore,

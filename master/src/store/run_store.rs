@@ -10,7 +10,7 @@
 //! therefore loses at most the generation in progress, and resuming continues from the last
 //! committed one. The schema is documented in `docs/store.md`.
 
-use super::genomes::{self, GenomeCodec, StoredGenome};
+use super::genomes::{self, GenomeCodec, GenomeDigest, StoredGenome};
 use super::migrate::{self, Migration, Schema, has_table};
 use super::mutation_logs::MutationLogCodec;
 use anyhow::{Context, bail};
@@ -104,13 +104,16 @@ fn to_version_2(tx: &rusqlite::Transaction<'_>) -> anyhow::Result<()> {
         if current.generation != Some(generation as u64) {
             previous = std::mem::take(&mut current);
             current.generation = Some(generation as u64);
+            // Only the previous generation's genomes are parents now: their dictionaries, kept
+            // for the whole file, would hold a loaded dictionary per genome of the run.
+            genome_codec.end_generation();
         }
         let base = match previous.generation {
             Some(g) if g + 1 == generation as u64 => parent.and_then(|p| previous.get(p as usize)),
             _ => None,
         };
         let stored = genome_codec
-            .put(tx, &text, base)
+            .put(tx, &text, &GenomeDigest::of(&text), base)
             .with_context(|| format!("genome {generation}/{index}"))?;
         let log = log.map(|l| log_codec.encode(&l)).transpose()?;
         copy.execute(params![generation, index, stored.id, log])?;
@@ -585,8 +588,31 @@ impl RunStore {
         stats: &GenerationRow,
         individuals: &[IndividualRow],
     ) -> anyhow::Result<()> {
+        let digests: Vec<GenomeDigest> = individuals
+            .iter()
+            .map(|r| GenomeDigest::of(&r.genome))
+            .collect();
+        self.commit_digested(stats, individuals, &digests)
+    }
+
+    /// [`RunStore::commit_generation`] for a caller that has hashed the genomes already:
+    /// `digests[i]` is the digest of `individuals[i].genome`.
+    pub fn commit_digested(
+        &mut self,
+        stats: &GenerationRow,
+        individuals: &[IndividualRow],
+        digests: &[GenomeDigest],
+    ) -> anyhow::Result<()> {
+        if digests.len() != individuals.len() {
+            bail!(
+                "{} digests for the {} individuals of generation {}",
+                digests.len(),
+                individuals.len(),
+                stats.generation
+            );
+        }
         self.load_parents(stats.generation)?;
-        let written = self.write_generation(stats, individuals);
+        let written = self.write_generation(stats, individuals, digests);
         self.codecs.get_mut().genomes.end_generation();
         match written {
             Ok(current) => {
@@ -636,6 +662,7 @@ impl RunStore {
         &mut self,
         stats: &GenerationRow,
         individuals: &[IndividualRow],
+        digests: &[GenomeDigest],
     ) -> anyhow::Result<Parents> {
         let GenerationRow {
             generation,
@@ -679,7 +706,7 @@ impl RunStore {
             let mut insert = tx.prepare(
                 "INSERT INTO individuals VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
             )?;
-            for r in individuals {
+            for (r, digest) in individuals.iter().zip(digests) {
                 let expressed = r.expressed_json();
                 let IndividualRow {
                     generation: at,
@@ -705,7 +732,7 @@ impl RunStore {
                 let base = parent.and_then(|p| self.parents.get(p));
                 let stored = codecs
                     .genomes
-                    .put(&tx, genome, base)
+                    .put(&tx, genome, digest, base)
                     .with_context(|| format!("cannot store genome {at}/{index}"))?;
                 let log = mutations
                     .as_deref()
