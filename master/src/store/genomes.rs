@@ -45,11 +45,11 @@ pub(crate) const MAX_DEPTH: u32 = 127;
 
 /// zstd level of a frame compressed against its parent's text. Level 1 is the smallest of the
 /// fast levels for these texts; levels that beat it (12 and up) spend over 30 times as long
-/// indexing the parent (`docs/store.md`, "Compression").
+/// compressing against the parent (`docs/store.md`, "Compression levels").
 pub(crate) const DELTA_LEVEL: i32 = 1;
 /// zstd level of a frame compressed alone. Level 1 is also the smaller of levels 1 and 9 for a
 /// generation of random centralized genomes, the largest whole frames, and ten times as fast as
-/// level 9 (docs/campaign.md, "Hashing once").
+/// level 9 (`docs/store.md`, "Compression levels").
 const WHOLE_LEVEL: i32 = 1;
 
 /// Decompressed texts kept for reading, in bytes: a few generations of the largest genomes,

@@ -104,8 +104,8 @@ fn to_version_2(tx: &rusqlite::Transaction<'_>) -> anyhow::Result<()> {
         if current.generation != Some(generation as u64) {
             previous = std::mem::take(&mut current);
             current.generation = Some(generation as u64);
-            // Only the previous generation's genomes are parents now: their dictionaries, kept
-            // for the whole file, would hold a loaded dictionary per genome of the run.
+            // Only the previous generation's genomes are parents now. Kept for the whole
+            // file, the compressors would hold a loaded dictionary per genome of the run.
             genome_codec.end_generation();
         }
         let base = match previous.generation {
