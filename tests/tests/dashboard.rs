@@ -405,6 +405,8 @@ fn the_dashboard_serves_every_page_and_endpoint_and_refuses_what_it_must() {
     assert_eq!(workers.as_array().unwrap().len(), 1, "{workers}");
     assert_eq!(w["threads"], 1);
     assert!(w["jobs_done"].as_u64().unwrap() >= 13, "{w}");
+    assert!(w["pace"].as_f64().is_some_and(|p| p > 0.0), "{w}");
+    assert!(w["slow"].is_boolean(), "{w}");
     assert_eq!(w["last_heartbeat_seconds_ago"], serde_json::Value::Null);
 
     // Pages: each a fixed skeleton that carries no user text at all, so nothing to escape.

@@ -119,7 +119,7 @@ fn capacity_of(threads: usize) -> usize {
 }
 
 /// A worker as the pool lists it.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Member {
     /// The pool's id for it.
     pub id: u64,
@@ -133,6 +133,12 @@ pub struct Member {
     pub failed: u64,
     /// Sessions with it that were lost, each putting its unanswered jobs back in the queue.
     pub lost: u64,
+    /// Its pace: its jobs' recent times in flight in units of their batches' median (about 1 for
+    /// a worker as fast as the rest; 1 until it has answered).
+    pub pace: f64,
+    /// Whether the pace makes it slow: its late jobs are re-issued however many a batch waits
+    /// on, and it takes no straggler copies.
+    pub slow: bool,
     /// How long ago it joined.
     pub joined: Duration,
 }
@@ -405,6 +411,8 @@ impl<L: Link> WorkerPool<L> {
                 answered: w.tally.answered.load(Ordering::Relaxed),
                 failed: w.tally.failed.load(Ordering::Relaxed),
                 lost: w.tally.lost.load(Ordering::Relaxed),
+                pace: w.pace.get(),
+                slow: w.pace.slow(),
                 joined: w.joined.elapsed(),
             })
             .collect()

@@ -251,6 +251,8 @@ pub(crate) struct WorkerJson {
     jobs_done: u64,
     failed_evaluations: u64,
     lost_sessions: u64,
+    pace: f64,
+    slow: bool,
     joined_seconds_ago: f64,
     /// None for a worker the service was started with (it is dialled, not heartbeating).
     last_heartbeat_seconds_ago: Option<f64>,
@@ -272,6 +274,8 @@ pub(crate) async fn workers(State(d): State<Arc<Dashboard>>) -> Json<Vec<WorkerJ
                     answered,
                     failed,
                     lost,
+                    pace,
+                    slow,
                     joined,
                 } = m;
                 WorkerJson {
@@ -281,6 +285,8 @@ pub(crate) async fn workers(State(d): State<Arc<Dashboard>>) -> Json<Vec<WorkerJ
                     jobs_done: answered,
                     failed_evaluations: failed,
                     lost_sessions: lost,
+                    pace,
+                    slow,
                     joined_seconds_ago: joined.as_secs_f64(),
                     last_heartbeat_seconds_ago: beats.get(&id).map(Duration::as_secs_f64),
                 }

@@ -139,7 +139,7 @@ const WORKERS: &str = r##"<h1>Workers</h1>
 second; those the service was started with are dialled and do not.</p>
 <table id="workers">
 <thead><tr><th>address</th><th>threads</th><th>jobs done</th><th>failed evaluations</th>
-<th>lost sessions</th><th>joined</th><th>last heartbeat</th></tr></thead>
+<th>lost sessions</th><th>pace</th><th>joined</th><th>last heartbeat</th></tr></thead>
 <tbody></tbody>
 </table>
 <p id="none" hidden>No worker is in the pool.</p>"##;

@@ -14,6 +14,7 @@ async function refresh() {
       el('td', { class: 'num' }, w.jobs_done),
       el('td', { class: 'num' }, w.failed_evaluations),
       el('td', { class: 'num' }, w.lost_sessions),
+      el('td', { class: 'num' }, w.pace.toFixed(1) + (w.slow ? ' (slow)' : '')),
       el('td', {}, ago(w.joined_seconds_ago)),
       el('td', {}, w.last_heartbeat_seconds_ago === null ? 'dialled (no heartbeat)' : ago(w.last_heartbeat_seconds_ago)),
     )));
