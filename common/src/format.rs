@@ -178,7 +178,7 @@ fn text_size_hint(g: &Genome) -> usize {
 /// (a test reads what it prints as a `GenomeJson`, prints that and compares), for printing
 /// without copying the networks.
 mod view {
-    use super::{Angle, ControllerKind, FORMAT_VERSION, Genome, Module, Network, SineParams};
+    use super::{Angle, Body, ControllerKind, FORMAT_VERSION, Genome, Network, SineParams};
     use serde::Serialize;
 
     #[derive(Serialize)]
@@ -215,56 +215,55 @@ mod view {
         clone: Option<u64>,
     }
 
-    fn module<L>(m: &Module<L>) -> ModuleView<'_> {
-        ModuleView {
-            angle: m.angle,
-            children: &m.children,
-            sine: None,
-            network: None,
-            clone: None,
-        }
+    /// The body's modules, each with what `local` adds of its controller data.
+    fn modules<'a, L>(
+        body: &'a Body<L>,
+        local: impl Fn(ModuleView<'a>, &'a L) -> ModuleView<'a>,
+    ) -> Vec<ModuleView<'a>> {
+        body.modules()
+            .iter()
+            .map(|m| {
+                let bare = ModuleView {
+                    angle: m.angle,
+                    children: &m.children,
+                    sine: None,
+                    network: None,
+                    clone: None,
+                };
+                local(bare, &m.local)
+            })
+            .collect()
     }
 
     pub(super) fn of(g: &Genome) -> GenomeView<'_> {
-        let (modules, clones, network): (Vec<ModuleView>, _, _) = match g {
+        let (modules, clones, network) = match g {
             Genome::Sine { body } => (
-                body.modules()
-                    .iter()
-                    .map(|m| ModuleView {
-                        sine: Some(&m.local),
-                        ..module(m)
-                    })
-                    .collect(),
+                modules(body, |v, sine| ModuleView {
+                    sine: Some(sine),
+                    ..v
+                }),
                 None,
                 None,
             ),
             Genome::Decentralized { body } => (
-                body.modules()
-                    .iter()
-                    .map(|m| ModuleView {
-                        network: Some(&m.local),
-                        ..module(m)
-                    })
-                    .collect(),
+                modules(body, |v, network| ModuleView {
+                    network: Some(network),
+                    ..v
+                }),
                 None,
                 None,
             ),
             Genome::Copy { body, clones } => (
-                body.modules()
-                    .iter()
-                    .map(|m| ModuleView {
-                        clone: Some(u64::from(m.local)),
-                        ..module(m)
-                    })
-                    .collect(),
+                modules(body, |v, &clone| ModuleView {
+                    clone: Some(u64::from(clone)),
+                    ..v
+                }),
                 Some(clones),
                 None,
             ),
-            Genome::Centralized { body, network } => (
-                body.modules().iter().map(module).collect(),
-                None,
-                Some(network),
-            ),
+            Genome::Centralized { body, network } => {
+                (modules(body, |v, ()| v), None, Some(network))
+            }
         };
         GenomeView {
             format_version: FORMAT_VERSION,
@@ -361,40 +360,24 @@ pub fn decode_documents(text: &str) -> Vec<Result<Genome, GenomeError>> {
 
 #[cfg(test)]
 mod tests {
-    use super::GenomeJson;
+    use crate::Genome;
     use crate::body::InitialBody;
     use crate::presets::ControllerKind;
     use crate::rng::{Rng, Stream};
-    use crate::{Genome, MutationRates};
 
-    /// The borrowed view prints what the typed document prints, byte for byte, for every
-    /// controller (with hidden nodes and disabled connections after a few mutations), and the
-    /// size hint is within a factor of two of the text.
+    /// The printing buffer's size hint is within a factor of two of the text, for every
+    /// controller. (That the text is the document's, byte for byte, is checked in
+    /// `tests/format.rs` and by the golden genome files.)
     #[test]
-    fn the_borrowed_view_prints_the_document_exactly() {
+    fn the_size_hint_is_near_the_text() {
         for kind in ControllerKind::ALL {
-            for i in 0..12 {
-                let mut g = Genome::random(
+            for i in 0..20 {
+                let g = Genome::random(
                     kind,
                     &InitialBody::default(),
                     &mut Rng::new(7, Stream::Initial { individual: i }),
                 );
-                let rates = MutationRates::paper(kind);
-                for generation in 0..i {
-                    let mut rng = Rng::new(
-                        7,
-                        Stream::Mutation {
-                            generation,
-                            individual: i,
-                        },
-                    );
-                    crate::mutation::mutate(&mut g, &rates, &mut rng);
-                }
-                let text = g.to_json();
-                let document: GenomeJson = serde_json::from_str(&text).unwrap();
-                let owned = serde_json::to_string(&document).unwrap();
-                assert!(text == owned, "{kind} genome {i} prints differently");
-                let hint = super::text_size_hint(&g);
+                let (text, hint) = (g.to_json(), super::text_size_hint(&g));
                 assert!(
                     hint / 2 <= text.len() && text.len() <= hint * 2,
                     "{kind} genome {i}: {} bytes, hint {hint}",

@@ -1,6 +1,7 @@
 //! The JSON genome format: round trips and every validation error, each naming its path.
 
 use modbots_common::body::InitialBody;
+use modbots_common::format::GenomeJson;
 use modbots_common::presets::ControllerKind;
 use modbots_common::rng::{Rng, Stream};
 use modbots_common::{Genome, MutationRates};
@@ -54,6 +55,12 @@ fn round_trip_for_every_controller() {
             let back = Genome::from_json(&text).unwrap();
             assert_eq!(back, g);
             assert_eq!(back.to_json(), text, "serialization is canonical");
+            // Printed from a borrowed view of the genome: the same text as the typed document.
+            let document: GenomeJson = serde_json::from_str(&text).unwrap();
+            assert!(
+                serde_json::to_string(&document).unwrap() == text,
+                "{kind} genome {i} prints otherwise than its document"
+            );
             assert_eq!(Genome::from_json(&g.to_json_pretty()).unwrap(), g);
         }
     }

@@ -797,6 +797,12 @@ impl<L: Link> Feeder<L> {
         (self.slots + self.lookahead).saturating_sub(held)
     }
 
+    /// How many straggler copies the worker may take with `idle` slots idle: none while it is
+    /// slow itself, since they would be late again.
+    fn straggler_room(&self, idle: usize) -> usize {
+        if self.worker.pace.slow() { 0 } else { idle }
+    }
+
     /// Permits to queue for when `short` more are wanted and the worker is full.
     fn turn(&self, short: usize) -> usize {
         short
@@ -863,11 +869,7 @@ impl<L: Link> Feeder<L> {
                 {
                     return None;
                 }
-                let room = if self.worker.pace.slow() {
-                    0
-                } else {
-                    self.slots
-                };
+                let room = self.straggler_room(self.slots);
                 let (ripe, next) = s.stragglers(&Held::default(), room, Instant::now());
                 let work = (s.pending.len() + ripe.len()).min(self.room(0));
                 if work == 0 {
@@ -970,12 +972,7 @@ impl<L: Link> Feeder<L> {
             s.since[i].get_or_insert(now);
             s.holder[i] = Some(self.worker.id);
         }
-        // A slow worker takes no copies: they would be late again.
-        let room = if self.worker.pace.slow() {
-            0
-        } else {
-            self.slots.saturating_sub(held.len() + jobs.len())
-        };
+        let room = self.straggler_room(self.slots.saturating_sub(held.len() + jobs.len()));
         let (mut ripe, next) = s.stragglers(held, room, now);
         let wanted = jobs.len() + ripe.len();
         permits.add(Permits::try_acquire(
