@@ -19,6 +19,8 @@ fn main() {
     )
     .expect("write the descriptor set");
     tonic_prost_build::configure()
+        // Written by hand, its columns kept as their packed bytes (src/network.rs).
+        .extern_path(".modbots.v1.Network", "crate::network::Network")
         .build_server(true)
         .build_client(true)
         .compile_fds(fds)

@@ -6,6 +6,7 @@
 #[allow(missing_docs, clippy::all, clippy::pedantic)]
 pub mod pb {
     tonic::include_proto!("modbots.v1");
+    pub use crate::network::Network;
 }
 
 /// The encoded `FileDescriptorSet` of `modbots.v1`, served by gRPC reflection so that tools
@@ -60,6 +61,7 @@ pub fn evaluator_endpoint(endpoint: tonic::transport::Endpoint) -> tonic::transp
 pub mod auth;
 mod convert;
 pub mod join;
+pub mod network;
 
 pub use convert::{
     Job, MAX_WIRE_GENES, MAX_WIRE_MODULES, WIRE_REVISION, WireError, evaluation_from_proto,

@@ -2,8 +2,8 @@
 //! `modbots-worker serve`), `Experiments` and `Workers` (a `modbots serve`). Each RPC gets a fixed
 //! number of structured random messages: valid protobuf whose values are hostile (NaN, infinities,
 //! extremes, empty and huge strings, genome trees with cycles and dangling children, networks
-//! with unknown activations). The generator is seeded (`SEED`; the failing iteration is named),
-//! so a failure replays.
+//! with unknown activations or damaged packed columns). The generator is seeded (`SEED`; the
+//! failing iteration is named), so a failure replays.
 //!
 //! What must hold: every call ends with an answer or a gRPC status within its deadline; both
 //! servers answer a plain call after every message (no crash, no wedged server); accepted
@@ -14,6 +14,7 @@
 use modbots_common::body::InitialBody;
 use modbots_common::rng::{Rng, Stream};
 use modbots_common::{ControllerKind, EvalSettings, Genome};
+use modbots_proto::network::Column;
 use modbots_proto::pb;
 use modbots_proto::pb::evaluator_client::EvaluatorClient;
 use modbots_proto::pb::experiments_client::ExperimentsClient;
@@ -112,7 +113,7 @@ fn network(r: &mut Rng) -> pb::Network {
         len(connections),
         len(connections),
     );
-    pb::Network {
+    let mut net = pb::Network {
         node_keys: (0..keys).map(|_| i64_hostile(r)).collect(),
         biases: (0..biases).map(|_| f64_hostile(r)).collect(),
         responses: (0..responses).map(|_| f64_hostile(r)).collect(),
@@ -126,7 +127,24 @@ fn network(r: &mut Rng) -> pb::Network {
         targets: (0..targets).map(|_| i64_hostile(r)).collect(),
         weights: (0..weights).map(|_| f64_hostile(r)).collect(),
         enabled: (0..enabled).map(|_| r.chance(0.5)).collect(),
+    };
+    // Sometimes a column's packed bytes are damaged: cut short, random, or with a varint of
+    // eleven bytes.
+    if r.below(8) == 0 {
+        let damage = |bytes: &[u8], r: &mut Rng| -> Vec<u8> {
+            match r.below(3) {
+                0 => bytes[..bytes.len().saturating_sub(1)].to_vec(),
+                1 => (0..r.below(24)).map(|_| r.next_u64() as u8).collect(),
+                _ => [bytes, &[0xff; 11]].concat(),
+            }
+        };
+        match r.below(3) {
+            0 => net.weights = Column::from_bytes(damage(net.weights.as_bytes(), r)),
+            1 => net.sources = Column::from_bytes(damage(net.sources.as_bytes(), r)),
+            _ => net.activations = Column::from_bytes(damage(net.activations.as_bytes(), r)),
+        }
     }
+    net
 }
 
 fn genome(r: &mut Rng) -> pb::Genome {

@@ -184,7 +184,47 @@ struct State {
     /// The pace of every worker feeding the batch, by id.
     paces: HashMap<u64, Arc<Pace>>,
     /// How long each answered job was in flight, for the straggler threshold.
-    answered_after: Vec<Duration>,
+    answered_after: RunningMedian,
+}
+
+/// The median of a growing list of durations, kept as it grows: the straggler threshold and
+/// every answer's pace need it. Taken from a copy of the list at each answer, it cost time
+/// quadratic in a batch (4 % of `modbots bench-scheduler`'s samples with its batches of
+/// 20,000 jobs).
+#[derive(Debug, Default)]
+struct RunningMedian {
+    /// The smaller half: `len() / 2` values.
+    lower: std::collections::BinaryHeap<Duration>,
+    /// The larger half, its smallest first; its first value is the median.
+    upper: std::collections::BinaryHeap<std::cmp::Reverse<Duration>>,
+}
+
+impl RunningMedian {
+    fn len(&self) -> usize {
+        self.lower.len() + self.upper.len()
+    }
+
+    fn push(&mut self, d: Duration) {
+        use std::cmp::Reverse;
+        match self.upper.peek() {
+            Some(&Reverse(least)) if d < least => self.lower.push(d),
+            _ => self.upper.push(Reverse(d)),
+        }
+        let half = self.len() / 2;
+        while self.lower.len() > half {
+            let d = self.lower.pop().expect("not empty");
+            self.upper.push(Reverse(d));
+        }
+        while self.lower.len() < half {
+            let Reverse(d) = self.upper.pop().expect("not empty");
+            self.lower.push(d);
+        }
+    }
+
+    /// The value at index `len() / 2` of the sorted list (None while empty).
+    fn median(&self) -> Option<Duration> {
+        self.upper.peek().map(|r| r.0)
+    }
 }
 
 impl State {
@@ -201,7 +241,7 @@ impl State {
             booked_by: vec![None; n],
             names: HashMap::new(),
             paces: HashMap::new(),
-            answered_after: Vec::new(),
+            answered_after: RunningMedian::default(),
         }
     }
 
@@ -224,10 +264,7 @@ impl State {
         if self.answered_after.len() < REISSUE_MIN_ANSWERED {
             return None;
         }
-        let mut times = self.answered_after.clone();
-        let middle = times.len() / 2;
-        let (_, median, _) = times.select_nth_unstable(middle);
-        Some(*median)
+        self.answered_after.median()
     }
 
     /// Whether worker `id` is slow ([`Pace`]).
@@ -1218,6 +1255,24 @@ mod tests {
     use modbots_common::body::InitialBody;
     use modbots_common::rng::{Rng, Stream};
     use std::collections::HashMap;
+
+    #[test]
+    fn the_running_median_is_the_sorted_list_s_middle_value() {
+        let mut rng = Rng::new(7, Stream::Initial { individual: 0 });
+        let mut median = RunningMedian::default();
+        let mut all = Vec::new();
+        assert_eq!(median.median(), None);
+        for _ in 0..500 {
+            // Many ties, and runs of rising and falling values.
+            let d = Duration::from_millis(rng.below(40) as u64);
+            median.push(d);
+            all.push(d);
+            let mut sorted = all.clone();
+            sorted.sort();
+            assert_eq!(median.median(), Some(sorted[sorted.len() / 2]));
+            assert_eq!(median.len(), all.len());
+        }
+    }
 
     /// The answer of the test links: a result that names its genome (fitness = the root's
     /// sine amplitude), so a result booked at the wrong position is caught.

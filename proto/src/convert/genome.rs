@@ -7,6 +7,7 @@
 //! master and at a worker (`modbots bench-scheduler` reports it).
 
 use super::{WireError, err};
+use crate::network::{Column, Scalar};
 use crate::pb;
 use modbots_common::body::{Angle, Body, Module};
 use modbots_common::controller::neat_genome::{
@@ -131,19 +132,21 @@ fn aggregation_from_proto(
     }
 }
 
-/// A network as its columns (`genome.proto`), genes in the document's order.
+/// A network as its columns (`genome.proto`), genes in the document's order, each column
+/// written once as its packed bytes (`crate::network`).
 fn network_to_proto(n: &Network) -> pb::Network {
     let Network { nodes, connections } = n;
+    let (n, c) = (nodes.len(), connections.len());
     let mut wire = pb::Network {
-        node_keys: Vec::with_capacity(nodes.len()),
-        biases: Vec::with_capacity(nodes.len()),
-        responses: Vec::with_capacity(nodes.len()),
-        activations: Vec::with_capacity(nodes.len()),
-        aggregations: Vec::with_capacity(nodes.len()),
-        sources: Vec::with_capacity(connections.len()),
-        targets: Vec::with_capacity(connections.len()),
-        weights: Vec::with_capacity(connections.len()),
-        enabled: Vec::with_capacity(connections.len()),
+        node_keys: Column::with_capacity(n, 2),
+        biases: Column::with_capacity(n, 8),
+        responses: Column::with_capacity(n, 8),
+        activations: Column::with_capacity(n, 1),
+        aggregations: Column::with_capacity(n, 1),
+        sources: Column::with_capacity(c, 2),
+        targets: Column::with_capacity(c, 2),
+        weights: Column::with_capacity(c, 8),
+        enabled: Column::with_capacity(c, 1),
     };
     for g in nodes {
         let NodeGene {
@@ -234,10 +237,21 @@ fn network_genes(n: &pb::Network) -> usize {
     longest(&nodes) + longest(&connections)
 }
 
-/// A wire network as the document's; column lengths and enum values are checked here (the
-/// things a document cannot get wrong), everything else by validation. Errors name a gene by
-/// its JSON path (`nodes[3].activation`). `path` names the network, and is only called for an
-/// error: a valid genome formats no path.
+/// A column's values, or an error naming it and what is wrong with its bytes.
+fn column_values<S: Scalar>(
+    column: &Column<S>,
+    name: &str,
+    path: &impl Fn() -> String,
+) -> Result<Vec<S::Value>, WireError> {
+    column
+        .to_vec()
+        .map_err(|e| err(format!("{}.{name}", path()), e.to_string()))
+}
+
+/// A wire network as the document's; column lengths, their bytes and enum values are checked
+/// here (the things a document cannot get wrong), everything else by validation. Errors name a
+/// gene by its JSON path (`nodes[3].activation`), a malformed column by its field. `path` names
+/// the network, and is only called for an error: a valid genome formats no path.
 fn network_from_proto(n: &pb::Network, path: impl Fn() -> String) -> Result<Network, WireError> {
     let pb::Network {
         node_keys,
@@ -251,29 +265,45 @@ fn network_from_proto(n: &pb::Network, path: impl Fn() -> String) -> Result<Netw
         enabled,
     } = n;
     let (node_columns, connection_columns) = column_lengths(n);
-    let node_count = table_len(&node_columns, "nodes", &path)?;
-    let connection_count = table_len(&connection_columns, "connections", &path)?;
-    let nodes = (0..node_count)
-        .map(|i| {
-            Ok(NodeGene {
-                key: node_keys[i],
-                bias: biases[i],
-                response: responses[i],
-                activation: activation_from_proto(activations[i], || {
-                    format!("{}.nodes[{i}].activation", path())
-                })?,
-                aggregation: aggregation_from_proto(aggregations[i], || {
-                    format!("{}.nodes[{i}].aggregation", path())
-                })?,
-            })
-        })
+    table_len(&node_columns, "nodes", &path)?;
+    table_len(&connection_columns, "connections", &path)?;
+    // Each column is read in one pass; the counts above are exact for well-formed bytes, so
+    // columns of one table that read alike are equally long.
+    let keys = column_values(node_keys, "node_keys", &path)?;
+    let biases = column_values(biases, "biases", &path)?;
+    let responses = column_values(responses, "responses", &path)?;
+    let activations = column_values(activations, "activations", &path)?;
+    let aggregations = column_values(aggregations, "aggregations", &path)?;
+    let nodes = (keys.into_iter().zip(biases).zip(responses))
+        .zip(activations.into_iter().zip(aggregations))
+        .enumerate()
+        .map(
+            |(i, (((key, bias), response), (activation, aggregation)))| {
+                Ok(NodeGene {
+                    key,
+                    bias,
+                    response,
+                    activation: activation_from_proto(activation, || {
+                        format!("{}.nodes[{i}].activation", path())
+                    })?,
+                    aggregation: aggregation_from_proto(aggregation, || {
+                        format!("{}.nodes[{i}].aggregation", path())
+                    })?,
+                })
+            },
+        )
         .collect::<Result<Vec<_>, WireError>>()?;
-    let connections = (0..connection_count)
-        .map(|j| ConnectionGene {
-            source: sources[j],
-            target: targets[j],
-            weight: weights[j],
-            enabled: enabled[j],
+    let sources = column_values(sources, "sources", &path)?;
+    let targets = column_values(targets, "targets", &path)?;
+    let weights = column_values(weights, "weights", &path)?;
+    let enabled = column_values(enabled, "enabled", &path)?;
+    let connections = (sources.into_iter().zip(targets))
+        .zip(weights.into_iter().zip(enabled))
+        .map(|((source, target), (weight, enabled))| ConnectionGene {
+            source,
+            target,
+            weight,
+            enabled,
         })
         .collect();
     Ok(Network { nodes, connections })
@@ -499,9 +529,16 @@ mod tests {
             .iter_mut()
             .find_map(|m| m.network.as_mut())
             .expect("a decentralized genome has networks");
-        net.weights = vec![0.0; MAX_WIRE_GENES + 1];
+        net.weights = vec![0.0; MAX_WIRE_GENES + 1].into_iter().collect();
         let e = genome_from_proto(&dense).unwrap_err().to_string();
         assert!(e.contains("at most 1000000"), "{e}");
+    }
+
+    /// Changes a column's values.
+    fn edit<S: Scalar>(column: &mut Column<S>, f: impl FnOnce(&mut Vec<S::Value>)) {
+        let mut values = column.values().collect::<Result<Vec<_>, _>>().unwrap();
+        f(&mut values);
+        *column = values.into_iter().collect();
     }
 
     #[test]
@@ -521,13 +558,13 @@ mod tests {
         wire.controller = 0;
         assert_eq!(genome_from_proto(&wire).unwrap_err().field, "controller");
         let mut wire = genome_to_proto(&g);
-        wire.clones[1].activations[0] = 99;
+        edit(&mut wire.clones[1].activations, |a| a[0] = 99);
         assert_eq!(
             genome_from_proto(&wire).unwrap_err().field,
             "controller.clones[1].nodes[0].activation"
         );
         let mut wire = genome_to_proto(&g);
-        wire.clones[0].weights[0] = f64::NAN;
+        edit(&mut wire.clones[0].weights, |w| w[0] = f64::NAN);
         assert!(
             genome_from_proto(&wire)
                 .unwrap_err()
@@ -536,7 +573,9 @@ mod tests {
         );
         // Columns of one table that differ in length: the first that differs is named.
         let mut wire = genome_to_proto(&g);
-        wire.clones[1].responses.pop();
+        edit(&mut wire.clones[1].responses, |r| {
+            r.pop();
+        });
         let e = genome_from_proto(&wire).unwrap_err();
         assert_eq!(e.field, "controller.clones[1].responses");
         assert!(
@@ -549,6 +588,28 @@ mod tests {
             genome_from_proto(&wire).unwrap_err().field,
             "controller.clones[0].enabled"
         );
+        // Malformed packed bytes: the column is named, and what is wrong with it.
+        let mut wire = genome_to_proto(&g);
+        let mut bytes = wire.clones[1].weights.as_bytes().to_vec();
+        bytes.pop();
+        wire.clones[1].weights = Column::from_bytes(bytes);
+        let e = genome_from_proto(&wire).unwrap_err();
+        assert_eq!(e.field, "controller.clones[1].weights");
+        assert!(e.reason.contains("end inside a value"), "{e}");
+        let mut wire = genome_to_proto(&g);
+        let mut bytes = wire.clones[0].sources.as_bytes().to_vec();
+        bytes.extend([0x80, 0x80]);
+        wire.clones[0].sources = Column::from_bytes(bytes);
+        let e = genome_from_proto(&wire).unwrap_err();
+        assert_eq!(e.field, "controller.clones[0].sources");
+        let mut wire = genome_to_proto(&g);
+        let mut bytes = wire.clones[0].node_keys.as_bytes().to_vec();
+        // The first key (0, one byte) as eleven bytes.
+        bytes.splice(0..1, [0xff; 10].into_iter().chain([0x00]));
+        wire.clones[0].node_keys = Column::from_bytes(bytes);
+        let e = genome_from_proto(&wire).unwrap_err();
+        assert_eq!(e.field, "controller.clones[0].node_keys");
+        assert!(e.reason.contains("longer than 64 bits"), "{e}");
         let mut s = settings_to_proto(&EvalSettings::default());
         s.physics_step = 0.0;
         assert!(
