@@ -305,22 +305,6 @@ impl<S: Scalar> Column<S> {
         }
         Ok(())
     }
-
-    fn encoded_len(&self, tag: u32) -> usize {
-        if self.bytes.is_empty() {
-            0
-        } else {
-            key_len(tag) + encoded_len_varint(self.bytes.len() as u64) + self.bytes.len()
-        }
-    }
-
-    fn encode(&self, tag: u32, buf: &mut impl BufMut) {
-        if !self.bytes.is_empty() {
-            encode_key(tag, WireType::LengthDelimited, buf);
-            encode_varint(self.bytes.len() as u64, buf);
-            buf.put_slice(&self.bytes);
-        }
-    }
 }
 
 impl<S: Scalar> FromIterator<S::Value> for Column<S> {
@@ -385,8 +369,25 @@ pub struct Network {
     pub enabled: Column<Bool>,
 }
 
-impl Message for Network {
-    fn encode_raw(&self, buf: &mut impl BufMut) {
+/// The number of values of a network's node columns and of its connection columns, by name.
+pub type Lengths = ([(&'static str, usize); 5], [(&'static str, usize); 4]);
+
+/// The columns' field numbers and names, in field order (`genome.proto`).
+const FIELDS: [(u32, &str); 9] = [
+    (3, "node_keys"),
+    (4, "biases"),
+    (5, "responses"),
+    (6, "activations"),
+    (7, "aggregations"),
+    (8, "sources"),
+    (9, "targets"),
+    (10, "weights"),
+    (11, "enabled"),
+];
+
+impl Network {
+    /// Every column's packed bytes, in [`FIELDS`]' order.
+    fn columns(&self) -> [&[u8]; 9] {
         let Network {
             node_keys,
             biases,
@@ -398,15 +399,61 @@ impl Message for Network {
             weights,
             enabled,
         } = self;
-        node_keys.encode(3, buf);
-        biases.encode(4, buf);
-        responses.encode(5, buf);
-        activations.encode(6, buf);
-        aggregations.encode(7, buf);
-        sources.encode(8, buf);
-        targets.encode(9, buf);
-        weights.encode(10, buf);
-        enabled.encode(11, buf);
+        [
+            node_keys.as_bytes(),
+            biases.as_bytes(),
+            responses.as_bytes(),
+            activations.as_bytes(),
+            aggregations.as_bytes(),
+            sources.as_bytes(),
+            targets.as_bytes(),
+            weights.as_bytes(),
+            enabled.as_bytes(),
+        ]
+    }
+
+    /// The number of values of each node column and of each connection column, by name: a
+    /// table's columns must be equally long.
+    pub fn lengths(&self) -> Lengths {
+        let Network {
+            node_keys,
+            biases,
+            responses,
+            activations,
+            aggregations,
+            sources,
+            targets,
+            weights,
+            enabled,
+        } = self;
+        let name = |i: usize| FIELDS[i].1;
+        (
+            [
+                (name(0), node_keys.len()),
+                (name(1), biases.len()),
+                (name(2), responses.len()),
+                (name(3), activations.len()),
+                (name(4), aggregations.len()),
+            ],
+            [
+                (name(5), sources.len()),
+                (name(6), targets.len()),
+                (name(7), weights.len()),
+                (name(8), enabled.len()),
+            ],
+        )
+    }
+}
+
+impl Message for Network {
+    fn encode_raw(&self, buf: &mut impl BufMut) {
+        for (&(tag, _), bytes) in FIELDS.iter().zip(self.columns()) {
+            if !bytes.is_empty() {
+                encode_key(tag, WireType::LengthDelimited, buf);
+                encode_varint(bytes.len() as u64, buf);
+                buf.put_slice(bytes);
+            }
+        }
     }
 
     fn merge_field(
@@ -429,52 +476,28 @@ impl Message for Network {
             _ => skip_field(wire_type, tag, buf, ctx),
         }
         .map_err(|mut e| {
-            e.push("Network", column_name(tag));
+            let name = FIELDS
+                .iter()
+                .find(|f| f.0 == tag)
+                .map_or("unknown field", |f| f.1);
+            e.push("Network", name);
             e
         })
     }
 
     fn encoded_len(&self) -> usize {
-        let Network {
-            node_keys,
-            biases,
-            responses,
-            activations,
-            aggregations,
-            sources,
-            targets,
-            weights,
-            enabled,
-        } = self;
-        node_keys.encoded_len(3)
-            + biases.encoded_len(4)
-            + responses.encoded_len(5)
-            + activations.encoded_len(6)
-            + aggregations.encoded_len(7)
-            + sources.encoded_len(8)
-            + targets.encoded_len(9)
-            + weights.encoded_len(10)
-            + enabled.encoded_len(11)
+        FIELDS
+            .iter()
+            .zip(self.columns())
+            .filter(|(_, bytes)| !bytes.is_empty())
+            .map(|(&(tag, _), bytes)| {
+                key_len(tag) + encoded_len_varint(bytes.len() as u64) + bytes.len()
+            })
+            .sum()
     }
 
     fn clear(&mut self) {
         *self = Network::default();
-    }
-}
-
-/// A field's name, for decode errors.
-fn column_name(tag: u32) -> &'static str {
-    match tag {
-        3 => "node_keys",
-        4 => "biases",
-        5 => "responses",
-        6 => "activations",
-        7 => "aggregations",
-        8 => "sources",
-        9 => "targets",
-        10 => "weights",
-        11 => "enabled",
-        _ => "unknown field",
     }
 }
 

@@ -198,41 +198,9 @@ fn table_len(
     }
 }
 
-/// The lengths of a network's node columns and of its connection columns, by name.
-type Columns = ([(&'static str, usize); 5], [(&'static str, usize); 4]);
-
-fn column_lengths(n: &pb::Network) -> Columns {
-    let pb::Network {
-        node_keys,
-        biases,
-        responses,
-        activations,
-        aggregations,
-        sources,
-        targets,
-        weights,
-        enabled,
-    } = n;
-    (
-        [
-            ("node_keys", node_keys.len()),
-            ("biases", biases.len()),
-            ("responses", responses.len()),
-            ("activations", activations.len()),
-            ("aggregations", aggregations.len()),
-        ],
-        [
-            ("sources", sources.len()),
-            ("targets", targets.len()),
-            ("weights", weights.len()),
-            ("enabled", enabled.len()),
-        ],
-    )
-}
-
 /// The most genes any column of a network claims: what the size limit counts.
 fn network_genes(n: &pb::Network) -> usize {
-    let (nodes, connections) = column_lengths(n);
+    let (nodes, connections) = n.lengths();
     let longest = |columns: &[(&str, usize)]| columns.iter().map(|c| c.1).max().unwrap_or(0);
     longest(&nodes) + longest(&connections)
 }
@@ -264,7 +232,7 @@ fn network_from_proto(n: &pb::Network, path: impl Fn() -> String) -> Result<Netw
         weights,
         enabled,
     } = n;
-    let (node_columns, connection_columns) = column_lengths(n);
+    let (node_columns, connection_columns) = n.lengths();
     table_len(&node_columns, "nodes", &path)?;
     table_len(&connection_columns, "connections", &path)?;
     // Each column is read in one pass; the counts above are exact for well-formed bytes, so
