@@ -189,8 +189,8 @@ struct State {
 
 /// The median of a growing list of durations, kept as it grows: the straggler threshold and
 /// every answer's pace need it. Taken from a copy of the list at each answer, it cost time
-/// quadratic in a batch (4 % of `modbots bench-scheduler`'s samples with its batches of
-/// 20,000 jobs).
+/// quadratic in a batch: with `modbots bench-scheduler`'s batches of 20,000 jobs, which one
+/// call per job answers one at a time, it halved that way's rate (docs/proto.md, "Speed").
 #[derive(Debug, Default)]
 struct RunningMedian {
     /// The smaller half: `len() / 2` values.
