@@ -207,18 +207,10 @@ where
     S::Value: fmt::Debug,
 {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let mut list = f.debug_list();
-        let mut rest = &self.bytes[..];
-        while !rest.is_empty() {
-            match S::take(&mut rest) {
-                Ok(v) => list.entry(&v),
-                Err(e) => {
-                    list.entry(&format_args!("<{e}: {:02x?}>", rest));
-                    break;
-                }
-            };
+        match self.to_vec() {
+            Ok(values) => f.debug_list().entries(values).finish(),
+            Err(e) => write!(f, "<{e}: {:02x?}>", self.bytes),
         }
-        list.finish()
     }
 }
 
@@ -269,14 +261,6 @@ impl<S: Scalar> Column<S> {
         Ok(values)
     }
 
-    /// The values in order, each decoded as it is reached; the first fault ends them.
-    pub fn values(&self) -> Values<'_, S> {
-        Values {
-            rest: &self.bytes,
-            kind: PhantomData,
-        }
-    }
-
     fn merge(
         &mut self,
         wire_type: WireType,
@@ -314,35 +298,6 @@ impl<S: Scalar> FromIterator<S::Value> for Column<S> {
             column.push(v);
         }
         column
-    }
-}
-
-/// The values of a [`Column`], decoded one by one.
-pub struct Values<'a, S> {
-    rest: &'a [u8],
-    kind: PhantomData<S>,
-}
-
-impl<S: Scalar> Values<'_, S> {
-    /// The bytes not yet read: empty once every value is read from well-formed bytes.
-    pub fn rest(&self) -> &[u8] {
-        self.rest
-    }
-}
-
-impl<S: Scalar> Iterator for Values<'_, S> {
-    type Item = Result<S::Value, Malformed>;
-
-    #[inline]
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.rest.is_empty() {
-            return None;
-        }
-        let value = S::take(&mut self.rest);
-        if value.is_err() {
-            self.rest = &[];
-        }
-        Some(value)
     }
 }
 
@@ -553,10 +508,7 @@ mod tests {
     }
 
     fn values<S: Scalar>(c: &Column<S>) -> Vec<S::Value> {
-        let mut values = c.values();
-        let all = values.by_ref().collect::<Result<Vec<_>, _>>().unwrap();
-        assert!(values.rest().is_empty());
-        all
+        c.to_vec().unwrap()
     }
 
     /// Hand-picked extremes (every varint length, negative enums, NaN and infinities) and
@@ -672,24 +624,23 @@ mod tests {
     fn malformed_columns_are_found_when_read() {
         let mut truncated = Column::<SInt64>::from_iter([5, 1 << 40]);
         truncated.bytes.pop();
-        let mut v = truncated.values();
-        assert_eq!(v.next(), Some(Ok(5)));
-        assert_eq!(v.next(), Some(Err(Malformed::Truncated)));
-        assert_eq!(v.next(), None);
+        assert_eq!(truncated.to_vec(), Err(Malformed::Truncated));
         assert_eq!(truncated.len(), 1);
 
         let overlong = Column::<Enum>::from_bytes(vec![0xff; 11]);
-        assert_eq!(overlong.values().next(), Some(Err(Malformed::Overlong)));
+        assert_eq!(overlong.to_vec(), Err(Malformed::Overlong));
         let too_big = Column::<Bool>::from_bytes([vec![0xff; 9], vec![0x02]].concat());
-        assert_eq!(too_big.values().next(), Some(Err(Malformed::Overlong)));
+        assert_eq!(too_big.to_vec(), Err(Malformed::Overlong));
         let largest = Column::<SInt64>::from_bytes([vec![0xff; 9], vec![0x01]].concat());
         assert_eq!(values(&largest), [i64::MIN]);
 
         let doubles = Column::<Double>::from_bytes(vec![0; 13]);
         assert_eq!(doubles.len(), 2);
-        let mut v = doubles.values();
-        assert_eq!(v.next(), Some(Ok(0.0)));
-        assert_eq!(v.next(), Some(Err(Malformed::Truncated)));
+        assert_eq!(doubles.to_vec(), Err(Malformed::Truncated));
+        assert_eq!(
+            values(&Column::<Double>::from_bytes(vec![0; 16])),
+            [0.0, 0.0]
+        );
     }
 
     #[test]

@@ -504,7 +504,7 @@ mod tests {
 
     /// Changes a column's values.
     fn edit<S: Scalar>(column: &mut Column<S>, f: impl FnOnce(&mut Vec<S::Value>)) {
-        let mut values = column.values().collect::<Result<Vec<_>, _>>().unwrap();
+        let mut values = column.to_vec().unwrap();
         f(&mut values);
         *column = values.into_iter().collect();
     }
