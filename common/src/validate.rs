@@ -41,13 +41,14 @@ impl Errors {
         self.0.push(ValidationError::new(path, reason));
     }
 
-    fn finite_in(&mut self, path: String, v: f64, bounds: Option<(f64, f64)>) {
+    /// `path` is only formatted for a value refused: a valid genome formats no path.
+    fn finite_in(&mut self, path: impl FnOnce() -> String, v: f64, bounds: Option<(f64, f64)>) {
         if !v.is_finite() {
-            self.push(path, format!("must be a finite number, got {v}"));
+            self.push(path(), format!("must be a finite number, got {v}"));
         } else if let Some((lo, hi)) = bounds
             && !(lo..=hi).contains(&v)
         {
-            self.push(path, format!("must lie in [{lo}, {hi}], got {v}"));
+            self.push(path(), format!("must lie in [{lo}, {hi}], got {v}"));
         }
     }
 }
@@ -80,7 +81,7 @@ pub(crate) fn genome_json(g: &GenomeJson) -> Vec<ValidationError> {
             }
             for (i, net) in clones.iter().enumerate() {
                 network(
-                    &format!("controller.clones[{i}]"),
+                    || format!("controller.clones[{i}]"),
                     net,
                     &NeatConfig::THREE_TO_ONE,
                     &mut e,
@@ -89,7 +90,7 @@ pub(crate) fn genome_json(g: &GenomeJson) -> Vec<ValidationError> {
         }
         (ControllerKind::Centralized, None, Some(net)) => {
             network(
-                "controller.network",
+                || "controller.network".to_string(),
                 net,
                 &NeatConfig::FORTY_FIVE_TO_FIFTEEN,
                 &mut e,
@@ -200,10 +201,10 @@ fn payloads(kind: ControllerKind, modules: &[ModuleJson], e: &mut Errors) {
             }
         }
         if let Some(s) = &m.sine {
-            sine(&at("sine"), s, e);
+            sine(|| at("sine"), s, e);
         }
         if let Some(net) = &m.network {
-            network(&at("network"), net, &NeatConfig::THREE_TO_ONE, e);
+            network(|| at("network"), net, &NeatConfig::THREE_TO_ONE, e);
         }
         if let Some(c) = m.clone
             && c > 1
@@ -213,14 +214,19 @@ fn payloads(kind: ControllerKind, modules: &[ModuleJson], e: &mut Errors) {
     }
 }
 
-fn sine(path: &str, s: &SineParams, e: &mut Errors) {
+/// `path` names the module's `sine`, and is only called for a value refused.
+fn sine(path: impl Fn() -> String, s: &SineParams, e: &mut Errors) {
     e.finite_in(
-        format!("{path}.amplitude"),
+        || format!("{}.amplitude", path()),
         s.amplitude,
         Some(AMPLITUDE_BOUNDS),
     );
-    e.finite_in(format!("{path}.phase"), s.phase, None);
-    e.finite_in(format!("{path}.offset"), s.offset, Some(OFFSET_BOUNDS));
+    e.finite_in(|| format!("{}.phase", path()), s.phase, None);
+    e.finite_in(
+        || format!("{}.offset", path()),
+        s.offset,
+        Some(OFFSET_BOUNDS),
+    );
 }
 
 /// A network must have the shape its config defines: output keys `0..m` present, hidden keys
@@ -231,9 +237,9 @@ fn sine(path: &str, s: &SineParams, e: &mut Errors) {
 /// [`network_is_valid`] without building a path or a message; only an invalid one is walked
 /// again to report each problem. A centralized genome's 2,700 connections took about 0.5 ms to
 /// check with a path formatted per value.
-fn network(path: &str, net: &Network, config: &NeatConfig, e: &mut Errors) {
+fn network(path: impl FnOnce() -> String, net: &Network, config: &NeatConfig, e: &mut Errors) {
     if !network_is_valid(net, config) {
-        network_errors(path, net, config, e);
+        network_errors(&path(), net, config, e);
     }
 }
 
@@ -261,7 +267,14 @@ fn network_is_valid(net: &Network, config: &NeatConfig) -> bool {
     if keys.windows(2).any(|w| w[0] == w[1]) {
         return false;
     }
-    let rank = |key: i64| keys.binary_search(&key).ok();
+    // The keys are unique and >= 0, so output keys 0..m, once present, are ranks 0..m: a key
+    // is first tried as its own rank (`keys[r] == key` means rank `r`), and only hidden keys,
+    // numbered from a counter the run shares, are searched. The search for every connection's
+    // two ends was most of this check's cost for a centralized network.
+    let rank = |key: i64| match keys.get(key as usize) {
+        Some(&at) if at == key => Some(key as usize),
+        _ => keys.binary_search(&key).ok(),
+    };
     if !(0..m).all(|o| rank(o).is_some()) {
         return false;
     }
@@ -319,12 +332,12 @@ fn network_errors(path: &str, net: &Network, config: &NeatConfig, e: &mut Errors
             e.push(format!("{at}.key"), format!("duplicate node key {}", n.key));
         }
         e.finite_in(
-            format!("{at}.bias"),
+            || format!("{at}.bias"),
             n.bias,
             Some((config.bias.min, config.bias.max)),
         );
         e.finite_in(
-            format!("{at}.response"),
+            || format!("{at}.response"),
             n.response,
             Some((config.response.min, config.response.max)),
         );
@@ -377,7 +390,7 @@ fn network_errors(path: &str, net: &Network, config: &NeatConfig, e: &mut Errors
             );
         }
         e.finite_in(
-            format!("{at}.weight"),
+            || format!("{at}.weight"),
             c.weight,
             Some((config.weight.min, config.weight.max)),
         );

@@ -30,13 +30,15 @@ pub trait Scalar {
     type Value: Copy;
     /// The wire type of one value sent unpacked.
     const UNPACKED: WireType;
+    /// About how many bytes a value takes, to size a column for its values.
+    const TYPICAL_BYTES: usize;
     /// Appends `value`'s packed encoding.
     fn put(value: Self::Value, out: &mut Vec<u8>);
-    /// Reads one value off the front of `bytes`, or says what is wrong with them.
-    fn take(bytes: &mut &[u8]) -> Result<Self::Value, Malformed>;
     /// How many values `bytes` hold, counted without decoding them (exact for well-formed
-    /// bytes; for others [`Scalar::take`] reports the fault when the values are read).
+    /// bytes; for others [`Scalar::take_all`] reports the fault when the values are read).
     fn count(bytes: &[u8]) -> usize;
+    /// Every value of `bytes`, or the first fault, read in one loop over the column.
+    fn take_all(bytes: &[u8]) -> Result<Vec<Self::Value>, Malformed>;
 }
 
 /// What is wrong with a column's bytes.
@@ -94,6 +96,23 @@ fn count_varints(bytes: &[u8]) -> usize {
     bytes.iter().filter(|&&b| b < 0x80).count()
 }
 
+/// Every varint of `bytes`, each as `value` makes it. A column whose values are all one byte
+/// (enums, flags, small keys: the count then equals the length) is read in one pass without a
+/// varint's branches.
+#[inline(always)]
+fn take_all_varints<T>(bytes: &[u8], value: impl Fn(u64) -> T) -> Result<Vec<T>, Malformed> {
+    let count = count_varints(bytes);
+    if count == bytes.len() {
+        return Ok(bytes.iter().map(|&b| value(u64::from(b))).collect());
+    }
+    let mut values = Vec::with_capacity(count);
+    let mut rest = bytes;
+    while !rest.is_empty() {
+        values.push(value(take_varint(&mut rest)?));
+    }
+    Ok(values)
+}
+
 /// Appends a varint to `out`.
 #[inline]
 fn put_varint(mut v: u64, out: &mut Vec<u8>) {
@@ -120,61 +139,72 @@ pub struct Bool;
 impl Scalar for SInt64 {
     type Value = i64;
     const UNPACKED: WireType = WireType::Varint;
+    const TYPICAL_BYTES: usize = 2;
     fn put(value: i64, out: &mut Vec<u8>) {
         put_varint(((value << 1) ^ (value >> 63)) as u64, out);
-    }
-    fn take(bytes: &mut &[u8]) -> Result<i64, Malformed> {
-        let v = take_varint(bytes)?;
-        Ok(((v >> 1) as i64) ^ -((v & 1) as i64))
     }
     fn count(bytes: &[u8]) -> usize {
         count_varints(bytes)
     }
+    fn take_all(bytes: &[u8]) -> Result<Vec<i64>, Malformed> {
+        take_all_varints(bytes, unzigzag)
+    }
+}
+
+/// A `sint64`'s value from its zigzag varint.
+#[inline(always)]
+fn unzigzag(v: u64) -> i64 {
+    ((v >> 1) as i64) ^ -((v & 1) as i64)
 }
 
 impl Scalar for Double {
     type Value = f64;
     const UNPACKED: WireType = WireType::SixtyFourBit;
+    const TYPICAL_BYTES: usize = 8;
     fn put(value: f64, out: &mut Vec<u8>) {
         out.extend_from_slice(&value.to_le_bytes());
-    }
-    fn take(bytes: &mut &[u8]) -> Result<f64, Malformed> {
-        let (value, rest) = bytes.split_first_chunk::<8>().ok_or(Malformed::Truncated)?;
-        *bytes = rest;
-        Ok(f64::from_le_bytes(*value))
     }
     fn count(bytes: &[u8]) -> usize {
         // A last value cut short counts, so that it is reported as such.
         bytes.len().div_ceil(8)
+    }
+    fn take_all(bytes: &[u8]) -> Result<Vec<f64>, Malformed> {
+        let (values, rest) = bytes.as_chunks::<8>();
+        if !rest.is_empty() {
+            return Err(Malformed::Truncated);
+        }
+        Ok(values.iter().map(|&v| f64::from_le_bytes(v)).collect())
     }
 }
 
 impl Scalar for Enum {
     type Value = i32;
     const UNPACKED: WireType = WireType::Varint;
+    const TYPICAL_BYTES: usize = 1;
     fn put(value: i32, out: &mut Vec<u8>) {
         put_varint(i64::from(value) as u64, out);
     }
-    fn take(bytes: &mut &[u8]) -> Result<i32, Malformed> {
-        // As generated code reads an `int32`: the low 32 bits.
-        Ok(take_varint(bytes)? as i32)
-    }
     fn count(bytes: &[u8]) -> usize {
         count_varints(bytes)
+    }
+    fn take_all(bytes: &[u8]) -> Result<Vec<i32>, Malformed> {
+        // As generated code reads an `int32`: the low 32 bits.
+        take_all_varints(bytes, |v| v as i32)
     }
 }
 
 impl Scalar for Bool {
     type Value = bool;
     const UNPACKED: WireType = WireType::Varint;
+    const TYPICAL_BYTES: usize = 1;
     fn put(value: bool, out: &mut Vec<u8>) {
         out.push(u8::from(value));
     }
-    fn take(bytes: &mut &[u8]) -> Result<bool, Malformed> {
-        Ok(take_varint(bytes)? != 0)
-    }
     fn count(bytes: &[u8]) -> usize {
         count_varints(bytes)
+    }
+    fn take_all(bytes: &[u8]) -> Result<Vec<bool>, Malformed> {
+        take_all_varints(bytes, |v| v != 0)
     }
 }
 
@@ -235,9 +265,9 @@ impl<S> Column<S> {
 }
 
 impl<S: Scalar> Column<S> {
-    /// An empty column with room for `values` values of about `bytes_per_value` bytes.
-    pub fn with_capacity(values: usize, bytes_per_value: usize) -> Self {
-        Column::from_bytes(Vec::with_capacity(values * bytes_per_value))
+    /// An empty column with room for about `values` values.
+    pub fn with_capacity(values: usize) -> Self {
+        Column::from_bytes(Vec::with_capacity(values * S::TYPICAL_BYTES))
     }
 
     /// Appends a value.
@@ -253,12 +283,7 @@ impl<S: Scalar> Column<S> {
 
     /// Every value, in order, or the first fault.
     pub fn to_vec(&self) -> Result<Vec<S::Value>, Malformed> {
-        let mut values = Vec::with_capacity(self.len());
-        let mut rest = &self.bytes[..];
-        while !rest.is_empty() {
-            values.push(S::take(&mut rest)?);
-        }
-        Ok(values)
+        S::take_all(&self.bytes)
     }
 
     fn merge(
@@ -291,9 +316,11 @@ impl<S: Scalar> Column<S> {
     }
 }
 
+/// A column of these values, sized for them from the iterator's length.
 impl<S: Scalar> FromIterator<S::Value> for Column<S> {
     fn from_iter<I: IntoIterator<Item = S::Value>>(values: I) -> Self {
-        let mut column = Column::default();
+        let values = values.into_iter();
+        let mut column = Column::with_capacity(values.size_hint().0);
         for v in values {
             column.push(v);
         }
@@ -341,6 +368,17 @@ const FIELDS: [(u32, &str); 9] = [
 ];
 
 impl Network {
+    /// The columns' field names, in field order: the node columns, then the connection columns.
+    pub const FIELD_NAMES: [&'static str; 9] = {
+        let mut names = [""; 9];
+        let mut i = 0;
+        while i < names.len() {
+            names[i] = FIELDS[i].1;
+            i += 1;
+        }
+        names
+    };
+
     /// Every column's packed bytes, in [`FIELDS`]' order.
     fn columns(&self) -> [&[u8]; 9] {
         let Network {
@@ -365,6 +403,13 @@ impl Network {
             weights.as_bytes(),
             enabled.as_bytes(),
         ]
+    }
+
+    /// The byte length of each node column and of each connection column, in field order: no
+    /// column holds more values than bytes, and these need no walk over the values.
+    pub fn byte_lengths(&self) -> ([usize; 5], [usize; 4]) {
+        let [a, b, c, d, e, f, g, h, i] = self.columns().map(<[u8]>::len);
+        ([a, b, c, d, e], [f, g, h, i])
     }
 
     /// The number of values of each node column and of each connection column, by name: a
@@ -512,7 +557,7 @@ mod tests {
     }
 
     /// Hand-picked extremes (every varint length, negative enums, NaN and infinities) and
-    /// random values of every magnitude.
+    /// random values of every magnitude; for even seeds, the targets are all one byte long.
     fn generated(seed: u64) -> Generated {
         let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
         let mut next = move || {
@@ -531,6 +576,10 @@ mod tests {
             v.extend((0..n).map(|_| f64::from_bits(next())));
             v
         };
+        // Values of one byte each (-64..=63), so that a column is read the short way.
+        let small = |n: usize, next: &mut dyn FnMut() -> u64| -> Vec<i64> {
+            (0..n).map(|_| (next() % 128) as i64 - 64).collect()
+        };
         let n = (seed % 50) as usize;
         Generated {
             node_keys: ints(n, &mut next),
@@ -539,7 +588,11 @@ mod tests {
             activations: vec![0, 1, 3, -1, i32::MAX, i32::MIN, 200],
             aggregations: (0..n as i32).collect(),
             sources: ints(2 * n, &mut next),
-            targets: ints(n + 3, &mut next),
+            targets: if seed.is_multiple_of(2) {
+                small(n + 3, &mut next)
+            } else {
+                ints(n + 3, &mut next)
+            },
             weights: floats(2 * n, &mut next),
             enabled: (0..n).map(|i| i % 3 == 0).collect(),
         }

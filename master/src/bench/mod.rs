@@ -242,7 +242,8 @@ pub struct SchedulerReport {
     pub lookahead_per_worker: usize,
     /// What the jobs are.
     pub genomes: String,
-    /// What a job costs to encode and decode, by controller (measured before the rounds).
+    /// What a job costs to encode and decode, by controller (measured before the rounds, the
+    /// median of five passes over the same genomes).
     pub conversion: Vec<Conversion>,
     /// Every round, in the order run.
     pub rounds: Vec<Round>,
@@ -263,34 +264,44 @@ pub struct Conversion {
     pub decode_us: f64,
 }
 
-/// Times encoding and decoding `count` random genomes of each controller.
+/// Times encoding and decoding `count` random genomes of each controller, [`PASSES`] times
+/// over the same genomes, and gives the median pass of each: a first pass also pays for the
+/// memory it touches first, which a worker serving jobs has long since mapped.
 fn conversions(count: usize) -> anyhow::Result<Vec<Conversion>> {
     use prost::Message;
+    /// Passes over the genomes; the median is reported.
+    const PASSES: usize = 5;
     let settings = EvalSettings::default();
     ControllerKind::ALL
         .iter()
         .map(|&kind| {
             let genomes = random_genomes(count, &[kind]);
-            let started = Instant::now();
-            let bytes: Vec<Vec<u8>> = genomes
-                .iter()
-                .enumerate()
-                .map(|(i, g)| {
-                    modbots_proto::job_to_proto(i.to_string(), g, &settings).encode_to_vec()
-                })
-                .collect();
-            let encode = started.elapsed().as_secs_f64();
-            let started = Instant::now();
-            for (i, b) in bytes.iter().enumerate() {
-                let message = pb::EvalJob::decode(&b[..])?;
-                modbots_proto::job_from_proto(i, &message)?;
+            let (mut encode, mut decode, mut job_bytes) = (Vec::new(), Vec::new(), 0);
+            for _ in 0..PASSES {
+                let started = Instant::now();
+                let bytes: Vec<Vec<u8>> = genomes
+                    .iter()
+                    .enumerate()
+                    .map(|(i, g)| {
+                        modbots_proto::job_to_proto(i.to_string(), g, &settings).encode_to_vec()
+                    })
+                    .collect();
+                encode.push(started.elapsed().as_secs_f64());
+                let started = Instant::now();
+                for (i, b) in bytes.iter().enumerate() {
+                    let message = pb::EvalJob::decode(&b[..])?;
+                    modbots_proto::job_from_proto(i, &message)?;
+                }
+                decode.push(started.elapsed().as_secs_f64());
+                job_bytes = bytes.iter().map(Vec::len).sum::<usize>() / count;
             }
-            let decode = started.elapsed().as_secs_f64();
+            let per_job =
+                |times: &[f64]| crate::report::stats::percentile(times, 50.0) / count as f64 * 1e6;
             Ok(Conversion {
                 controller: kind.to_string(),
-                job_bytes: bytes.iter().map(Vec::len).sum::<usize>() / count,
-                encode_us: encode / count as f64 * 1e6,
-                decode_us: decode / count as f64 * 1e6,
+                job_bytes,
+                encode_us: per_job(&encode),
+                decode_us: per_job(&decode),
             })
         })
         .collect()

@@ -42,13 +42,18 @@ fn check_size(g: &pb::Genome) -> Result<(), WireError> {
             ),
         ));
     }
-    let genes: usize = g
-        .network
-        .iter()
-        .chain(&g.clones)
-        .chain(g.modules.iter().filter_map(|m| m.network.as_ref()))
-        .map(network_genes)
-        .sum();
+    let networks = || {
+        g.network
+            .iter()
+            .chain(&g.clones)
+            .chain(g.modules.iter().filter_map(|m| m.network.as_ref()))
+    };
+    // Counting a varint column's values reads all its bytes: only done when the byte lengths
+    // do not already keep the genome within the limit.
+    if networks().map(network_genes_bound).sum::<usize>() <= MAX_WIRE_GENES {
+        return Ok(());
+    }
+    let genes: usize = networks().map(network_genes).sum();
     if genes > MAX_WIRE_GENES {
         return Err(err(
             "networks",
@@ -138,15 +143,15 @@ fn network_to_proto(n: &Network) -> pb::Network {
     let Network { nodes, connections } = n;
     let (n, c) = (nodes.len(), connections.len());
     let mut wire = pb::Network {
-        node_keys: Column::with_capacity(n, 2),
-        biases: Column::with_capacity(n, 8),
-        responses: Column::with_capacity(n, 8),
-        activations: Column::with_capacity(n, 1),
-        aggregations: Column::with_capacity(n, 1),
-        sources: Column::with_capacity(c, 2),
-        targets: Column::with_capacity(c, 2),
-        weights: Column::with_capacity(c, 8),
-        enabled: Column::with_capacity(c, 1),
+        node_keys: Column::with_capacity(n),
+        biases: Column::with_capacity(n),
+        responses: Column::with_capacity(n),
+        activations: Column::with_capacity(n),
+        aggregations: Column::with_capacity(n),
+        sources: Column::with_capacity(c),
+        targets: Column::with_capacity(c),
+        weights: Column::with_capacity(c),
+        enabled: Column::with_capacity(c),
     };
     for g in nodes {
         let NodeGene {
@@ -205,6 +210,12 @@ fn network_genes(n: &pb::Network) -> usize {
     longest(&nodes) + longest(&connections)
 }
 
+/// A bound on [`network_genes`] that reads no values: no column holds more values than bytes.
+fn network_genes_bound(n: &pb::Network) -> usize {
+    let (nodes, connections) = n.byte_lengths();
+    nodes.into_iter().max().unwrap_or(0) + connections.into_iter().max().unwrap_or(0)
+}
+
 /// A column's values, or an error naming it and what is wrong with its bytes.
 fn column_values<S: Scalar>(
     column: &Column<S>,
@@ -232,16 +243,38 @@ fn network_from_proto(n: &pb::Network, path: impl Fn() -> String) -> Result<Netw
         weights,
         enabled,
     } = n;
-    let (node_columns, connection_columns) = n.lengths();
-    table_len(&node_columns, "nodes", &path)?;
-    table_len(&connection_columns, "connections", &path)?;
-    // Each column is read in one pass; the counts above are exact for well-formed bytes, so
-    // columns of one table that read alike are equally long.
-    let keys = column_values(node_keys, "node_keys", &path)?;
-    let biases = column_values(biases, "biases", &path)?;
-    let responses = column_values(responses, "responses", &path)?;
-    let activations = column_values(activations, "activations", &path)?;
-    let aggregations = column_values(aggregations, "aggregations", &path)?;
+    // Each column is read in one pass, and then a table's columns must be equally long.
+    let [n0, n1, n2, n3, n4, c0, c1, c2, c3] = pb::Network::FIELD_NAMES;
+    let keys = column_values(node_keys, n0, &path)?;
+    let biases = column_values(biases, n1, &path)?;
+    let responses = column_values(responses, n2, &path)?;
+    let activations = column_values(activations, n3, &path)?;
+    let aggregations = column_values(aggregations, n4, &path)?;
+    let sources = column_values(sources, c0, &path)?;
+    let targets = column_values(targets, c1, &path)?;
+    let weights = column_values(weights, c2, &path)?;
+    let enabled = column_values(enabled, c3, &path)?;
+    table_len(
+        &[
+            (n0, keys.len()),
+            (n1, biases.len()),
+            (n2, responses.len()),
+            (n3, activations.len()),
+            (n4, aggregations.len()),
+        ],
+        "nodes",
+        &path,
+    )?;
+    table_len(
+        &[
+            (c0, sources.len()),
+            (c1, targets.len()),
+            (c2, weights.len()),
+            (c3, enabled.len()),
+        ],
+        "connections",
+        &path,
+    )?;
     let nodes = (keys.into_iter().zip(biases).zip(responses))
         .zip(activations.into_iter().zip(aggregations))
         .enumerate()
@@ -261,10 +294,6 @@ fn network_from_proto(n: &pb::Network, path: impl Fn() -> String) -> Result<Netw
             },
         )
         .collect::<Result<Vec<_>, WireError>>()?;
-    let sources = column_values(sources, "sources", &path)?;
-    let targets = column_values(targets, "targets", &path)?;
-    let weights = column_values(weights, "weights", &path)?;
-    let enabled = column_values(enabled, "enabled", &path)?;
     let connections = (sources.into_iter().zip(targets))
         .zip(weights.into_iter().zip(enabled))
         .map(|((source, target), (weight, enabled))| ConnectionGene {
