@@ -22,6 +22,8 @@ use crate::presets::ControllerKind;
 use crate::validate::{self, ValidationError};
 use serde::{Deserialize, Serialize};
 
+mod print;
+
 /// The genome format version this build reads and writes.
 pub const FORMAT_VERSION: u32 = 1;
 
@@ -134,14 +136,13 @@ impl Genome {
 
     /// The genome as compact JSON (one line).
     ///
-    /// The master prints every child it breeds, so this is on its hot path: it borrows the
-    /// genome's networks instead of copying them into a [`GenomeJson`], and sizes its buffer
-    /// from the genome instead of growing it (together a twentieth of the master's CPU in
-    /// `modbots bench-cluster`). The text is the one `GenomeJson` prints, byte for byte.
+    /// The master prints every child it breeds, so this is on its hot path: it is printed by
+    /// hand from the genome itself (`format/print.rs`), into a buffer sized from the genome.
+    /// The text is the one `GenomeJson` prints through serde, byte for byte.
     pub fn to_json(&self) -> String {
         let mut out = Vec::with_capacity(text_size_hint(self));
-        serde_json::to_writer(&mut out, &view::of(self)).expect("genomes serialize");
-        String::from_utf8(out).expect("serde_json writes UTF-8")
+        print::genome(&mut out, self);
+        String::from_utf8(out).expect("the printer writes UTF-8")
     }
 
     /// The genome's JSON form as a value, without printing it (for converters that walk it).
@@ -175,8 +176,9 @@ fn text_size_hint(g: &Genome) -> usize {
 }
 
 /// The JSON document borrowed from a genome: the same fields, names and order as [`GenomeJson`]
-/// (a test reads what it prints as a `GenomeJson`, prints that and compares), for printing
-/// without copying the networks.
+/// (a test reads what it prints as a `GenomeJson`, prints that and compares), for serializing
+/// without copying the networks (indented, or as a value; the compact text is printed by hand,
+/// and compared with this view's in `format/print.rs`).
 mod view {
     use super::{Angle, Body, ControllerKind, FORMAT_VERSION, Genome, Network, SineParams};
     use serde::Serialize;
