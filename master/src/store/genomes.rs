@@ -23,9 +23,9 @@
 use anyhow::{Context, bail};
 use rusqlite::{Connection, OptionalExtension, params};
 use sha2::{Digest, Sha256};
-use std::collections::hash_map::Entry;
 use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
+use zstd::zstd_safe::{CCtx, CParameter};
 
 /// The table's definition (part of the migration to version 2).
 pub(crate) const CREATE_TABLE: &str = "CREATE TABLE genomes (
@@ -92,14 +92,6 @@ pub(crate) struct GenomeCodec {
     compressor: zstd::bulk::Compressor<'static>,
     decompressor: zstd::bulk::Decompressor<'static>,
     cache: TextCache,
-    /// Compressors with a parent's text loaded as their dictionary, by genome id, until
-    /// [`GenomeCodec::end_generation`]. Tournament selection gives a generation's 50 children
-    /// some 22 distinct parents, and preparing a dictionary (indexing the parent's text) was
-    /// most of the cost of compressing a child: 12 % of the master's CPU in
-    /// `modbots bench-cluster` when it was done for every child (docs/campaign.md). A
-    /// compressor keeps its prepared dictionary from one frame to the next, so siblings share
-    /// both it and the compressor's context.
-    dictionaries: HashMap<i64, zstd::bulk::Compressor<'static>>,
 }
 
 impl GenomeCodec {
@@ -114,14 +106,7 @@ impl GenomeCodec {
             decompressor: zstd::bulk::Decompressor::new()
                 .context("cannot set up zstd decompression")?,
             cache: TextCache::default(),
-            dictionaries: HashMap::new(),
         })
-    }
-
-    /// Drops the prepared dictionaries: their genomes are parents no more once a generation is
-    /// committed (or its transaction failed).
-    pub(crate) fn end_generation(&mut self) {
-        self.dictionaries.clear();
     }
 
     /// Stores `text`, whose digest is `digest` (unless an identical genome is stored already),
@@ -155,24 +140,12 @@ impl GenomeCodec {
         }
         let base = parent.filter(|p| p.depth < MAX_DEPTH);
         let frame = match base {
-            Some(p) => {
-                let compressor = match self.dictionaries.entry(p.id) {
-                    Entry::Occupied(e) => e.into_mut(),
-                    Entry::Vacant(e) => {
-                        let mut compressor =
-                            zstd::bulk::Compressor::with_dictionary(DELTA_LEVEL, p.text.as_bytes())
-                                .context("cannot load a zstd dictionary")?;
-                        compressor
-                            .include_checksum(true)
-                            .context("cannot set zstd's checksum flag")?;
-                        e.insert(compressor)
-                    }
-                };
-                compressor.compress(text.as_bytes())
-            }
-            None => self.compressor.compress(text.as_bytes()),
-        }
-        .context("cannot compress a genome")?;
+            Some(p) => delta_frame(text, &p.text),
+            None => self
+                .compressor
+                .compress(text.as_bytes())
+                .context("cannot compress a genome"),
+        }?;
         let depth = base.map_or(0, |p| p.depth + 1);
         conn.prepare_cached(
             "INSERT INTO genomes (key, base, depth, length, frame) VALUES (?1, ?2, ?3, ?4, ?5)",
@@ -230,6 +203,29 @@ impl GenomeCodec {
         }
         Ok(below.expect("the walk ends at a text"))
     }
+}
+
+/// `text` as a zstd frame against `parent`'s text, which the compressor references as a prefix
+/// (raw content that the frame's matches may point into), as a reader then loads it as the
+/// frame's dictionary. Referencing the prefix indexes the parent's text quickly for this one
+/// frame; preparing it as a dictionary indexed it fully, once per parent and generation, which
+/// cost more than compressing its two or three children (`docs/store.md`, "Compression
+/// against the parent"). The frame depends only on the two texts.
+pub(crate) fn delta_frame(text: &str, parent: &str) -> anyhow::Result<Vec<u8>> {
+    let fault = |what: &str, code: usize| {
+        anyhow::anyhow!("cannot {what}: {}", zstd::zstd_safe::get_error_name(code))
+    };
+    let mut cctx = CCtx::try_create().context("cannot set up zstd compression")?;
+    cctx.set_parameter(CParameter::CompressionLevel(DELTA_LEVEL))
+        .map_err(|c| fault("set zstd's level", c))?;
+    cctx.set_parameter(CParameter::ChecksumFlag(true))
+        .map_err(|c| fault("set zstd's checksum flag", c))?;
+    cctx.ref_prefix(parent.as_bytes())
+        .map_err(|c| fault("reference a parent's text", c))?;
+    let mut frame = Vec::with_capacity(zstd::zstd_safe::compress_bound(text.len()));
+    cctx.compress2(&mut frame, text.as_bytes())
+        .map_err(|c| fault("compress a genome", c))?;
+    Ok(frame)
 }
 
 /// One row of `genomes`, as read.

@@ -104,9 +104,6 @@ fn to_version_2(tx: &rusqlite::Transaction<'_>) -> anyhow::Result<()> {
         if current.generation != Some(generation as u64) {
             previous = std::mem::take(&mut current);
             current.generation = Some(generation as u64);
-            // Only the previous generation's genomes are parents now. Kept for the whole
-            // file, the compressors would hold a loaded dictionary per genome of the run.
-            genome_codec.end_generation();
         }
         let base = match previous.generation {
             Some(g) if g + 1 == generation as u64 => parent.and_then(|p| previous.get(p as usize)),
@@ -613,7 +610,6 @@ impl RunStore {
         }
         self.load_parents(stats.generation)?;
         let written = self.write_generation(stats, individuals, digests);
-        self.codecs.get_mut().genomes.end_generation();
         match written {
             Ok(current) => {
                 self.parents = current;
@@ -1112,11 +1108,11 @@ mod tests {
         store.conn.query_row(sql, [], |r| r.get(0)).unwrap()
     }
 
-    /// Siblings are compressed against one dictionary prepared from their parent's text: each
-    /// frame is the one a dictionary loaded for that child alone gives, and every text reads
-    /// back exactly, in this generation and the next.
+    /// Each delta frame depends only on its text and its parent's (siblings and the order of
+    /// the commit change nothing), a plain zstd decompressor given the parent's text as its
+    /// dictionary reads it, and every text reads back exactly, in this generation and the next.
     #[test]
-    fn siblings_share_their_parent_s_prepared_dictionary() {
+    fn delta_frames_depend_only_on_the_child_and_its_parent() {
         let path = scratch("siblings");
         let mut s = RunStore::open(&path).unwrap();
         let parents = vec![
@@ -1139,7 +1135,7 @@ mod tests {
         assert_eq!(s.individuals(0).unwrap(), parents);
         assert_eq!(s.individuals(1).unwrap(), children);
         assert_eq!(s.individuals(2).unwrap(), grandchildren);
-        // Each delta frame, against a dictionary loaded for it alone.
+        // Each delta frame, made again for it alone, and read without the store.
         let frames: Vec<(Option<i64>, Vec<u8>, i64)> = s
             .conn
             .prepare("SELECT base, frame, id FROM genomes ORDER BY id")
@@ -1158,14 +1154,12 @@ mod tests {
         let mut deltas = 0;
         for (base, frame, id) in &frames {
             let Some(base) = base else { continue };
-            let mut alone = zstd::bulk::Compressor::with_dictionary(
-                genomes::DELTA_LEVEL,
-                texts[base].as_bytes(),
-            )
-            .unwrap();
-            alone.include_checksum(true).unwrap();
-            let expected = alone.compress(texts[id].as_bytes()).unwrap();
-            assert!(*frame == expected, "genome {id}'s frame differs");
+            let alone = genomes::delta_frame(&texts[id], &texts[base]).unwrap();
+            assert!(*frame == alone, "genome {id}'s frame differs");
+            let mut plain =
+                zstd::bulk::Decompressor::with_dictionary(texts[base].as_bytes()).unwrap();
+            let read = plain.decompress(frame, texts[id].len()).unwrap();
+            assert!(read == texts[id].as_bytes(), "genome {id} reads otherwise");
             deltas += 1;
         }
         assert_eq!(deltas, 6);
