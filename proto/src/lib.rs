@@ -65,6 +65,6 @@ pub mod network;
 
 pub use convert::{
     Job, MAX_WIRE_GENES, MAX_WIRE_MODULES, WIRE_REVISION, WireError, evaluation_from_proto,
-    evaluation_to_proto, genome_from_proto, genome_to_proto, job_from_proto, job_to_proto,
-    settings_from_proto, settings_to_proto,
+    evaluation_to_proto, genome_from_bytes, genome_from_proto, genome_to_bytes, genome_to_proto,
+    job_from_proto, job_to_proto, settings_from_proto, settings_to_proto,
 };

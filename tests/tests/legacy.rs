@@ -5,7 +5,10 @@
 //! * files written before model versions and schema migrations (by the build of commit
 //!   353753c, `tests/golden/v1/`): schema version 1 and model version 1 to this build;
 //! * a schema version 1 store written by the last build that wrote that version (commit
-//!   93de38d, `tests/golden/schema1/`), migrated by `modbots migrate`.
+//!   93de38d, `tests/golden/schema1/`), migrated by `modbots migrate`;
+//! * a schema version 2 store written by the last build that wrote that version (commit
+//!   ff935b8, `tests/golden/schema2/`), migrated and resumed: its model version is this
+//!   build's.
 
 use modbots_tests::{run, scratch_dir, stderr, stdout, stored_results};
 use std::path::Path;
@@ -168,15 +171,15 @@ fn a_schema_version_1_store_reads_and_replays_the_same_after_migration() {
         original
     );
 
-    // Migrated: smaller, version 2, and every exported byte the same (genome texts included).
+    // Migrated: smaller, version 3, and every exported byte the same (genome texts included).
     let out = run("modbots", &["migrate", migrated.to_str().unwrap()], None);
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
-        stderr(&out).contains("schema version 1 to 2"),
+        stderr(&out).contains("schema version 1 to 3"),
         "{}",
         stderr(&out)
     );
-    assert_eq!(user_version(&migrated.join("run.sqlite")), 2);
+    assert_eq!(user_version(&migrated.join("run.sqlite")), 3);
     let size = |d: &Path| std::fs::metadata(d.join("run.sqlite")).unwrap().len();
     assert!(
         size(&migrated) < size(&read),
@@ -291,4 +294,137 @@ fn a_service_fails_a_model_1_experiment_and_leaves_its_store_as_it_was() {
         "the refused experiment's store changed"
     );
     assert_eq!(user_version(&store), 1);
+}
+
+/// What a run stored, with whether each fitness was reused and each generation's counts
+/// (`stored_results` and more; wall times left out).
+type Results = (
+    Vec<(i64, i64, String, Option<u64>)>,
+    Vec<bool>,
+    Vec<(usize, usize, usize)>,
+);
+
+fn results(dir: &Path) -> Results {
+    let store = modbots_master::RunStore::open_read_only(&dir.join("run.sqlite")).unwrap();
+    let cached = store
+        .all_individuals()
+        .unwrap()
+        .iter()
+        .map(|r| r.cached)
+        .collect();
+    let counts = store
+        .generations()
+        .unwrap()
+        .iter()
+        .map(|g| (g.evaluations, g.cache_hits, g.failures))
+        .collect();
+    store.close().unwrap();
+    (stored_results(dir), cached, counts)
+}
+
+/// How many of a store's genomes are JSON texts (encoding 0) and wire bytes (encoding 1).
+fn encodings(dir: &Path) -> (i64, i64) {
+    rusqlite::Connection::open_with_flags(
+        dir.join("run.sqlite"),
+        rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY,
+    )
+    .unwrap()
+    .query_row(
+        "SELECT COALESCE(SUM(encoding = 0), 0), COALESCE(SUM(encoding = 1), 0) FROM genomes",
+        [],
+        |r| Ok((r.get(0)?, r.get(1)?)),
+    )
+    .unwrap()
+}
+
+/// A schema version 2 store (genome texts) is read as it is, migrated to version 3 with
+/// every exported byte the same, and resumed, after `modbots migrate` or directly, into
+/// exactly the run that this build makes from scratch: the same genomes, fitnesses, reused
+/// fitnesses and counts, with the stored texts kept and the new genomes in wire bytes.
+#[test]
+fn a_schema_version_2_store_is_migrated_and_resumed_into_the_same_run() {
+    let fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("golden/schema2/runs/copy-seed3/run.sqlite");
+    let root = scratch_dir("schema2");
+    let (read, migrated, resumed, fresh) = (
+        root.join("read"),
+        root.join("migrated"),
+        root.join("resumed"),
+        root.join("fresh"),
+    );
+    for dir in [&read, &migrated, &resumed] {
+        std::fs::create_dir_all(dir).unwrap();
+        std::fs::copy(&fixture, dir.join("run.sqlite")).unwrap();
+    }
+    let original = std::fs::read(&fixture).unwrap();
+    assert_eq!(user_version(&fixture), 2);
+    let v2 = export(&read, &root.join("csv-read"));
+    assert_eq!(std::fs::read(read.join("run.sqlite")).unwrap(), original);
+
+    let out = run("modbots", &["migrate", migrated.to_str().unwrap()], None);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("schema version 2 to 3"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(user_version(&migrated.join("run.sqlite")), 3);
+    assert_eq!(export(&migrated, &root.join("csv-migrated")), v2);
+    let stored = encodings(&migrated);
+    assert!(stored.0 > 0 && stored.1 == 0, "{stored:?}");
+
+    for dir in [&migrated, &resumed] {
+        let out = run(
+            "modbots",
+            &[
+                "resume",
+                dir.to_str().unwrap(),
+                "--generations",
+                "5",
+                "--threads",
+                "1",
+            ],
+            None,
+        );
+        assert!(out.status.success(), "{}", stderr(&out));
+        assert_eq!(user_version(&dir.join("run.sqlite")), 3);
+    }
+    let out = run(
+        "modbots",
+        &[
+            "run",
+            "--controller",
+            "copy",
+            "--seed",
+            "3",
+            "--population",
+            "6",
+            "--generations",
+            "5",
+            "--threads",
+            "1",
+            "--out",
+            fresh.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let expected = results(&fresh);
+    assert!(
+        expected.1[24..].contains(&true),
+        "the resumed generations reuse a fitness"
+    );
+    assert_eq!(
+        expected.0[..24],
+        stored_results(&read)[..],
+        "the fixture is this build's run"
+    );
+    for dir in [&migrated, &resumed] {
+        assert_eq!(results(dir), expected, "{}", dir.display());
+        let (json, wire) = encodings(dir);
+        assert_eq!(json, stored.0, "the stored texts stay");
+        assert!(wire > 0, "new genomes are stored as wire bytes");
+    }
+    assert_eq!(encodings(&fresh).0, 0);
+    std::fs::remove_dir_all(root).unwrap();
 }

@@ -11,8 +11,8 @@ pub mod ga;
 use crate::scheduler::Evaluate;
 use crate::stop::{Stop, Stopped};
 use crate::store::{
-    Best, GenerationRow, GenomeDigest, IndividualRow, Outcome, RunStore, SCHEMA_VERSION,
-    STORE_FILE, unix_now,
+    Best, EncodedGenome, GenerationRow, GenomeDigest, IndividualRow, NewIndividual, Outcome,
+    RunStore, SCHEMA_VERSION, STORE_FILE, unix_now,
 };
 use anyhow::{Context, bail};
 use cache::FitnessCache;
@@ -89,15 +89,15 @@ fn evaluate_generation(
 /// Statistics of a generation, given the best so far before it.
 fn stats(
     generation: u64,
-    rows: &[IndividualRow],
+    rows: &[NewIndividual<'_>],
     previous_best: Option<Best>,
     wall: f64,
 ) -> GenerationRow {
-    let fitness: Vec<Option<f64>> = rows.iter().map(IndividualRow::fitness).collect();
+    let fitness: Vec<Option<f64>> = rows.iter().map(|r| r.evaluation.fitness).collect();
     // The generation's best replaces the best so far only if it strictly exceeds it.
     let mut best = previous_best;
     for r in rows {
-        if let Some(f) = r.fitness()
+        if let Some(f) = r.evaluation.fitness
             && best.is_none_or(|b| f > b.fitness)
         {
             best = Some(Best {
@@ -124,7 +124,10 @@ fn stats(
             / n,
         evaluations: rows.len(),
         cache_hits: rows.iter().filter(|r| r.cached).count(),
-        failures: rows.iter().filter(|r| r.fitness().is_none()).count(),
+        failures: rows
+            .iter()
+            .filter(|r| r.evaluation.fitness.is_none())
+            .count(),
         wall_seconds: wall,
     }
 }
@@ -390,9 +393,8 @@ pub fn run(
             let fitness = rows.iter().map(IndividualRow::fitness).collect();
             let stats = store.generation(last)?.context("missing statistics")?;
             if config.reuse_fitness {
-                for r in store.all_individuals()? {
-                    let key = cache.key(&GenomeDigest::of(&r.genome));
-                    cache.insert(key, r.evaluation);
+                for (digest, evaluation) in store.evaluated_digests()? {
+                    cache.insert(cache.key(&digest), evaluation);
                 }
             }
             store.set_meta(&[
@@ -423,8 +425,9 @@ pub fn run(
                 }
                 (c, p, l)
             };
-        let json: Vec<String> = children.iter().map(Genome::to_json).collect();
-        let digests: Vec<GenomeDigest> = json.iter().map(|j| GenomeDigest::of(j)).collect();
+        // Encoded once: the store keeps these bytes, and the fitness cache keys on their digest.
+        let encoded: Vec<EncodedGenome> = children.iter().map(EncodedGenome::of).collect();
+        let digests: Vec<GenomeDigest> = encoded.iter().map(EncodedGenome::digest).collect();
         let results = match evaluate_generation(
             &config, evaluator, stop, &mut cache, &children, &digests,
         ) {
@@ -445,30 +448,40 @@ pub fn run(
                 return Err(e.context(format!("generation {generation} could not be evaluated; `modbots resume` continues the run")));
             }
         };
-        let rows: Vec<IndividualRow> = results
-            .into_iter()
-            .zip(json)
+        let logs: Vec<Option<String>> = logs
+            .iter()
+            .map(|l| {
+                l.as_ref()
+                    .map(|l| serde_json::to_string(l).expect("logs serialize"))
+            })
+            .collect();
+        let individuals: Vec<NewIndividual<'_>> = results
+            .iter()
+            .zip(&encoded)
             .enumerate()
-            .map(|(i, ((evaluation, cached), genome))| IndividualRow {
+            .map(|(i, ((evaluation, cached), genome))| NewIndividual {
                 generation,
                 index: i,
                 genome,
                 evaluation,
                 parent: parents[i],
-                mutations: logs[i]
-                    .as_ref()
-                    .map(|l| serde_json::to_string(l).expect("logs serialize")),
-                cached,
+                mutations: logs[i].as_deref(),
+                cached: *cached,
             })
             .collect();
-        let stats_row = stats(generation, &rows, best, started.elapsed().as_secs_f64());
-        if let Err(e) = store.commit_digested(&stats_row, &rows, &digests) {
+        let stats_row = stats(
+            generation,
+            &individuals,
+            best,
+            started.elapsed().as_secs_f64(),
+        );
+        if let Err(e) = store.commit(&stats_row, &individuals) {
             let _ = store.set_outcome(&Outcome::Failed(format!("{e:#}")));
             return Err(e);
         }
         progress(&stats_row, &store);
         best = stats_row.best_so_far;
-        fitness = rows.iter().map(IndividualRow::fitness).collect();
+        fitness = results.iter().map(|(e, _)| e.fitness).collect();
         genomes = children;
         generations_run += 1;
     }

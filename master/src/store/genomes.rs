@@ -1,26 +1,32 @@
-//! The genome table of run-store schema version 2: every distinct genome text once, compressed
-//! against its parent's text.
+//! The genome table of run-store schema versions 2 and 3: every distinct genome once,
+//! compressed against its parent.
 //!
 //! A version 1 store kept each individual's genome as JSON text in its row: 57 KB for a
 //! centralized genome, about 1.4 GB for a 500-generation run. Version 2 keeps the same text
-//! (byte for byte: what readers get back is exactly what was stored) in the `genomes` table:
+//! (byte for byte: what readers get back is exactly what was stored) in the `genomes` table.
+//! Version 3 adds the column `encoding`: a genome the master writes is kept as the bytes of its
+//! wire message ([`Encoding::Wire`], a sixth of a centralized genome's text), which need no
+//! printing and are hashed and compressed in a fraction of the time; the texts of a migrated
+//! store stay as they were ([`Encoding::Json`]). Readers get JSON either way. Each genome is:
 //!
-//! * **Deduplicated.** A genome is looked up by a hash of its text. A child identical to its
+//! * **Deduplicated.** A genome is looked up by a hash of its content. A child identical to its
 //!   parent, or to any earlier genome of the run, points at the existing row and stores nothing
-//!   (texts are compared before a row is shared, so a hash collision costs a copy, not a
+//!   (contents are compared before a row is shared, so a hash collision costs a copy, not a
 //!   wrong genome).
-//! * **Compressed against the parent.** A child's text is a zstd frame whose dictionary is its
-//!   parent's text. A mutation changes a few numbers of a network of hundreds, so the frame
-//!   holds little more than the changed numbers. A genome without a parent (generation 0), or
-//!   one whose parent's chain is already [`MAX_DEPTH`] links long, is compressed alone, so that
-//!   reading any genome decompresses at most `MAX_DEPTH + 1` frames.
-//! * **Checked.** Every frame carries zstd's content checksum and the text's length; a damaged
-//!   frame is an error naming the genome, never a different text.
+//! * **Compressed against the parent.** A child's content is a zstd frame whose dictionary is
+//!   its parent's content. A mutation changes a few numbers of a network of hundreds, so the
+//!   frame holds little more than the changed numbers. A genome without a parent (generation 0),
+//!   one whose parent is encoded otherwise, or one whose parent's chain is already
+//!   [`MAX_DEPTH`] links long, is compressed alone, so that reading any genome decompresses at
+//!   most `MAX_DEPTH + 1` frames.
+//! * **Checked.** Every frame carries zstd's content checksum and the content's length; a
+//!   damaged frame is an error naming the genome, never a different genome.
 //!
-//! Reading decompresses along the chain and keeps recent texts in a bounded cache, so reading
-//! generation after generation (export, resume) decompresses each genome once.
+//! Reading decompresses along the chain and keeps recent contents in a bounded cache, so
+//! reading generation after generation (export, resume) decompresses each genome once.
 
 use anyhow::{Context, bail};
+use modbots_common::Genome;
 use rusqlite::{Connection, OptionalExtension, params};
 use sha2::{Digest, Sha256};
 use std::collections::{HashMap, VecDeque};
@@ -37,6 +43,39 @@ pub(crate) const CREATE_TABLE: &str = "CREATE TABLE genomes (
         frame BLOB NOT NULL);
     CREATE INDEX genomes_by_key ON genomes (key);";
 
+/// Version 2 to 3: each genome's encoding. The genomes stored so far are JSON texts; nothing
+/// is rewritten.
+pub(crate) const ADD_ENCODING: &str = "ALTER TABLE genomes ADD COLUMN encoding INTEGER NOT NULL DEFAULT 0 CHECK (encoding IN (0, 1));";
+
+/// What a stored genome's bytes are (the `encoding` column of version 3; every genome of a
+/// version 2 store is JSON).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Encoding {
+    /// The genome's JSON text (`docs/genome.md`), as version 1 and 2 stores hold it and as a
+    /// migrated store keeps it.
+    Json,
+    /// The bytes of its wire message (`modbots.v1.Genome`, `docs/proto.md`), as the master
+    /// writes genomes since version 3.
+    Wire,
+}
+
+impl Encoding {
+    fn column(self) -> i64 {
+        match self {
+            Encoding::Json => 0,
+            Encoding::Wire => 1,
+        }
+    }
+
+    fn from_column(value: i64) -> anyhow::Result<Encoding> {
+        match value {
+            0 => Ok(Encoding::Json),
+            1 => Ok(Encoding::Wire),
+            _ => bail!("it names an unknown encoding {value}"),
+        }
+    }
+}
+
 /// The longest chain of frames compressed against a parent before a genome is compressed alone.
 /// A whole frame costs about six deltas; at 127 their share of a run's bytes is a few per cent,
 /// and a random read (`replay`, the best of a generation) decompresses at most 128 frames, a
@@ -52,38 +91,107 @@ pub(crate) const DELTA_LEVEL: i32 = 1;
 /// level 9 (`docs/store.md`, "Compression levels").
 const WHOLE_LEVEL: i32 = 1;
 
-/// Decompressed texts kept for reading, in bytes: a few generations of the largest genomes,
+/// Decompressed genomes kept for reading, in bytes: a few generations of the largest genomes,
 /// enough for reading generation after generation to find every parent.
 const CACHE_BYTES: usize = 16 << 20;
 
-/// The SHA-256 of a genome's JSON text. The store looks genomes up by its first 8 bytes, and the
-/// run's fitness cache keys on it too, so that a new genome's text is hashed once: hashing the
-/// texts twice was a tenth of the master's CPU in `modbots bench-cluster` (docs/campaign.md).
+/// The SHA-256 of a stored genome's bytes. The store looks genomes up by its first 8 bytes, and
+/// the run's fitness cache keys on the digest of a genome's wire bytes too, so that a new
+/// genome is hashed once: hashing genomes twice was a tenth of the master's CPU in `modbots
+/// bench-cluster` (docs/campaign.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct GenomeDigest(pub [u8; 32]);
 
 impl GenomeDigest {
-    /// The digest of `text`.
-    pub fn of(text: &str) -> GenomeDigest {
-        GenomeDigest(Sha256::digest(text.as_bytes()).into())
+    /// The digest of `bytes`.
+    pub fn of(bytes: &[u8]) -> GenomeDigest {
+        GenomeDigest(Sha256::digest(bytes).into())
     }
 
-    /// The lookup key of the text (the `key` column): the first 8 bytes, little-endian. Keys may
-    /// collide; a match is only taken after comparing the texts.
+    /// The lookup key of the bytes (the `key` column): the first 8 bytes of the digest,
+    /// little-endian. Keys may collide; a match is only taken after comparing the bytes.
     fn key(&self) -> i64 {
         i64::from_le_bytes(self.0[..8].try_into().expect("8 bytes"))
     }
 }
 
-/// A stored genome and its text: what a child is compressed against.
+/// A genome ready to be stored: encoded once and hashed once, by the run loop, which keys its
+/// fitness cache on the same digest.
+#[derive(Debug, Clone)]
+pub struct EncodedGenome {
+    encoding: Encoding,
+    bytes: Vec<u8>,
+    digest: GenomeDigest,
+}
+
+impl EncodedGenome {
+    /// `genome` as the master stores it: the bytes of its wire message.
+    pub fn of(genome: &Genome) -> EncodedGenome {
+        EncodedGenome::new(Encoding::Wire, modbots_proto::genome_to_bytes(genome))
+    }
+
+    /// A genome's JSON text, stored as it is: a version 1 store's genomes when it is migrated,
+    /// so that readers get back exactly the text it held.
+    pub(crate) fn json(text: String) -> EncodedGenome {
+        EncodedGenome::new(Encoding::Json, text.into_bytes())
+    }
+
+    fn new(encoding: Encoding, bytes: Vec<u8>) -> EncodedGenome {
+        EncodedGenome {
+            encoding,
+            digest: GenomeDigest::of(&bytes),
+            bytes,
+        }
+    }
+
+    /// The digest of its bytes.
+    pub fn digest(&self) -> GenomeDigest {
+        self.digest
+    }
+}
+
+/// A stored genome and its bytes: what a child is compressed against.
 #[derive(Debug, Clone)]
 pub(crate) struct StoredGenome {
     /// Its row in `genomes`.
     pub(crate) id: i64,
     /// Frames between it and a whole frame (0: compressed alone).
     pub(crate) depth: u32,
-    /// The genome's JSON text.
-    pub(crate) text: Arc<String>,
+    /// What its bytes are.
+    pub(crate) encoding: Encoding,
+    /// The genome's JSON text or wire bytes.
+    pub(crate) content: Arc<Vec<u8>>,
+}
+
+impl StoredGenome {
+    /// The genome's JSON text, as readers get it: the stored text, or the wire bytes decoded
+    /// and printed (the same text the genome's JSON would have been).
+    pub(crate) fn text(&self) -> anyhow::Result<String> {
+        match self.encoding {
+            Encoding::Json => {
+                String::from_utf8(self.content.to_vec()).context("its text is not UTF-8")
+            }
+            Encoding::Wire => Ok(self.genome()?.to_json()),
+        }
+    }
+
+    /// The genome.
+    pub(crate) fn genome(&self) -> anyhow::Result<Genome> {
+        match self.encoding {
+            Encoding::Json => Genome::from_json(&self.text()?).map_err(anyhow::Error::msg),
+            Encoding::Wire => {
+                modbots_proto::genome_from_bytes(&self.content).map_err(anyhow::Error::msg)
+            }
+        }
+    }
+
+    /// The digest of the genome's wire bytes, whatever its encoding: the fitness cache's key.
+    pub(crate) fn wire_digest(&self) -> anyhow::Result<GenomeDigest> {
+        Ok(match self.encoding {
+            Encoding::Wire => GenomeDigest::of(&self.content),
+            Encoding::Json => EncodedGenome::of(&self.genome()?).digest,
+        })
+    }
 }
 
 /// Compresses genomes into the table and reads them back.
@@ -91,11 +199,14 @@ pub(crate) struct GenomeCodec {
     /// For frames compressed alone.
     compressor: zstd::bulk::Compressor<'static>,
     decompressor: zstd::bulk::Decompressor<'static>,
-    cache: TextCache,
+    cache: ContentCache,
+    /// Whether the table has the `encoding` column (version 3 and later).
+    encodings: bool,
 }
 
 impl GenomeCodec {
-    pub(crate) fn new() -> anyhow::Result<GenomeCodec> {
+    /// A codec for a `genomes` table of schema version `version` (2 or later).
+    pub(crate) fn new(version: u32) -> anyhow::Result<GenomeCodec> {
         let mut compressor =
             zstd::bulk::Compressor::new(WHOLE_LEVEL).context("cannot set up zstd compression")?;
         compressor
@@ -105,21 +216,28 @@ impl GenomeCodec {
             compressor,
             decompressor: zstd::bulk::Decompressor::new()
                 .context("cannot set up zstd decompression")?,
-            cache: TextCache::default(),
+            cache: ContentCache::default(),
+            encodings: version >= 3,
         })
     }
 
-    /// Stores `text`, whose digest is `digest` (unless an identical genome is stored already),
-    /// compressed against `parent` when there is one and its chain is short enough, and returns
-    /// it as stored. Call it inside the transaction that stores the individuals pointing at it.
+    /// Stores `genome` (unless an identical one is stored already), compressed against
+    /// `parent` when there is one encoded alike and its chain is short enough, and returns it
+    /// as stored. Call it inside the transaction that stores the individuals pointing at it.
     pub(crate) fn put(
         &mut self,
         conn: &Connection,
-        text: &str,
-        digest: &GenomeDigest,
+        genome: &EncodedGenome,
         parent: Option<&StoredGenome>,
     ) -> anyhow::Result<StoredGenome> {
-        debug_assert_eq!(*digest, GenomeDigest::of(text), "a digest of another text");
+        let EncodedGenome {
+            encoding,
+            bytes,
+            digest,
+        } = genome;
+        if *encoding == Encoding::Wire && !self.encodings {
+            bail!("a version 2 genome table holds JSON texts only");
+        }
         let key = digest.key();
         // Sorted here, not by `ORDER BY id`: with that clause SQLite (built with STAT4)
         // prepares the statement again on every new key, which was 7 % of the master's CPU in
@@ -134,53 +252,68 @@ impl GenomeCodec {
                 Some(p) if p.id == id => p.clone(),
                 _ => self.get(conn, id)?,
             };
-            if candidate.text.as_str() == text {
+            if candidate.encoding == *encoding && candidate.content.as_slice() == bytes.as_slice() {
                 return Ok(candidate);
             }
         }
-        let base = parent.filter(|p| p.depth < MAX_DEPTH);
+        let base = parent.filter(|p| p.depth < MAX_DEPTH && p.encoding == *encoding);
         let frame = match base {
-            Some(p) => delta_frame(text, &p.text),
+            Some(p) => delta_frame(bytes, &p.content),
             None => self
                 .compressor
-                .compress(text.as_bytes())
+                .compress(bytes)
                 .context("cannot compress a genome"),
         }?;
         let depth = base.map_or(0, |p| p.depth + 1);
-        conn.prepare_cached(
-            "INSERT INTO genomes (key, base, depth, length, frame) VALUES (?1, ?2, ?3, ?4, ?5)",
-        )?
-        .execute(params![
-            key,
-            base.map(|p| p.id),
-            depth,
-            text.len() as i64,
-            frame
-        ])?;
+        let (base_id, length) = (base.map(|p| p.id), bytes.len() as i64);
+        // A JSON text takes the column's default, so that the same statement serves the
+        // migration to version 2, whose table has no `encoding` yet.
+        match encoding {
+            Encoding::Json => conn
+                .prepare_cached(
+                    "INSERT INTO genomes (key, base, depth, length, frame) \
+                     VALUES (?1, ?2, ?3, ?4, ?5)",
+                )?
+                .execute(params![key, base_id, depth, length, frame])?,
+            Encoding::Wire => conn
+                .prepare_cached(
+                    "INSERT INTO genomes (key, base, depth, length, frame, encoding) \
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+                )?
+                .execute(params![
+                    key,
+                    base_id,
+                    depth,
+                    length,
+                    frame,
+                    encoding.column()
+                ])?,
+        };
         Ok(StoredGenome {
             id: conn.last_insert_rowid(),
             depth,
-            text: Arc::new(text.to_owned()),
+            encoding: *encoding,
+            content: Arc::new(bytes.clone()),
         })
     }
 
-    /// Forgets every cached text. Called when a transaction that stored genomes fails: their
+    /// Forgets every cached genome. Called when a transaction that stored genomes fails: their
     /// ids are given out again.
     pub(crate) fn forget(&mut self) {
-        self.cache = TextCache::default();
+        self.cache = ContentCache::default();
     }
 
-    /// Genome `id` with its text and depth, decompressed along its chain (texts met on the way
-    /// are cached).
+    /// Genome `id` with its bytes and depth, decompressed along its chain (genomes met on the
+    /// way are cached).
     pub(crate) fn get(&mut self, conn: &Connection, id: i64) -> anyhow::Result<StoredGenome> {
-        // Walk down to a cached text or a whole frame, then decompress back up.
+        // Walk down to a cached genome or a whole frame, then decompress back up.
         let mut chain: Vec<(i64, Frame)> = Vec::new();
         let mut at = id;
         let mut below = loop {
             if let Some(known) = self.cache.get(at) {
                 break Some(known);
             }
-            let frame = Frame::read(conn, at)?;
+            let frame = Frame::read(conn, at, self.encodings)?;
             let base = frame.base;
             chain.push((at, frame));
             match base {
@@ -189,29 +322,30 @@ impl GenomeCodec {
             }
         };
         while let Some((at, frame)) = chain.pop() {
-            let dictionary = below.as_ref().map_or(&[][..], |b| b.text.as_bytes());
-            let text = frame
+            let dictionary = below.as_ref().map_or(&[][..], |b| b.content.as_slice());
+            let content = frame
                 .decompress(&mut self.decompressor, dictionary)
                 .with_context(|| format!("the stored genome {at} cannot be read"))?;
             let genome = StoredGenome {
                 id: at,
                 depth: frame.depth,
-                text: Arc::new(text),
+                encoding: frame.encoding,
+                content: Arc::new(content),
             };
             self.cache.put(genome.clone());
             below = Some(genome);
         }
-        Ok(below.expect("the walk ends at a text"))
+        Ok(below.expect("the walk ends at a genome"))
     }
 }
 
-/// `text` as a zstd frame against `parent`'s text, which the compressor references as a prefix
+/// `content` as a zstd frame against `parent`'s, which the compressor references as a prefix
 /// (raw content that the frame's matches may point into), as a reader then loads it as the
-/// frame's dictionary. Referencing the prefix indexes the parent's text quickly for this one
-/// frame; preparing it as a dictionary indexed it fully, once per parent and generation, which
-/// cost more than compressing its two or three children (`docs/store.md`, "Compression
-/// against the parent"). The frame depends only on the two texts.
-pub(crate) fn delta_frame(text: &str, parent: &str) -> anyhow::Result<Vec<u8>> {
+/// frame's dictionary. Referencing the prefix indexes the parent quickly for this one frame;
+/// preparing it as a dictionary indexed it fully, once per parent and generation, which cost
+/// more than compressing its two or three children (`docs/store.md`, "Compression against the
+/// parent"). The frame depends only on the two contents.
+pub(crate) fn delta_frame(content: &[u8], parent: &[u8]) -> anyhow::Result<Vec<u8>> {
     let fault = |what: &str, code: usize| {
         anyhow::anyhow!("cannot {what}: {}", zstd::zstd_safe::get_error_name(code))
     };
@@ -220,10 +354,10 @@ pub(crate) fn delta_frame(text: &str, parent: &str) -> anyhow::Result<Vec<u8>> {
         .map_err(|c| fault("set zstd's level", c))?;
     cctx.set_parameter(CParameter::ChecksumFlag(true))
         .map_err(|c| fault("set zstd's checksum flag", c))?;
-    cctx.ref_prefix(parent.as_bytes())
-        .map_err(|c| fault("reference a parent's text", c))?;
-    let mut frame = Vec::with_capacity(zstd::zstd_safe::compress_bound(text.len()));
-    cctx.compress2(&mut frame, text.as_bytes())
+    cctx.ref_prefix(parent)
+        .map_err(|c| fault("reference a parent genome", c))?;
+    let mut frame = Vec::with_capacity(zstd::zstd_safe::compress_bound(content.len()));
+    cctx.compress2(&mut frame, content)
         .map_err(|c| fault("compress a genome", c))?;
     Ok(frame)
 }
@@ -233,29 +367,40 @@ struct Frame {
     base: Option<i64>,
     depth: u32,
     length: usize,
+    encoding: Encoding,
     bytes: Vec<u8>,
 }
 
 impl Frame {
-    fn read(conn: &Connection, id: i64) -> anyhow::Result<Frame> {
-        conn.prepare_cached("SELECT base, depth, length, frame FROM genomes WHERE id = ?1")?
+    /// Row `id`, of a table with the `encoding` column or (`encodings` false) without.
+    fn read(conn: &Connection, id: i64, encodings: bool) -> anyhow::Result<Frame> {
+        let sql = if encodings {
+            "SELECT base, depth, length, frame, encoding FROM genomes WHERE id = ?1"
+        } else {
+            "SELECT base, depth, length, frame, 0 FROM genomes WHERE id = ?1"
+        };
+        let (base, depth, length, bytes, encoding): (Option<i64>, i64, i64, Vec<u8>, i64) = conn
+            .prepare_cached(sql)?
             .query_row([id], |r| {
-                Ok(Frame {
-                    base: r.get(0)?,
-                    depth: r.get::<_, i64>(1)? as u32,
-                    length: r.get::<_, i64>(2)? as usize,
-                    bytes: r.get(3)?,
-                })
+                Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?))
             })
             .optional()?
-            .with_context(|| format!("the store has no genome {id} (it is damaged)"))
+            .with_context(|| format!("the store has no genome {id} (it is damaged)"))?;
+        Ok(Frame {
+            base,
+            depth: depth as u32,
+            length: length as usize,
+            encoding: Encoding::from_column(encoding)
+                .with_context(|| format!("the stored genome {id} cannot be read"))?,
+            bytes,
+        })
     }
 
     fn decompress(
         &self,
         decompressor: &mut zstd::bulk::Decompressor<'static>,
         dictionary: &[u8],
-    ) -> anyhow::Result<String> {
+    ) -> anyhow::Result<Vec<u8>> {
         decompressor.set_dictionary(dictionary)?;
         let bytes = decompressor.decompress(&self.bytes, self.length)?;
         if bytes.len() != self.length {
@@ -265,35 +410,38 @@ impl Frame {
                 self.length
             );
         }
-        String::from_utf8(bytes).context("its text is not UTF-8")
+        if self.encoding == Encoding::Json {
+            std::str::from_utf8(&bytes).context("its text is not UTF-8")?;
+        }
+        Ok(bytes)
     }
 }
 
-/// Recently read texts, the oldest dropped first once they exceed [`CACHE_BYTES`].
+/// Recently read genomes, the oldest dropped first once they exceed [`CACHE_BYTES`].
 #[derive(Default)]
-struct TextCache {
+struct ContentCache {
     texts: HashMap<i64, StoredGenome>,
     order: VecDeque<i64>,
     bytes: usize,
 }
 
-impl TextCache {
+impl ContentCache {
     fn get(&self, id: i64) -> Option<StoredGenome> {
         self.texts.get(&id).cloned()
     }
 
     fn put(&mut self, genome: StoredGenome) {
-        self.bytes += genome.text.len();
+        self.bytes += genome.content.len();
         self.order.push_back(genome.id);
         if let Some(old) = self.texts.insert(genome.id, genome) {
-            self.bytes -= old.text.len();
+            self.bytes -= old.content.len();
         }
         while self.bytes > CACHE_BYTES {
             let Some(oldest) = self.order.pop_front() else {
                 break;
             };
             if let Some(old) = self.texts.remove(&oldest) {
-                self.bytes -= old.text.len();
+                self.bytes -= old.content.len();
             }
         }
     }

@@ -18,11 +18,11 @@ pub mod run_index;
 mod run_store;
 
 pub use experiments::{EXPERIMENT_TABLE_FILE, ExperimentRow, ExperimentState, ExperimentTable};
-pub use genomes::GenomeDigest;
+pub use genomes::{EncodedGenome, GenomeDigest};
 pub use run_index::{RUN_INDEX_FILE, RunEntry};
 pub use run_store::{
-    Best, DiskFull, FitnessStats, GenerationRow, InUse, IndividualRow, Outcome, RunStore,
-    SCHEMA_VERSION, STORE_FILE, StoredRun,
+    Best, DiskFull, FitnessStats, GenerationRow, InUse, IndividualRow, NewIndividual, Outcome,
+    RunStore, SCHEMA_VERSION, STORE_FILE, StoredRun,
 };
 
 /// Seconds since the Unix epoch: the stores' `*_unix` times.

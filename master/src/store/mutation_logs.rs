@@ -1,4 +1,4 @@
-//! Mutation logs in run-store schema version 2: each a small zstd frame.
+//! Mutation logs in run-store schema versions 2 and 3: each a small zstd frame.
 //!
 //! A log is some 480 bytes of JSON, nearly all of it the same keys in the same order, which is
 //! as much as a compressed genome delta. Compressed against a fixed dictionary (a log with every

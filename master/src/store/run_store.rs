@@ -10,25 +10,30 @@
 //! therefore loses at most the generation in progress, and resuming continues from the last
 //! committed one. The schema is documented in `docs/store.md`.
 
-use super::genomes::{self, GenomeCodec, GenomeDigest, StoredGenome};
+use super::genomes::{self, EncodedGenome, GenomeCodec, GenomeDigest, StoredGenome};
 use super::migrate::{self, Migration, Schema, has_table};
 use super::mutation_logs::MutationLogCodec;
 use anyhow::{Context, bail};
 use modbots_common::experiment::ExperimentConfig;
-use modbots_common::{Evaluation, Status};
+use modbots_common::{Evaluation, Genome, Status};
 use rusqlite::{Connection, OptionalExtension, params};
 use std::cell::RefCell;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 /// The store's file name inside a run directory.
 pub const STORE_FILE: &str = "run.sqlite";
 
 /// The schema version this build writes (also written to `meta.schema_version`).
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 const SCHEMA: Schema = Schema {
     kind: "run store",
-    migrations: &[Migration::Sql(VERSION_1), Migration::Code(to_version_2)],
+    migrations: &[
+        Migration::Sql(VERSION_1),
+        Migration::Code(to_version_2),
+        Migration::Code(to_version_3),
+    ],
     legacy: legacy_version,
 };
 
@@ -84,7 +89,7 @@ const INDIVIDUALS_V2: &str = "CREATE TABLE individuals_v2 (
 fn to_version_2(tx: &rusqlite::Transaction<'_>) -> anyhow::Result<()> {
     tx.execute_batch(genomes::CREATE_TABLE)?;
     tx.execute_batch(INDIVIDUALS_V2)?;
-    let mut genome_codec = GenomeCodec::new()?;
+    let mut genome_codec = GenomeCodec::new(2)?;
     let mut log_codec = MutationLogCodec::new()?;
     let mut read = tx.prepare(
         "SELECT generation, idx, genome, parent, mutations FROM individuals ORDER BY generation, idx",
@@ -110,7 +115,7 @@ fn to_version_2(tx: &rusqlite::Transaction<'_>) -> anyhow::Result<()> {
             _ => None,
         };
         let stored = genome_codec
-            .put(tx, &text, &GenomeDigest::of(&text), base)
+            .put(tx, &EncodedGenome::json(text), base)
             .with_context(|| format!("genome {generation}/{index}"))?;
         let log = log.map(|l| log_codec.encode(&l)).transpose()?;
         copy.execute(params![generation, index, stored.id, log])?;
@@ -123,6 +128,14 @@ fn to_version_2(tx: &rusqlite::Transaction<'_>) -> anyhow::Result<()> {
          ALTER TABLE individuals_v2 RENAME TO individuals;
          UPDATE meta SET value = '2' WHERE key = 'schema_version';",
     )?;
+    Ok(())
+}
+
+/// Version 2 to 3: the genome table's `encoding` column ([`genomes::ADD_ENCODING`]); what is
+/// stored stays as it is.
+fn to_version_3(tx: &rusqlite::Transaction<'_>) -> anyhow::Result<()> {
+    tx.execute_batch(genomes::ADD_ENCODING)?;
+    tx.execute_batch("UPDATE meta SET value = '3' WHERE key = 'schema_version';")?;
     Ok(())
 }
 
@@ -270,8 +283,33 @@ impl IndividualRow {
 
     /// The expressed module indices as the store keeps them: a JSON array.
     pub fn expressed_json(&self) -> String {
-        serde_json::to_string(&self.evaluation.expressed).expect("indices serialize")
+        expressed_json(&self.evaluation.expressed)
     }
+}
+
+/// Expressed module indices as the store keeps them: a JSON array.
+fn expressed_json(expressed: &[usize]) -> String {
+    serde_json::to_string(expressed).expect("indices serialize")
+}
+
+/// An individual of the generation being committed ([`RunStore::commit`]): what its row keeps,
+/// with its genome encoded (and hashed) once by the caller.
+#[derive(Debug, Clone, Copy)]
+pub struct NewIndividual<'a> {
+    /// Its generation: the one being committed.
+    pub generation: u64,
+    /// Its position in the generation.
+    pub index: usize,
+    /// Its genome.
+    pub genome: &'a EncodedGenome,
+    /// Its evaluation (`sim_steps` is not stored).
+    pub evaluation: &'a Evaluation,
+    /// Index of the parent in the previous generation (None in generation 0).
+    pub parent: Option<usize>,
+    /// The mutation log as JSON (None in generation 0).
+    pub mutations: Option<&'a str>,
+    /// Whether the fitness was reused from an identical genome's evaluation.
+    pub cached: bool,
 }
 
 /// The `individuals` columns of a version 1 store, in the order [`individual_row`] reads them.
@@ -393,7 +431,7 @@ fn busy(e: &rusqlite::Error) -> bool {
 /// An open run store.
 pub struct RunStore {
     conn: Connection,
-    /// The file's schema version: [`SCHEMA_VERSION`] once opened for writing, 1 or 2 for
+    /// The file's schema version: [`SCHEMA_VERSION`] once opened for writing, 1 to 3 for
     /// reading.
     version: u32,
     codecs: RefCell<Codecs>,
@@ -409,9 +447,10 @@ struct Codecs {
 }
 
 impl Codecs {
-    fn new() -> anyhow::Result<RefCell<Codecs>> {
+    /// The codecs of a file of schema `version`.
+    fn new(version: u32) -> anyhow::Result<RefCell<Codecs>> {
         Ok(RefCell::new(Codecs {
-            genomes: GenomeCodec::new()?,
+            genomes: GenomeCodec::new(version)?,
             logs: MutationLogCodec::new()?,
         }))
     }
@@ -472,7 +511,7 @@ impl RunStore {
         Ok(RunStore {
             conn,
             version,
-            codecs: Codecs::new()?,
+            codecs: Codecs::new(version)?,
             parents: Parents::default(),
         })
     }
@@ -487,7 +526,7 @@ impl RunStore {
             Ok(version) => Ok(RunStore {
                 conn,
                 version,
-                codecs: Codecs::new()?,
+                codecs: Codecs::new(version)?,
                 parents: Parents::default(),
             }),
             Err(e) => {
@@ -577,39 +616,54 @@ impl RunStore {
             })?
             .map(|g| g as u64))
     }
-
-    /// Commits one generation: its individuals and statistics, atomically. Each genome is
-    /// stored once, compressed against its parent's (`genomes`).
+    /// Commits a generation whose genomes are given as texts, each stored as it is (its JSON
+    /// text, not its wire bytes): for callers that hold rows as readers return them. The run
+    /// loop commits encoded genomes ([`RunStore::commit`]).
     pub fn commit_generation(
         &mut self,
         stats: &GenerationRow,
         individuals: &[IndividualRow],
     ) -> anyhow::Result<()> {
-        let digests: Vec<GenomeDigest> = individuals
+        let genomes: Vec<EncodedGenome> = individuals
             .iter()
-            .map(|r| GenomeDigest::of(&r.genome))
+            .map(|r| EncodedGenome::json(r.genome.clone()))
             .collect();
-        self.commit_digested(stats, individuals, &digests)
+        let new: Vec<NewIndividual<'_>> = individuals
+            .iter()
+            .zip(&genomes)
+            .map(|(r, genome)| {
+                let IndividualRow {
+                    generation,
+                    index,
+                    genome: _,
+                    evaluation,
+                    parent,
+                    mutations,
+                    cached,
+                } = r;
+                NewIndividual {
+                    generation: *generation,
+                    index: *index,
+                    genome,
+                    evaluation,
+                    parent: *parent,
+                    mutations: mutations.as_deref(),
+                    cached: *cached,
+                }
+            })
+            .collect();
+        self.commit(stats, &new)
     }
 
-    /// [`RunStore::commit_generation`] for a caller that has hashed the genomes already:
-    /// `digests[i]` is the digest of `individuals[i].genome`.
-    pub fn commit_digested(
+    /// Commits one generation: its individuals and statistics, atomically. Each genome is
+    /// stored once, compressed against its parent's (`genomes`).
+    pub fn commit(
         &mut self,
         stats: &GenerationRow,
-        individuals: &[IndividualRow],
-        digests: &[GenomeDigest],
+        individuals: &[NewIndividual<'_>],
     ) -> anyhow::Result<()> {
-        if digests.len() != individuals.len() {
-            bail!(
-                "{} digests for the {} individuals of generation {}",
-                digests.len(),
-                individuals.len(),
-                stats.generation
-            );
-        }
         self.load_parents(stats.generation)?;
-        let written = self.write_generation(stats, individuals, digests);
+        let written = self.write_generation(stats, individuals);
         match written {
             Ok(current) => {
                 self.parents = current;
@@ -657,8 +711,7 @@ impl RunStore {
     fn write_generation(
         &mut self,
         stats: &GenerationRow,
-        individuals: &[IndividualRow],
-        digests: &[GenomeDigest],
+        individuals: &[NewIndividual<'_>],
     ) -> anyhow::Result<Parents> {
         let GenerationRow {
             generation,
@@ -702,9 +755,8 @@ impl RunStore {
             let mut insert = tx.prepare(
                 "INSERT INTO individuals VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
             )?;
-            for (r, digest) in individuals.iter().zip(digests) {
-                let expressed = r.expressed_json();
-                let IndividualRow {
+            for r in individuals {
+                let NewIndividual {
                     generation: at,
                     index,
                     genome,
@@ -722,18 +774,16 @@ impl RunStore {
                     mutations,
                     cached,
                 } = r;
+                let expressed = expressed_json(expressed_modules);
                 if at != generation {
                     bail!("individual of generation {at} committed with generation {generation}");
                 }
                 let base = parent.and_then(|p| self.parents.get(p));
                 let stored = codecs
                     .genomes
-                    .put(&tx, genome, digest, base)
+                    .put(&tx, genome, base)
                     .with_context(|| format!("cannot store genome {at}/{index}"))?;
-                let log = mutations
-                    .as_deref()
-                    .map(|l| codecs.logs.encode(l))
-                    .transpose()?;
+                let log = mutations.map(|l| codecs.logs.encode(l)).transpose()?;
                 insert.execute(params![
                     *at as i64,
                     *index as i64,
@@ -779,10 +829,8 @@ impl RunStore {
             Packed::Packed(id) => codecs
                 .genomes
                 .get(&self.conn, id)
-                .with_context(|| format!("genome {}/{}", row.generation, row.index))?
-                .text
-                .as_ref()
-                .clone(),
+                .and_then(|g| g.text())
+                .with_context(|| format!("genome {}/{}", row.generation, row.index))?,
         };
         row.mutations = match mutations {
             None => None,
@@ -849,7 +897,7 @@ impl RunStore {
             .transpose()
     }
 
-    /// The file's schema version (1 or 2; a store opened for writing is at [`SCHEMA_VERSION`]).
+    /// The file's schema version (1 to 3; a store opened for writing is at [`SCHEMA_VERSION`]).
     pub fn schema_version(&self) -> u32 {
         self.version
     }
@@ -861,6 +909,45 @@ impl RunStore {
         let mut out = Vec::new();
         for g in 0..last {
             out.extend(self.individuals(g)?);
+        }
+        Ok(out)
+    }
+
+    /// Every stored individual's evaluation with the digest of its genome's wire bytes (the
+    /// fitness cache's key, whatever the genome's stored encoding), generation by generation:
+    /// for rebuilding the cache on resume. A genome stored once is decoded once.
+    pub fn evaluated_digests(&self) -> anyhow::Result<Vec<(GenomeDigest, Evaluation)>> {
+        let last = self.last_generation()?.map_or(0, |g| g + 1);
+        let mut q = self.conn.prepare_cached(&format!(
+            "SELECT {} FROM individuals WHERE generation = ?1 ORDER BY idx",
+            self.columns()
+        ))?;
+        let codecs = &mut *self.codecs.borrow_mut();
+        let mut known: HashMap<i64, GenomeDigest> = HashMap::new();
+        let mut out = Vec::new();
+        for g in 0..last {
+            let rows = q
+                .query_map([g as i64], individual_row)?
+                .collect::<Result<Vec<_>, _>>()?;
+            for PackedRow { row, genome, .. } in rows {
+                let digest = match genome {
+                    Packed::Text(text) => Genome::from_json(&text)
+                        .map_err(anyhow::Error::msg)
+                        .map(|g| EncodedGenome::of(&g).digest()),
+                    Packed::Packed(id) => match known.get(&id) {
+                        Some(d) => Ok(*d),
+                        None => codecs
+                            .genomes
+                            .get(&self.conn, id)
+                            .and_then(|g| g.wire_digest())
+                            .inspect(|d| {
+                                known.insert(id, *d);
+                            }),
+                    },
+                }
+                .with_context(|| format!("genome {}/{}", row.generation, row.index))?;
+                out.push((digest, row.evaluation));
+            }
         }
         Ok(out)
     }
@@ -1147,14 +1234,14 @@ mod tests {
         let texts: std::collections::HashMap<i64, String> = frames
             .iter()
             .map(|&(_, _, id)| {
-                let text = s.codecs.get_mut().genomes.get(&s.conn, id).unwrap().text;
-                (id, text.to_string())
+                let text = s.codecs.get_mut().genomes.get(&s.conn, id).unwrap().text();
+                (id, text.unwrap())
             })
             .collect();
         let mut deltas = 0;
         for (base, frame, id) in &frames {
             let Some(base) = base else { continue };
-            let alone = genomes::delta_frame(&texts[id], &texts[base]).unwrap();
+            let alone = genomes::delta_frame(texts[id].as_bytes(), texts[base].as_bytes()).unwrap();
             assert!(*frame == alone, "genome {id}'s frame differs");
             let mut plain =
                 zstd::bulk::Decompressor::with_dictionary(texts[base].as_bytes()).unwrap();
@@ -1283,6 +1370,149 @@ mod tests {
         std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 
+    /// Genomes of every controller, committed as the run loop does: stored as their wire
+    /// bytes (a child as a small delta against its parent), read back as exactly the JSON the
+    /// genome prints, and digested for the fitness cache as their wire bytes, also when a
+    /// stored text is the parent (a migrated store's last generation).
+    #[test]
+    fn wire_genomes_read_back_as_their_json_and_digest_alike_in_either_encoding() {
+        use modbots_common::ControllerKind;
+        use modbots_common::body::InitialBody;
+        use modbots_common::mutation::mutate;
+        use modbots_common::presets::MutationRates;
+        use modbots_common::rng::{Rng, Stream};
+        // Mutated until it differs: a child identical to its parent would share its row.
+        let mutant = |g: &Genome, generation: u64, i: usize| {
+            let mut rng = Rng::new(
+                11,
+                Stream::Mutation {
+                    generation,
+                    individual: i as u64,
+                },
+            );
+            let mut child = g.clone();
+            while child == *g {
+                mutate(&mut child, &MutationRates::paper(g.kind()), &mut rng);
+            }
+            child
+        };
+        let path = scratch("wire");
+        let mut s = RunStore::open(&path).unwrap();
+        let parents: Vec<Genome> = ControllerKind::ALL
+            .iter()
+            .enumerate()
+            .map(|(i, &kind)| {
+                let mut rng = Rng::new(
+                    11,
+                    Stream::Initial {
+                        individual: i as u64,
+                    },
+                );
+                Genome::random(kind, &InitialBody::default(), &mut rng)
+            })
+            .collect();
+        // Generation 0 as texts (as a migrated store holds them), generation 1 as wire bytes.
+        let texts: Vec<IndividualRow> = parents
+            .iter()
+            .enumerate()
+            .map(|(i, g)| child(0, i, &g.to_json(), None))
+            .collect();
+        s.commit_generation(&stats(0), &texts).unwrap();
+        let children: Vec<Genome> = parents
+            .iter()
+            .enumerate()
+            .map(|(i, g)| mutant(g, 1, i))
+            .chain(parents.iter().cloned())
+            .collect();
+        let encoded: Vec<EncodedGenome> = children.iter().map(EncodedGenome::of).collect();
+        let evaluation = individual(1, 0, Some(1.0)).evaluation;
+        let new: Vec<NewIndividual<'_>> = encoded
+            .iter()
+            .enumerate()
+            .map(|(i, genome)| NewIndividual {
+                generation: 1,
+                index: i,
+                genome,
+                evaluation: &evaluation,
+                parent: Some(i % parents.len()),
+                mutations: None,
+                cached: false,
+            })
+            .collect();
+        s.commit(&stats(1), &new).unwrap();
+        // Generation 2: children of wire parents are deltas.
+        let grandchildren: Vec<EncodedGenome> = children[..parents.len()]
+            .iter()
+            .enumerate()
+            .map(|(i, g)| EncodedGenome::of(&mutant(g, 2, i)))
+            .collect();
+        let new: Vec<NewIndividual<'_>> = grandchildren
+            .iter()
+            .enumerate()
+            .map(|(i, genome)| NewIndividual {
+                generation: 2,
+                index: i,
+                genome,
+                evaluation: &evaluation,
+                parent: Some(i),
+                mutations: None,
+                cached: false,
+            })
+            .collect();
+        s.commit(&stats(2), &new).unwrap();
+        s.close().unwrap();
+
+        let r = RunStore::open_read_only(&path).unwrap();
+        for (i, g) in children.iter().enumerate() {
+            assert_eq!(r.individual(1, i).unwrap().unwrap().genome, g.to_json());
+        }
+        // The wire children of text parents are whole frames; their children are deltas.
+        let frames: Vec<(i64, Option<i64>, i64, i64)> = r
+            .conn
+            .prepare("SELECT encoding, base, length, length(frame) FROM genomes ORDER BY id")
+            .unwrap()
+            .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        let n = parents.len();
+        assert!(frames[..n].iter().all(|f| f.0 == 0 && f.1.is_none()));
+        // The parents repeated in generation 1 are new rows: their wire bytes are not the
+        // stored texts.
+        assert_eq!(frames.len(), 4 * n);
+        assert!(frames[n..].iter().all(|f| f.0 == 1));
+        assert!(frames[n..3 * n].iter().all(|f| f.1.is_none()));
+        for f in &frames[3 * n..] {
+            assert!(f.1.is_some(), "{f:?}");
+        }
+        let centralized = ControllerKind::ALL
+            .iter()
+            .position(|&k| k == ControllerKind::Centralized)
+            .unwrap();
+        let wire = frames[2 * n + centralized].2;
+        assert!(
+            wire * 4 < parents[centralized].to_json().len() as i64,
+            "a centralized genome's wire bytes ({wire}) against its text"
+        );
+        let delta = frames[3 * n + centralized].3;
+        assert!(delta * 4 < wire, "a delta of {delta} bytes for {wire}");
+        // The cache's digests: the wire bytes' digest whatever the encoding.
+        let digests = r.evaluated_digests().unwrap();
+        let expected: Vec<GenomeDigest> = parents
+            .iter()
+            .map(EncodedGenome::of)
+            .chain(encoded.iter().cloned())
+            .chain(grandchildren.iter().cloned())
+            .map(|e| e.digest())
+            .collect();
+        assert_eq!(
+            digests.iter().map(|d| d.0).collect::<Vec<_>>(),
+            expected,
+            "digests of texts and of wire bytes"
+        );
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
     #[test]
     fn a_version_1_store_is_read_as_it_is_and_migrated_with_the_same_contents() {
         let path = scratch("migrate");
@@ -1321,9 +1551,9 @@ mod tests {
         );
 
         let mut w = RunStore::open(&path).unwrap();
-        assert_eq!(w.schema_version(), 2);
+        assert_eq!(w.schema_version(), 3);
         assert_eq!(w.all_individuals().unwrap(), rows);
-        assert_eq!(w.meta("schema_version").unwrap().as_deref(), Some("2"));
+        assert_eq!(w.meta("schema_version").unwrap().as_deref(), Some("3"));
         assert_eq!(
             count(&w, "SELECT COUNT(*) FROM genomes WHERE base IS NOT NULL"),
             4

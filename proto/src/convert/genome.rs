@@ -424,6 +424,21 @@ pub fn genome_to_proto(g: &Genome) -> pb::Genome {
     }
 }
 
+/// A genome as the bytes of its wire message (`modbots.v1.Genome`). The master's run store
+/// keeps genomes so since its schema version 3: for a centralized genome about a sixth of its
+/// JSON text, which is hashed and compressed in that much less time and needs no printing
+/// (`docs/store.md`). The bytes are a function of the genome: equal genomes, equal bytes.
+pub fn genome_to_bytes(g: &Genome) -> Vec<u8> {
+    prost::Message::encode_to_vec(&genome_to_proto(g))
+}
+
+/// A genome from the bytes of its wire message, validated as on the wire.
+pub fn genome_from_bytes(bytes: &[u8]) -> Result<Genome, WireError> {
+    let message = <pb::Genome as prost::Message>::decode(bytes)
+        .map_err(|e| err("", format!("not a modbots.v1.Genome message: {e}")))?;
+    genome_from_proto(&message)
+}
+
 /// A genome from its wire message, validated as a JSON genome is.
 pub fn genome_from_proto(g: &pb::Genome) -> Result<Genome, WireError> {
     check_size(g)?;
@@ -494,6 +509,9 @@ mod tests {
                 );
                 let wire = genome_to_proto(&g);
                 assert_eq!(genome_from_proto(&wire).unwrap(), g);
+                let bytes = genome_to_bytes(&g);
+                assert_eq!(genome_from_bytes(&bytes).unwrap(), g);
+                assert_eq!(genome_to_bytes(&genome_from_bytes(&bytes).unwrap()), bytes);
             }
         }
         let s = EvalSettings {

@@ -13,7 +13,8 @@ pub use evaluation::{
     Job, evaluation_from_proto, evaluation_to_proto, job_from_proto, job_to_proto,
 };
 pub use genome::{
-    MAX_WIRE_GENES, MAX_WIRE_MODULES, WIRE_REVISION, genome_from_proto, genome_to_proto,
+    MAX_WIRE_GENES, MAX_WIRE_MODULES, WIRE_REVISION, genome_from_bytes, genome_from_proto,
+    genome_to_bytes, genome_to_proto,
 };
 pub use settings::{settings_from_proto, settings_to_proto};
 
