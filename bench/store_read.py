@@ -1,14 +1,17 @@
 #!/usr/bin/env python3
-"""Times `modbots export` and `modbots report` on one run stored both ways: as schema version 1,
-read by OLD (a build from before schema version 2, e.g. commit 93de38d), and migrated to
-version 2, read by NEW. The two alternate for ROUNDS rounds, the order swapping every round
-(this machine drifts by tens of per cent within minutes); every pair, its ratio and the medians
-are printed, for wall time and for CPU time (user + system).
+"""Times `modbots export` and `modbots report` on one run stored two ways: as OLD wrote it,
+read by OLD, and either migrated by NEW or (with --new-run) as NEW wrote the same run, read by
+NEW. The two alternate for ROUNDS rounds, the order swapping every round (this machine drifts
+by tens of per cent within minutes); every pair, its ratio and the medians are printed, for
+wall time and for CPU time (user + system).
 
-    bench/store_read.py OLD_MODBOTS NEW_MODBOTS RUN_DIR [--rounds 5]
+    bench/store_read.py OLD_MODBOTS NEW_MODBOTS RUN_DIR [--new-run NEW_RUN_DIR] [--rounds 5]
 
 RUN_DIR is a finished run written by OLD (it is copied, never modified), e.g.
-`OLD_MODBOTS run --controller centralized --seed 1 --generations 100 --out RUN_DIR`.
+`OLD_MODBOTS run --controller centralized --seed 1 --generations 100 --out RUN_DIR`;
+NEW_RUN_DIR the same command's run written by NEW (also copied). Used for schema version 2
+against 1 (OLD a build before version 2, e.g. commit 93de38d, and the migrated copy) and for
+version 3 against 2 (OLD the build of commit ff935b8, and NEW's own run).
 """
 
 import argparse
@@ -43,16 +46,20 @@ def main():
     p.add_argument("old")
     p.add_argument("new")
     p.add_argument("run", type=Path)
+    p.add_argument("--new-run", type=Path, help="the same run written by NEW, read as it is")
     p.add_argument("--rounds", type=int, default=5)
     a = p.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
-        v1, v2 = scratch / "v1", scratch / "v2"
+        v1, v2 = scratch / "old", scratch / "new"
         shutil.copytree(a.run, v1)
-        shutil.copytree(a.run, v2)
-        subprocess.run([a.new, "migrate", v2], check=True)
+        if a.new_run is None:
+            shutil.copytree(a.run, v2)
+            subprocess.run([a.new, "migrate", v2], check=True)
+        else:
+            shutil.copytree(a.new_run, v2)
         size = lambda d: (d / "run.sqlite").stat().st_size
-        print(f"store: version 1 {size(v1)} bytes, version 2 {size(v2)} bytes")
+        print(f"store: old {size(v1)} bytes, new {size(v2)} bytes")
         commands = {
             "export": lambda exe, d, out: [exe, "export", d, "--csv", out],
             "report": lambda exe, d, out: [exe, "report", d, "--out", out],

@@ -224,11 +224,12 @@ impl GenomeCodec {
     /// Stores `genome` (unless an identical one is stored already), compressed against
     /// `parent` when there is one encoded alike and its chain is short enough, and returns it
     /// as stored. Call it inside the transaction that stores the individuals pointing at it.
-    pub(crate) fn put(
+    pub(crate) fn put<'p>(
         &mut self,
         conn: &Connection,
         genome: &EncodedGenome,
-        parent: Option<&StoredGenome>,
+        parent: Option<&'p StoredGenome>,
+        deltas: &mut DeltaCompressor<'p>,
     ) -> anyhow::Result<StoredGenome> {
         let EncodedGenome {
             encoding,
@@ -258,7 +259,7 @@ impl GenomeCodec {
         }
         let base = parent.filter(|p| p.depth < MAX_DEPTH && p.encoding == *encoding);
         let frame = match base {
-            Some(p) => delta_frame(bytes, &p.content),
+            Some(p) => deltas.frame(bytes, &p.content),
             None => self
                 .compressor
                 .compress(bytes)
@@ -339,27 +340,44 @@ impl GenomeCodec {
     }
 }
 
-/// `content` as a zstd frame against `parent`'s, which the compressor references as a prefix
-/// (raw content that the frame's matches may point into), as a reader then loads it as the
-/// frame's dictionary. Referencing the prefix indexes the parent quickly for this one frame;
+/// Compresses children against their parents' contents, which it references as prefixes (raw
+/// content that a frame's matches may point into), as a reader then loads a parent as the
+/// frame's dictionary. Referencing the prefix indexes the parent quickly for that one frame;
 /// preparing it as a dictionary indexed it fully, once per parent and generation, which cost
 /// more than compressing its two or three children (`docs/store.md`, "Compression against the
-/// parent"). The frame depends only on the two contents.
-pub(crate) fn delta_frame(content: &[u8], parent: &[u8]) -> anyhow::Result<Vec<u8>> {
-    let fault = |what: &str, code: usize| {
-        anyhow::anyhow!("cannot {what}: {}", zstd::zstd_safe::get_error_name(code))
-    };
-    let mut cctx = CCtx::try_create().context("cannot set up zstd compression")?;
-    cctx.set_parameter(CParameter::CompressionLevel(DELTA_LEVEL))
-        .map_err(|c| fault("set zstd's level", c))?;
-    cctx.set_parameter(CParameter::ChecksumFlag(true))
-        .map_err(|c| fault("set zstd's checksum flag", c))?;
-    cctx.ref_prefix(parent)
-        .map_err(|c| fault("reference a parent genome", c))?;
-    let mut frame = Vec::with_capacity(zstd::zstd_safe::compress_bound(content.len()));
-    cctx.compress2(&mut frame, content)
-        .map_err(|c| fault("compress a genome", c))?;
-    Ok(frame)
+/// parent"). One context serves a commit's frames (making one per frame was 2 % of the
+/// master's CPU in `modbots bench-cluster`); a frame depends only on its two contents.
+pub(crate) struct DeltaCompressor<'p> {
+    cctx: CCtx<'p>,
+}
+
+impl<'p> DeltaCompressor<'p> {
+    pub(crate) fn new() -> anyhow::Result<DeltaCompressor<'p>> {
+        let mut cctx = CCtx::try_create().context("cannot set up zstd compression")?;
+        cctx.set_parameter(CParameter::CompressionLevel(DELTA_LEVEL))
+            .map_err(|c| zstd_fault("set zstd's level", c))?;
+        cctx.set_parameter(CParameter::ChecksumFlag(true))
+            .map_err(|c| zstd_fault("set zstd's checksum flag", c))?;
+        Ok(DeltaCompressor { cctx })
+    }
+
+    /// `content` as a zstd frame against `parent`.
+    pub(crate) fn frame(&mut self, content: &[u8], parent: &'p [u8]) -> anyhow::Result<Vec<u8>> {
+        // The prefix is used by the next frame only.
+        self.cctx
+            .ref_prefix(parent)
+            .map_err(|c| zstd_fault("reference a parent genome", c))?;
+        let mut frame = Vec::with_capacity(zstd::zstd_safe::compress_bound(content.len()));
+        self.cctx
+            .compress2(&mut frame, content)
+            .map_err(|c| zstd_fault("compress a genome", c))?;
+        Ok(frame)
+    }
+}
+
+/// A zstd error code as an error saying what could not be done.
+fn zstd_fault(what: &str, code: usize) -> anyhow::Error {
+    anyhow::anyhow!("cannot {what}: {}", zstd::zstd_safe::get_error_name(code))
 }
 
 /// One row of `genomes`, as read.

@@ -11,11 +11,12 @@ use anyhow::Context;
 /// text still compresses against it); a different dictionary would be a new schema version.
 const DICTIONARY: &[u8] = br#"{"body":{"visited":0,"angle":{"fired":0,"applied":0},"remove":{"fired":0,"applied":0},"add":{"fired":0,"applied":0},"copy":{"fired":0,"applied":0},"capped":0},"sine":{"amplitude":0,"phase":0,"offset":0},"neat":{"add_node":0,"delete_node":0,"add_connection":0,"delete_connection":0,"weight_perturb":0,"weight_replace":0,"bias_perturb":0,"bias_replace":0,"response_perturb":0,"response_replace":0,"activation":0,"aggregation":0,"enabled":0},"networks_mutated":0,"clone_switches":0}"#;
 
-/// The zstd level of a log frame. Level 6 gives the smallest frames for these logs (33 bytes
-/// for a typical one, against 38 at levels 1 to 3 and 35 at 19), and level 19 costs several
-/// times as much per frame: 17 % of the master's CPU in `modbots bench-cluster` before this
-/// was lowered. Frames of any level read alike.
-const LEVEL: i32 = 6;
+/// The zstd level of a log frame. Level 6 gives smaller frames than level 1 (50.1 against 57.0
+/// bytes per individual in `modbots run --controller centralized --seed 1 --generations 100`,
+/// 0.7 % of that run's store) but cost 4.5 % of the master's CPU in `modbots bench-cluster`
+/// once genomes were stored as wire bytes; level 19 cost 17 % (`docs/store.md`). Frames of any
+/// level read alike.
+const LEVEL: i32 = 1;
 
 /// The longest log text read back; a frame claiming more is damaged.
 const MAX_TEXT: usize = 1 << 20;

@@ -10,7 +10,9 @@
 //! therefore loses at most the generation in progress, and resuming continues from the last
 //! committed one. The schema is documented in `docs/store.md`.
 
-use super::genomes::{self, EncodedGenome, GenomeCodec, GenomeDigest, StoredGenome};
+use super::genomes::{
+    self, DeltaCompressor, EncodedGenome, GenomeCodec, GenomeDigest, StoredGenome,
+};
 use super::migrate::{self, Migration, Schema, has_table};
 use super::mutation_logs::MutationLogCodec;
 use anyhow::{Context, bail};
@@ -115,7 +117,12 @@ fn to_version_2(tx: &rusqlite::Transaction<'_>) -> anyhow::Result<()> {
             _ => None,
         };
         let stored = genome_codec
-            .put(tx, &EncodedGenome::json(text), base)
+            .put(
+                tx,
+                &EncodedGenome::json(text),
+                base,
+                &mut DeltaCompressor::new()?,
+            )
             .with_context(|| format!("genome {generation}/{index}"))?;
         let log = log.map(|l| log_codec.encode(&l)).transpose()?;
         copy.execute(params![generation, index, stored.id, log])?;
@@ -752,6 +759,7 @@ impl RunStore {
             genomes: Vec::new(),
         };
         {
+            let mut deltas = DeltaCompressor::new()?;
             let mut insert = tx.prepare(
                 "INSERT INTO individuals VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
             )?;
@@ -781,7 +789,7 @@ impl RunStore {
                 let base = parent.and_then(|p| self.parents.get(p));
                 let stored = codecs
                     .genomes
-                    .put(&tx, genome, base)
+                    .put(&tx, genome, base, &mut deltas)
                     .with_context(|| format!("cannot store genome {at}/{index}"))?;
                 let log = mutations.map(|l| codecs.logs.encode(l)).transpose()?;
                 insert.execute(params![
@@ -1241,7 +1249,10 @@ mod tests {
         let mut deltas = 0;
         for (base, frame, id) in &frames {
             let Some(base) = base else { continue };
-            let alone = genomes::delta_frame(texts[id].as_bytes(), texts[base].as_bytes()).unwrap();
+            let alone = DeltaCompressor::new()
+                .unwrap()
+                .frame(texts[id].as_bytes(), texts[base].as_bytes())
+                .unwrap();
             assert!(*frame == alone, "genome {id}'s frame differs");
             let mut plain =
                 zstd::bulk::Decompressor::with_dictionary(texts[base].as_bytes()).unwrap();
