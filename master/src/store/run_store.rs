@@ -1437,40 +1437,41 @@ mod tests {
             .collect();
         let encoded: Vec<EncodedGenome> = children.iter().map(EncodedGenome::of).collect();
         let evaluation = individual(1, 0, Some(1.0)).evaluation;
-        let new: Vec<NewIndividual<'_>> = encoded
-            .iter()
-            .enumerate()
-            .map(|(i, genome)| NewIndividual {
-                generation: 1,
-                index: i,
-                genome,
-                evaluation: &evaluation,
-                parent: Some(i % parents.len()),
-                mutations: None,
-                cached: false,
-            })
-            .collect();
-        s.commit(&stats(1), &new).unwrap();
+        // A generation of `genomes`, genome i a child of `parent(i)`.
+        fn generation<'a>(
+            generation: u64,
+            genomes: &'a [EncodedGenome],
+            evaluation: &'a Evaluation,
+            parent: impl Fn(usize) -> usize,
+        ) -> Vec<NewIndividual<'a>> {
+            genomes
+                .iter()
+                .enumerate()
+                .map(|(i, genome)| NewIndividual {
+                    generation,
+                    index: i,
+                    genome,
+                    evaluation,
+                    parent: Some(parent(i)),
+                    mutations: None,
+                    cached: false,
+                })
+                .collect()
+        }
+        let n = parents.len();
+        s.commit(&stats(1), &generation(1, &encoded, &evaluation, |i| i % n))
+            .unwrap();
         // Generation 2: children of wire parents are deltas.
         let grandchildren: Vec<EncodedGenome> = children[..parents.len()]
             .iter()
             .enumerate()
             .map(|(i, g)| EncodedGenome::of(&mutant(g, 2, i)))
             .collect();
-        let new: Vec<NewIndividual<'_>> = grandchildren
-            .iter()
-            .enumerate()
-            .map(|(i, genome)| NewIndividual {
-                generation: 2,
-                index: i,
-                genome,
-                evaluation: &evaluation,
-                parent: Some(i),
-                mutations: None,
-                cached: false,
-            })
-            .collect();
-        s.commit(&stats(2), &new).unwrap();
+        s.commit(
+            &stats(2),
+            &generation(2, &grandchildren, &evaluation, |i| i),
+        )
+        .unwrap();
         s.close().unwrap();
 
         let r = RunStore::open_read_only(&path).unwrap();
@@ -1486,7 +1487,6 @@ mod tests {
             .unwrap()
             .collect::<Result<_, _>>()
             .unwrap();
-        let n = parents.len();
         assert!(frames[..n].iter().all(|f| f.0 == 0 && f.1.is_none()));
         // The parents repeated in generation 1 are new rows: their wire bytes are not the
         // stored texts.
