@@ -168,9 +168,7 @@ impl StoredGenome {
     /// and printed (the same text the genome's JSON would have been).
     pub(crate) fn text(&self) -> anyhow::Result<String> {
         match self.encoding {
-            Encoding::Json => {
-                String::from_utf8(self.content.to_vec()).context("its text is not UTF-8")
-            }
+            Encoding::Json => Ok(self.json()?.to_owned()),
             Encoding::Wire => Ok(self.genome()?.to_json()),
         }
     }
@@ -178,7 +176,7 @@ impl StoredGenome {
     /// The genome.
     pub(crate) fn genome(&self) -> anyhow::Result<Genome> {
         match self.encoding {
-            Encoding::Json => Genome::from_json(&self.text()?).map_err(anyhow::Error::msg),
+            Encoding::Json => Genome::from_json(self.json()?).map_err(anyhow::Error::msg),
             Encoding::Wire => {
                 modbots_proto::genome_from_bytes(&self.content).map_err(anyhow::Error::msg)
             }
@@ -187,11 +185,23 @@ impl StoredGenome {
 
     /// The digest of the genome's wire bytes, whatever its encoding: the fitness cache's key.
     pub(crate) fn wire_digest(&self) -> anyhow::Result<GenomeDigest> {
-        Ok(match self.encoding {
-            Encoding::Wire => GenomeDigest::of(&self.content),
-            Encoding::Json => EncodedGenome::of(&self.genome()?).digest,
-        })
+        match self.encoding {
+            Encoding::Wire => Ok(GenomeDigest::of(&self.content)),
+            Encoding::Json => wire_digest_of_json(self.json()?),
+        }
     }
+
+    /// A JSON genome's text, borrowed.
+    fn json(&self) -> anyhow::Result<&str> {
+        std::str::from_utf8(&self.content).context("its text is not UTF-8")
+    }
+}
+
+/// The digest of the wire bytes of the genome whose JSON is `text`: a stored text's key in the
+/// fitness cache, as a genome of the run loop's would have.
+pub(crate) fn wire_digest_of_json(text: &str) -> anyhow::Result<GenomeDigest> {
+    let genome = Genome::from_json(text).map_err(anyhow::Error::msg)?;
+    Ok(EncodedGenome::of(&genome).digest)
 }
 
 /// Compresses genomes into the table and reads them back.

@@ -17,7 +17,7 @@ use super::migrate::{self, Migration, Schema, has_table};
 use super::mutation_logs::MutationLogCodec;
 use anyhow::{Context, bail};
 use modbots_common::experiment::ExperimentConfig;
-use modbots_common::{Evaluation, Genome, Status};
+use modbots_common::{Evaluation, Status};
 use rusqlite::{Connection, OptionalExtension, params};
 use std::cell::RefCell;
 use std::collections::HashMap;
@@ -623,6 +623,7 @@ impl RunStore {
             })?
             .map(|g| g as u64))
     }
+
     /// Commits a generation whose genomes are given as texts, each stored as it is (its JSON
     /// text, not its wire bytes): for callers that hold rows as readers return them. The run
     /// loop commits encoded genomes ([`RunStore::commit`]).
@@ -855,14 +856,20 @@ impl RunStore {
 
     /// The individuals of one generation, by index.
     pub fn individuals(&self, generation: u64) -> anyhow::Result<Vec<IndividualRow>> {
+        self.packed_rows(generation)?
+            .into_iter()
+            .map(|r| self.unpack(r))
+            .collect()
+    }
+
+    /// The rows of one generation, by index, their genomes and logs still packed.
+    fn packed_rows(&self, generation: u64) -> anyhow::Result<Vec<PackedRow>> {
         let mut q = self.conn.prepare_cached(&format!(
             "SELECT {} FROM individuals WHERE generation = ?1 ORDER BY idx",
             self.columns()
         ))?;
-        let rows = q
-            .query_map([generation as i64], individual_row)?
-            .collect::<Result<Vec<_>, _>>()?;
-        rows.into_iter().map(|r| self.unpack(r)).collect()
+        Ok(q.query_map([generation as i64], individual_row)?
+            .collect::<Result<Vec<_>, _>>()?)
     }
 
     /// One stored individual, if it exists.
@@ -926,22 +933,14 @@ impl RunStore {
     /// for rebuilding the cache on resume. A genome stored once is decoded once.
     pub fn evaluated_digests(&self) -> anyhow::Result<Vec<(GenomeDigest, Evaluation)>> {
         let last = self.last_generation()?.map_or(0, |g| g + 1);
-        let mut q = self.conn.prepare_cached(&format!(
-            "SELECT {} FROM individuals WHERE generation = ?1 ORDER BY idx",
-            self.columns()
-        ))?;
-        let codecs = &mut *self.codecs.borrow_mut();
         let mut known: HashMap<i64, GenomeDigest> = HashMap::new();
         let mut out = Vec::new();
         for g in 0..last {
-            let rows = q
-                .query_map([g as i64], individual_row)?
-                .collect::<Result<Vec<_>, _>>()?;
+            let rows = self.packed_rows(g)?;
+            let codecs = &mut *self.codecs.borrow_mut();
             for PackedRow { row, genome, .. } in rows {
                 let digest = match genome {
-                    Packed::Text(text) => Genome::from_json(&text)
-                        .map_err(anyhow::Error::msg)
-                        .map(|g| EncodedGenome::of(&g).digest()),
+                    Packed::Text(text) => genomes::wire_digest_of_json(&text),
                     Packed::Packed(id) => match known.get(&id) {
                         Some(d) => Ok(*d),
                         None => codecs
@@ -1387,11 +1386,11 @@ mod tests {
     /// stored text is the parent (a migrated store's last generation).
     #[test]
     fn wire_genomes_read_back_as_their_json_and_digest_alike_in_either_encoding() {
-        use modbots_common::ControllerKind;
         use modbots_common::body::InitialBody;
         use modbots_common::mutation::mutate;
         use modbots_common::presets::MutationRates;
         use modbots_common::rng::{Rng, Stream};
+        use modbots_common::{ControllerKind, Genome};
         // Mutated until it differs: a child identical to its parent would share its row.
         let mutant = |g: &Genome, generation: u64, i: usize| {
             let mut rng = Rng::new(
