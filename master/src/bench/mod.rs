@@ -16,13 +16,15 @@ mod cluster;
 
 pub use cluster::{ClusterOptions, ClusterReport, cluster};
 
-use crate::scheduler::{Dispatch, Job, Link, Lost, MAX_LOOKAHEAD, Session, WorkerPool, dial};
+use crate::scheduler::{
+    Candidate, Dispatch, Job, Link, Lost, MAX_LOOKAHEAD, Session, WorkerPool, dial,
+};
 use crate::stop::Stop;
 use modbots_common::body::InitialBody;
 use modbots_common::rng::{Rng, Stream};
 use modbots_common::{ControllerKind, EvalSettings, Evaluation, Genome, ModelVersion, Status};
-use modbots_proto::pb;
 use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
+use modbots_proto::{WireGenome, pb};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 use tokio_stream::StreamExt;
@@ -83,10 +85,8 @@ impl Link for NullLink {
 
 impl Session for NullSession {
     fn send(&mut self, jobs: &[Job<'_>]) -> Result<(), Lost> {
-        self.0.extend(
-            jobs.iter()
-                .map(|j| (j.index, null_evaluation(j.genome.module_count()))),
-        );
+        self.0
+            .extend(jobs.iter().map(|j| (j.index, null_evaluation(j.modules))));
         Ok(())
     }
 
@@ -321,12 +321,30 @@ fn random_genomes(count: usize, kinds: &[ControllerKind]) -> Vec<Genome> {
         .collect()
 }
 
-async fn dispatch<L: Link>(pool: &WorkerPool<L>, genomes: &[Genome]) -> anyhow::Result<Dispatched> {
+/// Whether a dispatch's timed part includes encoding its genomes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Encoding {
+    /// Encoded once in the timed part, as the run loop encodes a new genome: the master's
+    /// share of sending jobs over the network.
+    Timed,
+    /// Encoded before the clock starts: in-process links carry no bytes, so their figure is
+    /// the scheduler's alone.
+    Untimed,
+}
+
+async fn dispatch<L: Link>(
+    pool: &WorkerPool<L>,
+    genomes: &[Genome],
+    encoding: Encoding,
+) -> anyhow::Result<Dispatched> {
     let n = genomes.len();
-    let genomes = genomes.to_vec();
+    let encode = || -> Vec<WireGenome> { genomes.iter().map(WireGenome::of).collect() };
+    let early = (encoding == Encoding::Untimed).then(encode);
     let started = Instant::now();
+    let wires = early.unwrap_or_else(encode);
+    let candidates = Candidate::pairs(genomes, &wires);
     let results = pool
-        .evaluate_batch(genomes, EvalSettings::default(), &Stop::new(), 1)
+        .evaluate_batch(&candidates, EvalSettings::default(), &Stop::new(), 1)
         .await?;
     let seconds = started.elapsed().as_secs_f64();
     anyhow::ensure!(results.len() == n, "lost results");
@@ -374,9 +392,9 @@ pub async fn scheduler(
     let conversion = conversions(500)?;
     let mut all = Vec::new();
     for _ in 0..rounds.max(1) {
-        let in_process = dispatch(&in_process, &local_genomes).await?;
-        let per_job_grpc = dispatch(&per_job, &grpc_genomes).await?;
-        let batched_grpc = dispatch(&batched, &grpc_genomes).await?;
+        let in_process = dispatch(&in_process, &local_genomes, Encoding::Untimed).await?;
+        let per_job_grpc = dispatch(&per_job, &grpc_genomes, Encoding::Timed).await?;
+        let batched_grpc = dispatch(&batched, &grpc_genomes, Encoding::Timed).await?;
         all.push(Round {
             batched_over_per_job: batched_grpc.dispatches_per_second
                 / per_job_grpc.dispatches_per_second,

@@ -8,7 +8,7 @@
 mod cache;
 pub mod ga;
 
-use crate::scheduler::Evaluate;
+use crate::scheduler::{Candidate, Evaluate};
 use crate::stop::{Stop, Stopped};
 use crate::store::{
     Best, EncodedGenome, GenerationRow, GenomeDigest, IndividualRow, NewIndividual, Outcome,
@@ -19,6 +19,7 @@ use cache::FitnessCache;
 use modbots_common::experiment::ExperimentConfig;
 use modbots_common::mutation::MutationLog;
 use modbots_common::{Evaluation, Genome, ModelVersion, model};
+use modbots_proto::WireGenome;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -45,7 +46,7 @@ fn evaluate_generation(
     evaluator: &dyn Evaluate,
     stop: &Stop,
     cache: &mut FitnessCache,
-    genomes: &[Genome],
+    genomes: &[Candidate<'_>],
     digests: &[GenomeDigest],
 ) -> anyhow::Result<Vec<(Evaluation, bool)>> {
     let keys: Vec<[u8; 32]> = digests.iter().map(|d| cache.key(d)).collect();
@@ -66,7 +67,7 @@ fn evaluate_generation(
         }
         todo.push(i);
     }
-    let batch: Vec<&Genome> = todo.iter().map(|&i| &genomes[i]).collect();
+    let batch: Vec<Candidate<'_>> = todo.iter().map(|&i| genomes[i]).collect();
     let results = evaluator.evaluate(&batch, &config.eval, stop)?;
     for (&i, r) in todo.iter().zip(results) {
         if config.reuse_fitness {
@@ -425,11 +426,19 @@ pub fn run(
                 }
                 (c, p, l)
             };
-        // Encoded once: the store keeps these bytes, and the fitness cache keys on their digest.
-        let encoded: Vec<EncodedGenome> = children.iter().map(EncodedGenome::of).collect();
+        // Encoded once: workers get these bytes, the store keeps them, and the fitness cache
+        // keys on their digest.
+        let wires: Vec<WireGenome> = children.iter().map(WireGenome::of).collect();
+        let encoded: Vec<EncodedGenome> = wires.iter().map(EncodedGenome::wire).collect();
         let digests: Vec<GenomeDigest> = encoded.iter().map(EncodedGenome::digest).collect();
+        let candidates = Candidate::pairs(&children, &wires);
         let results = match evaluate_generation(
-            &config, evaluator, stop, &mut cache, &children, &digests,
+            &config,
+            evaluator,
+            stop,
+            &mut cache,
+            &candidates,
+            &digests,
         ) {
             Ok(r) => r,
             Err(e) if e.is::<Stopped>() => {

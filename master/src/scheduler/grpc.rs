@@ -1,6 +1,7 @@
 //! The gRPC link to a worker's `Evaluator` service: the scheduler's transport. Protobuf stops
-//! here: jobs go out through `modbots_proto::job_to_proto`, results come back through
-//! `modbots_proto::evaluation_from_proto`, which checks them against the genome.
+//! here: jobs go out as `modbots_proto::EncodedJob`s (the genome's bytes as the run loop
+//! encoded them), results come back through `modbots_proto::evaluation_from_proto`, which
+//! checks them against the genome.
 //!
 //! With [`Dispatch::Batched`], a link keeps one `EvaluateStream` call open to its worker, shared
 //! by every session (every batch, of every experiment, that has jobs there): a session is a
@@ -19,7 +20,7 @@ use modbots_common::{Evaluation, ModelVersion, model};
 use modbots_proto::auth::{PresentToken, Token};
 use modbots_proto::pb;
 use modbots_proto::pb::evaluator_client::EvaluatorClient;
-use modbots_proto::{evaluation_from_proto, job_to_proto};
+use modbots_proto::{EncodedJob, EncodedRequest, JobClient, evaluation_from_proto};
 use std::collections::HashMap;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -29,10 +30,12 @@ use std::time::Duration;
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinSet;
 use tokio_stream::Stream;
-use tonic::service::interceptor::InterceptedService;
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::Endpoint;
 
-type Client = EvaluatorClient<InterceptedService<Channel, PresentToken>>;
+/// The largest message the master accepts from a worker.
+const MAX_DECODING: usize = 64 << 20;
+/// The largest message the master sends (the worker's limit is 256 MiB).
+const MAX_ENCODING: usize = 256 << 20;
 
 /// The most jobs in one message: far under the worker's 256 MiB message limit even for large
 /// centralized genomes (a random initial one is about 18 KB on the wire).
@@ -51,7 +54,7 @@ pub enum Dispatch {
 /// open `EvaluateStream` call.
 #[derive(Clone)]
 pub struct GrpcLink {
-    client: Client,
+    client: JobClient,
     dispatch: Dispatch,
     /// Set when the worker answered `EvaluateStream` with `UNIMPLEMENTED` (a build from before
     /// batched dispatch): from then on it gets one call per job.
@@ -88,7 +91,7 @@ impl GrpcLink {
                     sessions: HashMap::new(),
                 }));
                 let (alive, gone) = oneshot::channel();
-                tokio::spawn(read_replies(routes.clone(), replies.into_inner(), gone));
+                tokio::spawn(read_replies(routes.clone(), replies, gone));
                 let out = Arc::new(Outbound { out, _alive: alive });
                 Ok(Some(SharedCall { out, routes }))
             }
@@ -260,7 +263,7 @@ async fn read_replies(
 
 /// What goes out on a shared call: a session's job, or a job it abandoned.
 enum Outgoing {
-    Job(Box<pb::EvalJob>),
+    Job(EncodedJob),
     Cancel(String),
 }
 
@@ -269,7 +272,7 @@ enum Outgoing {
 struct Messages(mpsc::UnboundedReceiver<Outgoing>);
 
 impl Stream for Messages {
-    type Item = pb::EvaluateRequest;
+    type Item = EncodedRequest;
 
     fn poll_next(self: Pin<&mut Self>, cx: &mut TaskContext<'_>) -> Poll<Option<Self::Item>> {
         let mut ready = Vec::new();
@@ -281,10 +284,10 @@ impl Stream for Messages {
         {
             return Poll::Ready(None);
         }
-        let mut message = pb::EvaluateRequest::default();
+        let mut message = EncodedRequest::default();
         for item in ready {
             match item {
-                Outgoing::Job(job) => message.jobs.push(*job),
+                Outgoing::Job(job) => message.jobs.push(job),
                 Outgoing::Cancel(id) => message.cancel.push(id),
             }
         }
@@ -310,7 +313,7 @@ enum Way {
     },
     /// One `Evaluate` call per job, each a task; dropping the set cancels them.
     Calls {
-        client: Client,
+        client: JobClient,
         calls: JoinSet<Result<pb::EvalResult, Lost>>,
     },
 }
@@ -359,31 +362,29 @@ impl Session for GrpcSession {
 
     fn send(&mut self, jobs: &[Job<'_>]) -> Result<(), Lost> {
         for job in jobs {
-            self.outstanding
-                .insert(job.index, job.genome.module_count());
+            self.outstanding.insert(job.index, job.modules);
         }
         match &mut self.way {
             Way::Stream { out, id, .. } => {
                 for j in jobs {
-                    let job = job_to_proto(format!("{id}.{}", j.index), j.genome, j.settings);
-                    out.send(Outgoing::Job(Box::new(job)))?;
+                    let job = EncodedJob::new(format!("{id}.{}", j.index), j.genome, j.settings);
+                    out.send(Outgoing::Job(job))?;
                 }
                 Ok(())
             }
             Way::Calls { client, calls } => {
                 for job in jobs {
-                    let message = job_to_proto(job.index.to_string(), job.genome, job.settings);
+                    let message = EncodedJob::new(job.index.to_string(), job.genome, job.settings);
                     let mut client = client.clone();
                     calls.spawn(async move {
                         let id = message.job_id.clone();
                         let mut results = client
-                            .evaluate(pb::EvaluateRequest {
+                            .evaluate(EncodedRequest {
                                 jobs: vec![message],
                                 cancel: Vec::new(),
                             })
                             .await
-                            .map_err(|s| Lost::Failed(s.to_string()))?
-                            .into_inner();
+                            .map_err(|s| Lost::Failed(s.to_string()))?;
                         match results.message().await {
                             Ok(Some(r)) if r.job_id == id => Ok(r),
                             Ok(Some(r)) => Err(Lost::Malformed(format!(
@@ -432,10 +433,10 @@ pub async fn dial(address: &str, token: Option<&Token>) -> anyhow::Result<(GrpcL
         .connect()
         .await
         .with_context(|| format!("cannot connect to worker {address}"))?;
-    let mut client = EvaluatorClient::with_interceptor(channel, PresentToken::new(token))
-        .max_decoding_message_size(64 << 20)
-        .max_encoding_message_size(256 << 20);
-    let info = match client.info(pb::InfoRequest {}).await {
+    let presented = PresentToken::new(token);
+    let mut info_client = EvaluatorClient::with_interceptor(channel.clone(), presented.clone())
+        .max_decoding_message_size(MAX_DECODING);
+    let info = match info_client.info(pb::InfoRequest {}).await {
         Ok(info) => info.into_inner(),
         Err(status) if status.code() == tonic::Code::Unauthenticated => bail!(
             "worker {address} refused this master: {} (give `modbots` the worker's token with --token-file FILE or {})",
@@ -459,7 +460,7 @@ pub async fn dial(address: &str, token: Option<&Token>) -> anyhow::Result<(GrpcL
         );
     }
     let link = GrpcLink {
-        client,
+        client: JobClient::new(channel, presented, MAX_DECODING, MAX_ENCODING),
         dispatch: Dispatch::Batched,
         per_job_only: Arc::new(AtomicBool::new(false)),
         call: Arc::default(),
@@ -472,6 +473,7 @@ mod tests {
     use super::*;
     use modbots_common::rng::{Rng, Stream as RngStream};
     use modbots_common::{ControllerKind, EvalSettings, Genome};
+    use modbots_proto::WireGenome;
     use modbots_proto::pb::evaluator_server::Evaluator;
     use tokio_stream::StreamExt;
     use tokio_stream::wrappers::ReceiverStream;
@@ -561,13 +563,15 @@ mod tests {
                 )
             })
             .collect();
+        let wires: Vec<WireGenome> = genomes.iter().map(WireGenome::of).collect();
         let settings = EvalSettings::default();
         let jobs = |indices: &[usize]| -> Vec<Job<'_>> {
             indices
                 .iter()
                 .map(|&index| Job {
                     index,
-                    genome: &genomes[index],
+                    genome: &wires[index],
+                    modules: genomes[index].module_count(),
                     settings: &settings,
                 })
                 .collect()

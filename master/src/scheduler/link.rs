@@ -3,7 +3,8 @@
 //! client ([`super::GrpcLink`]) is the real link; benchmarks and tests plug in in-process ones
 //! to time or probe the scheduler alone.
 
-use modbots_common::{EvalSettings, Evaluation, Genome};
+use modbots_common::{EvalSettings, Evaluation};
+use modbots_proto::WireGenome;
 use std::future::Future;
 
 /// One job of a batch: its position (the job id on the wire), the genome and the settings.
@@ -11,8 +12,10 @@ use std::future::Future;
 pub struct Job<'a> {
     /// Position in the batch; results come back by it.
     pub index: usize,
-    /// The genome to evaluate.
-    pub genome: &'a Genome,
+    /// The genome to evaluate, as it travels.
+    pub genome: &'a WireGenome,
+    /// The genome's module count, which a result is checked against.
+    pub modules: usize,
     /// The settings to evaluate it with.
     pub settings: &'a EvalSettings,
 }

@@ -8,11 +8,11 @@
 //! killed when the master stops them or drops them, and ask the kernel to send them SIGTERM if
 //! the master dies first.
 
-use super::Evaluate;
 use super::pool::WorkerPool;
+use super::{Candidate, Evaluate};
 use crate::stop::Stop;
 use anyhow::{Context, bail};
-use modbots_common::{EvalSettings, Evaluation, Genome};
+use modbots_common::{EvalSettings, Evaluation};
 use modbots_proto::auth::{TOKEN_ENV, Token};
 use std::process::Stdio;
 use std::time::Duration;
@@ -185,7 +185,7 @@ impl LocalProcesses {
 impl Evaluate for LocalProcesses {
     fn evaluate(
         &self,
-        genomes: &[&Genome],
+        genomes: &[Candidate<'_>],
         settings: &EvalSettings,
         stop: &Stop,
     ) -> anyhow::Result<Vec<Evaluation>> {

@@ -4,7 +4,9 @@
 //! results do not depend on the choice.
 //!
 //! The queue is of domain types ([`Job`]: a genome and its settings); protobuf exists only in
-//! the gRPC link ([`GrpcLink`]), the scheduler's transport. Jobs go to a worker in batches, on
+//! the gRPC link ([`GrpcLink`]), the scheduler's transport. A genome comes with the bytes it
+//! travels as ([`Candidate`]), encoded once by the run loop, which stores the same bytes: the
+//! scheduler neither copies a genome nor encodes it again. Jobs go to a worker in batches, on
 //! one session per batch and worker ([`Link`], [`Session`]).
 
 mod grpc;
@@ -25,6 +27,29 @@ pub use threads::Threads;
 
 use crate::stop::Stop;
 use modbots_common::{EvalSettings, Evaluation, Genome};
+use modbots_proto::WireGenome;
+
+/// A genome to evaluate and its wire bytes: in-process threads simulate the one, workers get
+/// the other.
+#[derive(Debug, Clone, Copy)]
+pub struct Candidate<'a> {
+    /// The genome.
+    pub genome: &'a Genome,
+    /// Its bytes on the wire ([`WireGenome::of`] of `genome`).
+    pub wire: &'a WireGenome,
+}
+
+impl<'a> Candidate<'a> {
+    /// `genomes[i]` with `wires[i]`, for every `i`.
+    pub fn pairs(genomes: &'a [Genome], wires: &'a [WireGenome]) -> Vec<Candidate<'a>> {
+        assert_eq!(genomes.len(), wires.len(), "a wire genome for every genome");
+        genomes
+            .iter()
+            .zip(wires)
+            .map(|(genome, wire)| Candidate { genome, wire })
+            .collect()
+    }
+}
 
 /// Evaluates batches of genomes. Called by a run loop on its own thread (never from an async
 /// task); implementations over the network schedule on the process's runtime.
@@ -34,7 +59,7 @@ pub trait Evaluate: Send + Sync {
     /// [`crate::stop::Stopped`].
     fn evaluate(
         &self,
-        genomes: &[&Genome],
+        genomes: &[Candidate<'_>],
         settings: &EvalSettings,
         stop: &Stop,
     ) -> anyhow::Result<Vec<Evaluation>>;
@@ -47,7 +72,7 @@ pub trait Evaluate: Send + Sync {
 impl<E: Evaluate + ?Sized> Evaluate for std::sync::Arc<E> {
     fn evaluate(
         &self,
-        genomes: &[&Genome],
+        genomes: &[Candidate<'_>],
         settings: &EvalSettings,
         stop: &Stop,
     ) -> anyhow::Result<Vec<Evaluation>> {

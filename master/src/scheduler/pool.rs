@@ -30,12 +30,13 @@
 //! Every fault is logged with the worker's address (`tracing`, so it reaches stderr and the
 //! run's `run.log`).
 
-use super::Evaluate;
 use super::grpc::{GrpcLink, dial};
 use super::link::{Job, Link, Lost, Session};
+use super::{Candidate, Evaluate};
 use crate::stop::{Stop, Stopped};
 use anyhow::bail;
-use modbots_common::{EvalSettings, Evaluation, Genome};
+use modbots_common::{EvalSettings, Evaluation};
+use modbots_proto::WireGenome;
 use modbots_proto::auth::Token;
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -326,7 +327,9 @@ impl State {
 
 /// A batch shared by its slots.
 struct Batch {
-    genomes: Vec<Genome>,
+    /// Each job's genome as it travels (shared with the caller's, not copied) and its module
+    /// count.
+    genomes: Vec<(WireGenome, usize)>,
     settings: EvalSettings,
     state: Mutex<State>,
     /// Woken when a job goes back to the queue or the batch completes.
@@ -479,7 +482,7 @@ impl<L: Link> WorkerPool<L> {
     /// The weight never changes a result.
     pub async fn evaluate_batch(
         &self,
-        genomes: Vec<Genome>,
+        genomes: &[Candidate<'_>],
         settings: EvalSettings,
         stop: &Stop,
         weight: u32,
@@ -487,7 +490,10 @@ impl<L: Link> WorkerPool<L> {
         let weight = weight.max(1) as usize;
         let n = genomes.len();
         let batch = Arc::new(Batch {
-            genomes,
+            genomes: genomes
+                .iter()
+                .map(|c| (c.wire.clone(), c.genome.module_count()))
+                .collect(),
             settings,
             state: Mutex::new(State::new(n)),
             wake: Notify::new(),
@@ -561,7 +567,7 @@ impl<L: Link> Evaluate for WorkerPool<L> {
     /// thread, never from an async task.
     fn evaluate(
         &self,
-        genomes: &[&Genome],
+        genomes: &[Candidate<'_>],
         settings: &EvalSettings,
         stop: &Stop,
     ) -> anyhow::Result<Vec<Evaluation>> {
@@ -584,14 +590,13 @@ pub struct Weighted<'a, L: Link>(pub &'a WorkerPool<L>, pub u32);
 impl<L: Link> Evaluate for Weighted<'_, L> {
     fn evaluate(
         &self,
-        genomes: &[&Genome],
+        genomes: &[Candidate<'_>],
         settings: &EvalSettings,
         stop: &Stop,
     ) -> anyhow::Result<Vec<Evaluation>> {
         let Weighted(pool, weight) = *self;
-        let owned: Vec<Genome> = genomes.iter().map(|&g| g.clone()).collect();
         pool.runtime
-            .block_on(pool.evaluate_batch(owned, settings.clone(), stop, weight))
+            .block_on(pool.evaluate_batch(genomes, settings.clone(), stop, weight))
     }
 
     fn describe(&self) -> String {
@@ -1107,7 +1112,8 @@ impl<L: Link> Feeder<L> {
                     .iter()
                     .map(|&i| Job {
                         index: i,
-                        genome: &batch.genomes[i],
+                        genome: &batch.genomes[i].0,
+                        modules: batch.genomes[i].1,
                         settings: &batch.settings,
                     })
                     .collect();
@@ -1256,9 +1262,9 @@ fn jobs_back(back: &[usize]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use modbots_common::ControllerKind;
     use modbots_common::body::InitialBody;
     use modbots_common::rng::{Rng, Stream};
+    use modbots_common::{ControllerKind, Genome};
     use std::collections::HashMap;
 
     #[test]
@@ -1310,8 +1316,11 @@ mod tests {
     impl Session for Channelled {
         fn send(&mut self, jobs: &[Job<'_>]) -> Result<(), Lost> {
             for job in jobs {
-                let (tx, gate, mut result) =
-                    (self.tx.clone(), self.gate.clone(), answer(job.genome));
+                let (tx, gate, mut result) = (
+                    self.tx.clone(),
+                    self.gate.clone(),
+                    answer(&job.genome.genome().expect("a job's genome decodes")),
+                );
                 let index = job.index;
                 if self.lie {
                     result.fitness = result.fitness.map(|f| f + 1.0);
@@ -1449,6 +1458,20 @@ mod tests {
         }
     }
 
+    /// `pool.evaluate_batch` of `genomes`, encoded as the run loop encodes them.
+    async fn evaluate<L: Link>(
+        pool: &WorkerPool<L>,
+        genomes: &[Genome],
+        settings: EvalSettings,
+        stop: &Stop,
+        weight: u32,
+    ) -> anyhow::Result<Vec<Evaluation>> {
+        let wires: Vec<WireGenome> = genomes.iter().map(WireGenome::of).collect();
+        let candidates = Candidate::pairs(genomes, &wires);
+        pool.evaluate_batch(&candidates, settings, stop, weight)
+            .await
+    }
+
     fn genomes(count: u64) -> Vec<Genome> {
         (0..count)
             .map(|i| {
@@ -1487,8 +1510,7 @@ mod tests {
                         controller_steps: steps,
                         ..EvalSettings::default()
                     };
-                    pool.evaluate_batch(genomes(60), settings, &Stop::new(), weight)
-                        .await
+                    evaluate(&pool, &genomes(60), settings, &Stop::new(), weight).await
                 })
             };
             let (heavy, light) = (batch(100, 3), batch(90, 1));
@@ -1542,8 +1564,7 @@ mod tests {
                 .collect();
             let pool = WorkerPool::with_links(links, Duration::from_secs(1)).unwrap();
             let genomes = genomes(40);
-            let results = pool
-                .evaluate_batch(genomes.clone(), EvalSettings::default(), &Stop::new(), 1)
+            let results = evaluate(&pool, &genomes, EvalSettings::default(), &Stop::new(), 1)
                 .await
                 .unwrap();
             let expected: Vec<Evaluation> = genomes.iter().map(answer).collect();
@@ -1573,8 +1594,14 @@ mod tests {
                     Duration::from_secs(1),
                 )
                 .unwrap();
-                pool.evaluate_batch(genomes(10), EvalSettings::default(), &Stop::new(), 1)
-                    .await
+                evaluate(
+                    &pool,
+                    &genomes(10),
+                    EvalSettings::default(),
+                    &Stop::new(),
+                    1,
+                )
+                .await
             })
             .unwrap_err()
             .to_string();
@@ -1607,8 +1634,7 @@ mod tests {
             let batch = {
                 let (pool, genomes) = (pool.clone(), genomes.clone());
                 tokio::spawn(async move {
-                    pool.evaluate_batch(genomes, EvalSettings::default(), &Stop::new(), 1)
-                        .await
+                    evaluate(&pool, &genomes, EvalSettings::default(), &Stop::new(), 1).await
                 })
             };
             // Both workers hold 4 jobs (2 slots, 2 lookahead).
@@ -1644,7 +1670,7 @@ mod tests {
             let genomes = genomes(40);
             let results = tokio::time::timeout(
                 Duration::from_secs(60),
-                pool.evaluate_batch(genomes.clone(), EvalSettings::default(), &Stop::new(), 1),
+                evaluate(&pool, &genomes, EvalSettings::default(), &Stop::new(), 1),
             )
             .await
             .expect("the stalled worker's jobs are re-issued")
@@ -1689,7 +1715,7 @@ mod tests {
                 let genomes = genomes(10);
                 let results = tokio::time::timeout(
                     Duration::from_secs(60),
-                    pool.evaluate_batch(genomes.clone(), EvalSettings::default(), &Stop::new(), 1),
+                    evaluate(&pool, &genomes, EvalSettings::default(), &Stop::new(), 1),
                 )
                 .await
                 .expect("the batch ends");
@@ -1732,7 +1758,7 @@ mod tests {
                 };
                 let results = tokio::time::timeout(
                     Duration::from_secs(60),
-                    pool.evaluate_batch(genomes.clone(), settings, &Stop::new(), 1),
+                    evaluate(&pool, &genomes, settings, &Stop::new(), 1),
                 )
                 .await
                 .expect("the batch ends")

@@ -4,9 +4,9 @@
 //! Each genome is simulated on one of `threads` threads that take the next genome themselves;
 //! results come back by position, so the order in which threads finish never matters.
 
-use super::Evaluate;
+use super::{Candidate, Evaluate};
 use crate::stop::{Stop, Stopped};
-use modbots_common::{EvalSettings, Evaluation, Genome};
+use modbots_common::{EvalSettings, Evaluation};
 use modbots_worker::episode::evaluate;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -28,7 +28,7 @@ impl Threads {
 impl Evaluate for Threads {
     fn evaluate(
         &self,
-        genomes: &[&Genome],
+        genomes: &[Candidate<'_>],
         settings: &EvalSettings,
         stop: &Stop,
     ) -> anyhow::Result<Vec<Evaluation>> {
@@ -45,7 +45,7 @@ impl Evaluate for Threads {
                             }
                             let i = next.fetch_add(1, Ordering::Relaxed);
                             let Some(g) = genomes.get(i) else { break done };
-                            done.push((i, evaluate(g, settings)));
+                            done.push((i, evaluate(g.genome, settings)));
                         }
                     })
                 })

@@ -26,11 +26,12 @@
 //! reading generation after generation (export, resume) decompresses each genome once.
 
 use anyhow::{Context, bail};
+use bytes::Bytes;
 use modbots_common::Genome;
+use modbots_proto::WireGenome;
 use rusqlite::{Connection, OptionalExtension, params};
 use sha2::{Digest, Sha256};
 use std::collections::{HashMap, VecDeque};
-use std::sync::Arc;
 use zstd::zstd_safe::{CCtx, CParameter};
 
 /// The table's definition (part of the migration to version 2).
@@ -120,23 +121,28 @@ impl GenomeDigest {
 #[derive(Debug, Clone)]
 pub struct EncodedGenome {
     encoding: Encoding,
-    bytes: Vec<u8>,
+    bytes: Bytes,
     digest: GenomeDigest,
 }
 
 impl EncodedGenome {
     /// `genome` as the master stores it: the bytes of its wire message.
     pub fn of(genome: &Genome) -> EncodedGenome {
-        EncodedGenome::new(Encoding::Wire, modbots_proto::genome_to_bytes(genome))
+        EncodedGenome::wire(&WireGenome::of(genome))
+    }
+
+    /// A genome already encoded, its bytes shared with `wire` (those the scheduler sends).
+    pub fn wire(wire: &WireGenome) -> EncodedGenome {
+        EncodedGenome::new(Encoding::Wire, wire.bytes())
     }
 
     /// A genome's JSON text, stored as it is: a version 1 store's genomes when it is migrated,
     /// so that readers get back exactly the text it held.
     pub(crate) fn json(text: String) -> EncodedGenome {
-        EncodedGenome::new(Encoding::Json, text.into_bytes())
+        EncodedGenome::new(Encoding::Json, Bytes::from(text.into_bytes()))
     }
 
-    fn new(encoding: Encoding, bytes: Vec<u8>) -> EncodedGenome {
+    fn new(encoding: Encoding, bytes: Bytes) -> EncodedGenome {
         EncodedGenome {
             encoding,
             digest: GenomeDigest::of(&bytes),
@@ -159,8 +165,9 @@ pub(crate) struct StoredGenome {
     pub(crate) depth: u32,
     /// What its bytes are.
     pub(crate) encoding: Encoding,
-    /// The genome's JSON text or wire bytes.
-    pub(crate) content: Arc<Vec<u8>>,
+    /// The genome's JSON text or wire bytes (shared, by its clones and by the
+    /// [`EncodedGenome`] it was stored from).
+    pub(crate) content: Bytes,
 }
 
 impl StoredGenome {
@@ -263,7 +270,7 @@ impl GenomeCodec {
                 Some(p) if p.id == id => p.clone(),
                 _ => self.get(conn, id)?,
             };
-            if candidate.encoding == *encoding && candidate.content.as_slice() == bytes.as_slice() {
+            if candidate.encoding == *encoding && candidate.content == bytes {
                 return Ok(candidate);
             }
         }
@@ -304,7 +311,7 @@ impl GenomeCodec {
             id: conn.last_insert_rowid(),
             depth,
             encoding: *encoding,
-            content: Arc::new(bytes.clone()),
+            content: bytes.clone(),
         })
     }
 
@@ -333,7 +340,7 @@ impl GenomeCodec {
             }
         };
         while let Some((at, frame)) = chain.pop() {
-            let dictionary = below.as_ref().map_or(&[][..], |b| b.content.as_slice());
+            let dictionary = below.as_ref().map_or(&[][..], |b| &b.content[..]);
             let content = frame
                 .decompress(&mut self.decompressor, dictionary)
                 .with_context(|| format!("the stored genome {at} cannot be read"))?;
@@ -341,7 +348,7 @@ impl GenomeCodec {
                 id: at,
                 depth: frame.depth,
                 encoding: frame.encoding,
-                content: Arc::new(content),
+                content: Bytes::from(content),
             };
             self.cache.put(genome.clone());
             below = Some(genome);
