@@ -45,8 +45,8 @@ use std::time::{Duration, Instant};
 use tokio::runtime::Handle;
 use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore, TryAcquireError, watch};
 
-/// One connected worker.
-#[derive(Clone)]
+/// One connected worker, shared (behind an `Arc`) by the pool and the feeders of every batch
+/// on it, so that a batch starting on every worker copies nothing of them.
 struct Worker<L> {
     /// Unique within the pool, never reused.
     id: u64,
@@ -147,7 +147,7 @@ pub struct Member {
 /// The pool's current workers.
 struct Members<L> {
     next_id: u64,
-    workers: Vec<Worker<L>>,
+    workers: Vec<Arc<Worker<L>>>,
 }
 
 /// A pool of workers behind links of type `L`: remote gRPC workers unless a benchmark says
@@ -407,7 +407,7 @@ impl<L: Link> WorkerPool<L> {
             let mut m = self.members.lock().expect("members lock");
             let id = m.next_id;
             m.next_id += 1;
-            m.workers.push(Worker {
+            m.workers.push(Arc::new(Worker {
                 id,
                 address,
                 link,
@@ -417,7 +417,7 @@ impl<L: Link> WorkerPool<L> {
                 tally: Arc::default(),
                 pace: Arc::default(),
                 joined: Instant::now(),
-            });
+            }));
             id
         };
         self.changed.send_modify(|v| *v += 1);
@@ -508,7 +508,7 @@ impl<L: Link> WorkerPool<L> {
         loop {
             changes.borrow_and_update();
             // A feeder for every worker that is new to this batch.
-            let workers: Vec<Worker<L>> =
+            let workers: Vec<Arc<Worker<L>>> =
                 self.members.lock().expect("members lock").workers.clone();
             let slots: usize = weight * workers.iter().map(|w| w.threads).sum::<usize>();
             batch.slots.store(slots, Ordering::Relaxed);
@@ -800,7 +800,7 @@ struct Taken {
 /// When a session is lost, its unanswered jobs go back to the queue, and the worker is tried
 /// again after a backoff (doubling from 100 ms to 30 s) unless quarantined.
 struct Feeder<L: Link> {
-    worker: Worker<L>,
+    worker: Arc<Worker<L>>,
     slots: usize,
     lookahead: usize,
     /// Permits asked for at a time while the worker is full.
@@ -814,7 +814,7 @@ struct Feeder<L: Link> {
 
 impl<L: Link> Feeder<L> {
     fn new(
-        worker: Worker<L>,
+        worker: Arc<Worker<L>>,
         weight: usize,
         batch: Arc<Batch>,
         deadline: Duration,
@@ -863,8 +863,10 @@ impl<L: Link> Feeder<L> {
             let Some(permits) = self.wait_for_work().await else {
                 return;
             };
+            // Its own handle on the worker's link (clones share the connection).
+            let mut link = self.worker.link.clone();
             let opened = tokio::select! {
-                opened = self.worker.link.open() => opened,
+                opened = link.open() => opened,
                 () = self.stop.stopped() => return,
                 () = self.batch.done.stopped() => return,
                 _ = self.gone.wait_for(|g| *g) => return,
