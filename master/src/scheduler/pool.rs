@@ -505,17 +505,24 @@ impl<L: Link> WorkerPool<L> {
         let mut started = HashSet::new();
         let mut changes = self.changed.subscribe();
         let mut said_waiting = false;
+        // Whether the pool's members may have changed since they were last looked at (a feeder
+        // ending alone does not change them: its worker stays started).
+        let mut members_changed = true;
         loop {
-            changes.borrow_and_update();
-            // A feeder for every worker that is new to this batch.
-            let workers: Vec<Arc<Worker<L>>> =
-                self.members.lock().expect("members lock").workers.clone();
-            let slots: usize = weight * workers.iter().map(|w| w.threads).sum::<usize>();
-            batch.slots.store(slots, Ordering::Relaxed);
-            for worker in workers {
-                if started.insert(worker.id) {
-                    let feeder = Feeder::new(worker, weight, batch.clone(), deadline, stop.clone());
-                    tasks.spawn(feeder.run());
+            if members_changed {
+                changes.borrow_and_update();
+                members_changed = false;
+                // A feeder for every worker that is new to this batch.
+                let workers: Vec<Arc<Worker<L>>> =
+                    self.members.lock().expect("members lock").workers.clone();
+                let slots: usize = weight * workers.iter().map(|w| w.threads).sum::<usize>();
+                batch.slots.store(slots, Ordering::Relaxed);
+                for worker in workers {
+                    if started.insert(worker.id) {
+                        let feeder =
+                            Feeder::new(worker, weight, batch.clone(), deadline, stop.clone());
+                        tasks.spawn(feeder.run());
+                    }
                 }
             }
             let remaining = batch.state.lock().expect("batch lock").remaining;
@@ -534,13 +541,13 @@ impl<L: Link> WorkerPool<L> {
                     said_waiting = true;
                 }
                 tokio::select! {
-                    _ = changes.changed() => {}
+                    _ = changes.changed() => members_changed = true,
                     () = stop.stopped() => {}
                 }
                 continue;
             }
             tokio::select! {
-                _ = changes.changed() => {}
+                _ = changes.changed() => members_changed = true,
                 _ = tasks.join_next() => {}
             }
         }
