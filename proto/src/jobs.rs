@@ -31,11 +31,6 @@ impl WireGenome {
         WireGenome(Bytes::from(genome_to_bytes(genome)))
     }
 
-    /// The bytes.
-    pub fn as_bytes(&self) -> &[u8] {
-        &self.0
-    }
-
     /// The bytes, shared.
     pub fn bytes(&self) -> Bytes {
         self.0.clone()
@@ -220,8 +215,8 @@ mod tests {
             &mut Rng::new(1, Stream::Initial { individual: 0 }),
         );
         let wire = WireGenome::of(&g);
-        assert_eq!(wire.as_bytes(), genome_to_bytes(&g).as_slice());
-        assert_eq!(wire.clone().as_bytes().as_ptr(), wire.as_bytes().as_ptr());
+        assert_eq!(wire.bytes(), genome_to_bytes(&g));
+        assert_eq!(wire.clone().bytes().as_ptr(), wire.bytes().as_ptr());
         assert_eq!(wire.genome().unwrap(), g);
         let err = WireGenome(Bytes::from_static(b"\xff\xff"))
             .genome()

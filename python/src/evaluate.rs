@@ -6,10 +6,9 @@ use crate::errors::{runtime, value};
 use crate::genome::{PyGenome, genomes_of};
 use crate::settings::{PySettings, or_default};
 use crate::signals::{Progress, run_interruptible};
-use modbots_common::Evaluation;
-use modbots_master::scheduler::{Candidate, Evaluate, Threads};
+use modbots_common::{Evaluation, Genome};
+use modbots_master::scheduler::Threads;
 use modbots_master::stop::Stop;
-use modbots_proto::WireGenome;
 use modbots_worker::episode::{Probes, TraceRow, evaluate_with};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -123,13 +122,10 @@ pub fn evaluate(
     let genomes = genomes_of(genomes)?;
     let settings = or_default(settings);
     let stop = Stop::new();
-    // The evaluation contract carries each genome's wire bytes too (threads do not read them;
-    // encoding takes microseconds, an episode tens of milliseconds).
-    let wires: Vec<WireGenome> = genomes.iter().map(WireGenome::of).collect();
-    let candidates = Candidate::pairs(&genomes, &wires);
+    let refs: Vec<&Genome> = genomes.iter().collect();
     let results = run_interruptible(
         py,
-        |_: &Progress<_, ()>| Threads::new(threads).evaluate(&candidates, &settings, &stop),
+        |_: &Progress<_, ()>| Threads::new(threads).evaluate_genomes(&refs, &settings, &stop),
         || stop.request(),
         |_, ()| Ok(()),
     )?;

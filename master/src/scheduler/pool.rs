@@ -325,11 +325,17 @@ impl State {
     }
 }
 
+/// A job's genome as a batch holds it.
+struct BatchGenome {
+    /// As it travels (shared with the caller's, not copied).
+    wire: WireGenome,
+    /// Its module count, which a result is checked against.
+    modules: usize,
+}
+
 /// A batch shared by its slots.
 struct Batch {
-    /// Each job's genome as it travels (shared with the caller's, not copied) and its module
-    /// count.
-    genomes: Vec<(WireGenome, usize)>,
+    genomes: Vec<BatchGenome>,
     settings: EvalSettings,
     state: Mutex<State>,
     /// Woken when a job goes back to the queue or the batch completes.
@@ -492,7 +498,10 @@ impl<L: Link> WorkerPool<L> {
         let batch = Arc::new(Batch {
             genomes: genomes
                 .iter()
-                .map(|c| (c.wire.clone(), c.genome.module_count()))
+                .map(|c| BatchGenome {
+                    wire: c.wire.clone(),
+                    modules: c.genome.module_count(),
+                })
                 .collect(),
             settings,
             state: Mutex::new(State::new(n)),
@@ -1121,8 +1130,8 @@ impl<L: Link> Feeder<L> {
                     .iter()
                     .map(|&i| Job {
                         index: i,
-                        genome: &batch.genomes[i].0,
-                        modules: batch.genomes[i].1,
+                        genome: &batch.genomes[i].wire,
+                        modules: batch.genomes[i].modules,
                         settings: &batch.settings,
                     })
                     .collect();

@@ -6,7 +6,7 @@
 
 use super::{Candidate, Evaluate};
 use crate::stop::{Stop, Stopped};
-use modbots_common::{EvalSettings, Evaluation};
+use modbots_common::{EvalSettings, Evaluation, Genome};
 use modbots_worker::episode::evaluate;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -23,12 +23,13 @@ impl Threads {
             threads: threads.max(1),
         }
     }
-}
 
-impl Evaluate for Threads {
-    fn evaluate(
+    /// Evaluates `genomes` with `settings`; `results[i]` belongs to `genomes[i]`. The
+    /// [`Evaluate`] contract's wire bytes are not needed here, so callers holding only genomes
+    /// (the Python package) need not encode them.
+    pub fn evaluate_genomes(
         &self,
-        genomes: &[Candidate<'_>],
+        genomes: &[&Genome],
         settings: &EvalSettings,
         stop: &Stop,
     ) -> anyhow::Result<Vec<Evaluation>> {
@@ -45,7 +46,7 @@ impl Evaluate for Threads {
                             }
                             let i = next.fetch_add(1, Ordering::Relaxed);
                             let Some(g) = genomes.get(i) else { break done };
-                            done.push((i, evaluate(g.genome, settings)));
+                            done.push((i, evaluate(g, settings)));
                         }
                     })
                 })
@@ -60,6 +61,18 @@ impl Evaluate for Threads {
             .into_iter()
             .map(|r| r.ok_or_else(|| Stopped.into()))
             .collect()
+    }
+}
+
+impl Evaluate for Threads {
+    fn evaluate(
+        &self,
+        genomes: &[Candidate<'_>],
+        settings: &EvalSettings,
+        stop: &Stop,
+    ) -> anyhow::Result<Vec<Evaluation>> {
+        let genomes: Vec<&Genome> = genomes.iter().map(|c| c.genome).collect();
+        self.evaluate_genomes(&genomes, settings, stop)
     }
 
     fn describe(&self) -> String {
