@@ -4,10 +4,11 @@
 //! The master is the real one: this binary's `modbots serve` in a child process, with its
 //! scheduler, its run stores and its experiment table in a scratch directory. The experiments
 //! are submitted to it over gRPC as a client would, and the workers join it as
-//! `modbots-worker serve --master` does. Only the workers are simulated: each serves the real
-//! `Evaluator` service on loopback and has a number of slots (threads); a job waits for a free
-//! slot in arrival order, as on a real worker, and then *sleeps* instead of simulating, so the
-//! workers cost this machine almost no CPU and the master's cost per job is what is measured.
+//! `modbots-worker serve --master` does. Only the workers are simulated: each serves the
+//! `Evaluator` service's `EvaluateStream` and `Info` calls on loopback ([`SimService`]) and has
+//! a number of slots (threads); a job waits for a free slot in arrival order, as on a real
+//! worker, and then *sleeps* instead of simulating, so the workers cost this machine little CPU
+//! and the master's cost per job is what is measured.
 //!
 //! How long a job sleeps is drawn from a stored run: every evaluated individual's simulated
 //! episode length (`stop_time`, settle included; with early stop most are short), which is
@@ -26,8 +27,7 @@ use crate::service::client::ServiceClient;
 use crate::store::ExperimentState;
 use modbots_common::experiment::ExperimentConfig;
 use modbots_common::{ControllerKind, Genome, Status};
-use modbots_proto::pb;
-use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
+use modbots_proto::{EncodedRequest, pb};
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -189,16 +189,33 @@ impl Lengths {
     }
 }
 
-/// FNV-1a of a genome's wire message: what a simulated job's length and fitness come from.
-/// Stable across builds and machines, unlike the standard library's hasher.
-fn genome_key(genome: &pb::Genome) -> u64 {
+/// FNV-1a of a genome's wire message (its bytes as the master sent them): what a simulated
+/// job's length and fitness come from. Stable across builds and machines, unlike the standard
+/// library's hasher.
+fn genome_key(wire: &[u8]) -> u64 {
+    wire.iter().fold(0xcbf2_9ce4_8422_2325, |h: u64, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// A `modbots.v1.Genome` message read only as far as its module count: what a simulated worker
+/// needs of a genome besides its hash. Every other field is skipped unread.
+#[derive(Clone, PartialEq, prost::Message)]
+struct ModuleList {
+    #[prost(message, repeated, tag = "3")]
+    modules: Vec<Skipped>,
+}
+
+/// A message whose fields are all skipped.
+#[derive(Clone, PartialEq, prost::Message)]
+struct Skipped {}
+
+/// The module count of the genome whose wire message is `wire`.
+fn module_count(wire: &[u8]) -> Result<usize, tonic::Status> {
     use prost::Message;
-    genome
-        .encode_to_vec()
-        .iter()
-        .fold(0xcbf2_9ce4_8422_2325, |h: u64, &b| {
-            (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-        })
+    ModuleList::decode(wire)
+        .map(|m| m.modules.len())
+        .map_err(|e| tonic::Status::invalid_argument(format!("a job's genome is malformed: {e}")))
 }
 
 /// The simulated fitness of a genome of hash `key`: in [0, 10), from bits the length does not
@@ -216,8 +233,7 @@ struct Tally {
     messages: AtomicU64,
 }
 
-/// A simulated worker: the real `Evaluator` service, whose jobs sleep. Its clones share its
-/// slots and tally (one per call).
+/// A simulated worker, whose jobs sleep. Its clones share its slots and tally (one per call).
 #[derive(Clone)]
 struct SimWorker {
     threads: u32,
@@ -235,19 +251,18 @@ impl SimWorker {
     /// and a job no longer in it when it gets a slot is skipped, as a real worker skips it.
     fn enqueue(
         &self,
-        message: &pb::EvaluateRequest,
+        message: &EncodedRequest,
         results: &mpsc::Sender<Result<pb::EvaluateReply, tonic::Status>>,
         unstarted: &Arc<Mutex<HashSet<String>>>,
     ) -> Result<(), tonic::Status> {
         self.tally.messages.fetch_add(1, Ordering::Relaxed);
         for job in &message.jobs {
-            let genome = job
-                .genome
-                .as_ref()
-                .ok_or_else(|| tonic::Status::invalid_argument("a job without a genome"))?;
-            let key = genome_key(genome);
+            if job.genome.is_empty() {
+                return Err(tonic::Status::invalid_argument("a job without a genome"));
+            }
+            let key = genome_key(&job.genome);
             let (stop_time, sleep) = self.lengths.draw(key);
-            let modules = genome.modules.len();
+            let modules = module_count(&job.genome)?;
             let evaluation = modbots_common::Evaluation {
                 status: Status::Ok,
                 fitness: Some(simulated_fitness(key)),
@@ -287,26 +302,14 @@ impl SimWorker {
         }
         Ok(())
     }
-}
 
-#[tonic::async_trait]
-impl Evaluator for SimWorker {
-    type EvaluateStream = ReceiverStream<Result<pb::EvalResult, tonic::Status>>;
-    type EvaluateStreamStream = ReceiverStream<Result<pb::EvaluateReply, tonic::Status>>;
-
-    async fn evaluate(
+    /// Serves one `EvaluateStream` call: queues each message's jobs, skips the ones it
+    /// cancels, and streams the results as they come; a malformed message ends the call with
+    /// its error, as on a real worker.
+    fn evaluate_stream(
         &self,
-        _: Request<pb::EvaluateRequest>,
-    ) -> Result<Response<Self::EvaluateStream>, tonic::Status> {
-        Err(tonic::Status::unimplemented(
-            "a simulated worker takes jobs on EvaluateStream only",
-        ))
-    }
-
-    async fn evaluate_stream(
-        &self,
-        request: Request<Streaming<pb::EvaluateRequest>>,
-    ) -> Result<Response<Self::EvaluateStreamStream>, tonic::Status> {
+        request: Request<Streaming<EncodedRequest>>,
+    ) -> Response<ReceiverStream<Result<pb::EvaluateReply, tonic::Status>>> {
         self.tally.calls.fetch_add(1, Ordering::Relaxed);
         let mut requests = request.into_inner();
         let (tx, rx) = mpsc::channel(1024);
@@ -328,14 +331,89 @@ impl Evaluator for SimWorker {
                 }
             }
         });
-        Ok(Response::new(ReceiverStream::new(rx)))
+        Response::new(ReceiverStream::new(rx))
+    }
+}
+
+/// The simulated worker's gRPC service, `modbots.v1.Evaluator`: `EvaluateStream` and `Info`
+/// (a simulated worker takes no `Evaluate` calls, and the master makes none). Hand-routed
+/// rather than generated so that a job's genome stays the bytes it arrived as
+/// ([`EncodedRequest`], the same message with the genome as a `bytes` field): decoding every
+/// genome into a message and encoding it again to hash it was a quarter of this process's CPU,
+/// which shares the machine with the master being measured.
+#[derive(Clone)]
+struct SimService(SimWorker);
+
+impl tonic::server::NamedService for SimService {
+    const NAME: &'static str = "modbots.v1.Evaluator";
+}
+
+/// The largest message a simulated worker accepts, as a real worker.
+const MAX_MESSAGE: usize = 256 << 20;
+
+impl<B> tonic::codegen::Service<tonic::codegen::http::Request<B>> for SimService
+where
+    B: tonic::codegen::Body + Send + 'static,
+    B::Error: Into<tonic::codegen::StdError> + Send + 'static,
+{
+    type Response = tonic::codegen::http::Response<tonic::body::Body>;
+    type Error = std::convert::Infallible;
+    type Future = tonic::codegen::BoxFuture<Self::Response, Self::Error>;
+
+    fn poll_ready(
+        &mut self,
+        _: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Result<(), Self::Error>> {
+        std::task::Poll::Ready(Ok(()))
     }
 
-    async fn info(
-        &self,
-        _: Request<pb::InfoRequest>,
-    ) -> Result<Response<pb::InfoResponse>, tonic::Status> {
-        Ok(super::info_response("simulated", self.threads))
+    fn call(&mut self, request: tonic::codegen::http::Request<B>) -> Self::Future {
+        let worker = self.0.clone();
+        match request.uri().path() {
+            "/modbots.v1.Evaluator/EvaluateStream" => Box::pin(async move {
+                let codec = tonic_prost::ProstCodec::<pb::EvaluateReply, EncodedRequest>::default();
+                let mut grpc = tonic::server::Grpc::new(codec)
+                    .apply_max_message_size_config(Some(MAX_MESSAGE), None);
+                Ok(grpc.streaming(StreamCall(worker), request).await)
+            }),
+            "/modbots.v1.Evaluator/Info" => Box::pin(async move {
+                let codec = tonic_prost::ProstCodec::<pb::InfoResponse, pb::InfoRequest>::default();
+                Ok(tonic::server::Grpc::new(codec)
+                    .unary(InfoCall(worker.threads), request)
+                    .await)
+            }),
+            _ => Box::pin(async {
+                Ok(tonic::Status::unimplemented(
+                    "a simulated worker serves EvaluateStream and Info only",
+                )
+                .into_http())
+            }),
+        }
+    }
+}
+
+/// An `EvaluateStream` call to a simulated worker.
+struct StreamCall(SimWorker);
+
+impl tonic::server::StreamingService<EncodedRequest> for StreamCall {
+    type Response = pb::EvaluateReply;
+    type ResponseStream = ReceiverStream<Result<pb::EvaluateReply, tonic::Status>>;
+    type Future = std::future::Ready<Result<Response<Self::ResponseStream>, tonic::Status>>;
+
+    fn call(&mut self, request: Request<Streaming<EncodedRequest>>) -> Self::Future {
+        std::future::ready(Ok(self.0.evaluate_stream(request)))
+    }
+}
+
+/// An `Info` call to a simulated worker of this many slots.
+struct InfoCall(u32);
+
+impl tonic::server::UnaryService<pb::InfoRequest> for InfoCall {
+    type Response = pb::InfoResponse;
+    type Future = std::future::Ready<Result<Response<pb::InfoResponse>, tonic::Status>>;
+
+    fn call(&mut self, _: Request<pb::InfoRequest>) -> Self::Future {
+        std::future::ready(Ok(super::info_response("simulated", self.0)))
     }
 }
 
@@ -455,7 +533,7 @@ async fn start_workers(
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
         let address = listener.local_addr()?.to_string();
         let server = modbots_proto::evaluator_server()
-            .add_service(EvaluatorServer::new(worker).max_decoding_message_size(256 << 20))
+            .add_service(SimService(worker))
             .serve_with_incoming(tokio_stream::wrappers::TcpListenerStream::new(listener));
         tasks.spawn(async move {
             let _ = server.await;
@@ -722,7 +800,7 @@ fn experiments_bounds(data: &Path, ids: &[String], lengths: &Lengths) -> anyhow:
                 }
                 let genome = Genome::from_json(&i.genome)
                     .map_err(|e| anyhow::anyhow!("{id}: a stored genome does not read: {e}"))?;
-                let (_, sleep) = lengths.draw(genome_key(&modbots_proto::genome_to_proto(&genome)));
+                let (_, sleep) = lengths.draw(genome_key(&modbots_proto::genome_to_bytes(&genome)));
                 work += sleep.as_secs_f64();
                 longest = longest.max(sleep.as_secs_f64());
                 evaluated += 1;
@@ -756,5 +834,42 @@ mod tests {
         assert_eq!(lengths.draw(1 << 63).0, 3.0);
         assert!(simulated_fitness(u64::MAX) < 10.0);
         assert_eq!(simulated_fitness(0), 0.0);
+    }
+
+    /// A simulated worker reads a job's genome from its bytes alone: the module count of the
+    /// decoded genome, and the hash of exactly the bytes a decoded and re-encoded message has
+    /// (so the draws are those of earlier builds, which hashed the re-encoded message). A
+    /// malformed genome is an error saying so.
+    #[test]
+    fn a_genome_s_bytes_give_its_module_count_and_key() {
+        use modbots_common::body::InitialBody;
+        use modbots_common::rng::{Rng, Stream};
+        use prost::Message;
+        for (i, &kind) in ControllerKind::ALL.iter().enumerate() {
+            let genome = Genome::random(
+                kind,
+                &InitialBody::default(),
+                &mut Rng::new(
+                    3,
+                    Stream::Initial {
+                        individual: i as u64,
+                    },
+                ),
+            );
+            let wire = modbots_proto::genome_to_bytes(&genome);
+            assert_eq!(
+                module_count(&wire).unwrap(),
+                genome.module_count(),
+                "{kind}"
+            );
+            let decoded = pb::Genome::decode(&wire[..]).unwrap();
+            assert_eq!(
+                genome_key(&wire),
+                genome_key(&decoded.encode_to_vec()),
+                "{kind}"
+            );
+        }
+        let e = module_count(&[0x1a, 0x05, 0x00]).unwrap_err();
+        assert!(e.message().contains("malformed"), "{e}");
     }
 }

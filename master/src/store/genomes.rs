@@ -32,7 +32,7 @@ use modbots_proto::WireGenome;
 use rusqlite::{Connection, OptionalExtension, params};
 use sha2::{Digest, Sha256};
 use std::collections::{HashMap, VecDeque};
-use zstd::zstd_safe::{CCtx, CParameter};
+use zstd::zstd_safe::{CCtx, CParameter, ParamSwitch};
 
 /// The table's definition (part of the migration to version 2).
 pub(crate) const CREATE_TABLE: &str = "CREATE TABLE genomes (
@@ -375,6 +375,11 @@ impl<'p> DeltaCompressor<'p> {
             .map_err(|c| zstd_fault("set zstd's level", c))?;
         cctx.set_parameter(CParameter::ChecksumFlag(true))
             .map_err(|c| zstd_fault("set zstd's checksum flag", c))?;
+        // A delta's literals are the bytes of the changed numbers, which Huffman coding does
+        // not shrink: zstd tried and dropped it for every frame, spending a fifth of the
+        // delta's time on it (`docs/store.md`, "Compression levels").
+        cctx.set_parameter(CParameter::LiteralCompressionMode(ParamSwitch::Disable))
+            .map_err(|c| zstd_fault("turn off zstd's literal compression", c))?;
         Ok(DeltaCompressor { cctx })
     }
 

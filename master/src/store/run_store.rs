@@ -735,9 +735,12 @@ impl RunStore {
         let [max, mean, median, min] = FitnessStats::columns(*fitness);
         let codecs = self.codecs.get_mut();
         let tx = self.conn.transaction()?;
-        tx.execute(
+        // Both statements are cached: preparing them for every generation was about 1 % of
+        // the master's CPU in `modbots bench-cluster`.
+        tx.prepare_cached(
             "INSERT INTO generations VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, datetime('now'))",
-            params![
+        )?
+        .execute(params![
                 *generation as i64,
                 max,
                 mean,
@@ -761,7 +764,7 @@ impl RunStore {
         };
         {
             let mut deltas = DeltaCompressor::new()?;
-            let mut insert = tx.prepare(
+            let mut insert = tx.prepare_cached(
                 "INSERT INTO individuals VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
             )?;
             for r in individuals {
