@@ -345,7 +345,7 @@ impl SimWorker {
 struct SimService(SimWorker);
 
 impl tonic::server::NamedService for SimService {
-    const NAME: &'static str = "modbots.v1.Evaluator";
+    const NAME: &'static str = pb::evaluator_server::SERVICE_NAME;
 }
 
 /// The largest message a simulated worker accepts, as a real worker.
