@@ -376,8 +376,8 @@ impl<'p> DeltaCompressor<'p> {
         cctx.set_parameter(CParameter::ChecksumFlag(true))
             .map_err(|c| zstd_fault("set zstd's checksum flag", c))?;
         // A delta's literals are the bytes of the changed numbers, which Huffman coding does
-        // not shrink: zstd tried and dropped it for every frame, spending a fifth of the
-        // delta's time on it (`docs/store.md`, "Compression levels").
+        // not shrink: zstd tried and dropped it for nearly every frame, which was about a
+        // seventh of the deltas' compression time (`docs/store.md`, "Compression levels").
         cctx.set_parameter(CParameter::LiteralCompressionMode(ParamSwitch::Disable))
             .map_err(|c| zstd_fault("turn off zstd's literal compression", c))?;
         Ok(DeltaCompressor { cctx })
