@@ -42,6 +42,11 @@ impl WireGenome {
     }
 }
 
+/// The gRPC path of `Evaluator.EvaluateStream`, the call [`EncodedRequest`]s travel on: the
+/// master's [`JobClient`] sends them there, and a server that reads them as they are (the
+/// cluster benchmark's simulated workers) routes it.
+pub const EVALUATE_STREAM_PATH: &str = "/modbots.v1.Evaluator/EvaluateStream";
+
 /// `modbots.v1.EvalJob` with its genome already encoded: on the wire, the same bytes.
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct EncodedJob {
@@ -128,7 +133,7 @@ impl JobClient {
     {
         self.ready().await?;
         let request = method(tonic::Request::new(requests), "EvaluateStream");
-        let path = PathAndQuery::from_static("/modbots.v1.Evaluator/EvaluateStream");
+        let path = PathAndQuery::from_static(EVALUATE_STREAM_PATH);
         let codec: Codec<pb::EvaluateReply> = Default::default();
         Ok(self.0.streaming(request, path, codec).await?.into_inner())
     }

@@ -69,4 +69,4 @@ pub use convert::{
     evaluation_to_proto, genome_from_bytes, genome_from_proto, genome_to_bytes, genome_to_proto,
     job_from_proto, job_to_proto, settings_from_proto, settings_to_proto,
 };
-pub use jobs::{EncodedJob, EncodedRequest, JobClient, WireGenome};
+pub use jobs::{EVALUATE_STREAM_PATH, EncodedJob, EncodedRequest, JobClient, WireGenome};

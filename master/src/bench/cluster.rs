@@ -370,7 +370,7 @@ where
     fn call(&mut self, request: tonic::codegen::http::Request<B>) -> Self::Future {
         let worker = self.0.clone();
         match request.uri().path() {
-            "/modbots.v1.Evaluator/EvaluateStream" => Box::pin(async move {
+            modbots_proto::EVALUATE_STREAM_PATH => Box::pin(async move {
                 let codec = tonic_prost::ProstCodec::<pb::EvaluateReply, EncodedRequest>::default();
                 let mut grpc = tonic::server::Grpc::new(codec)
                     .apply_max_message_size_config(Some(MAX_MESSAGE), None);
