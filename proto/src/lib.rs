@@ -63,6 +63,7 @@ mod convert;
 mod jobs;
 pub mod join;
 pub mod network;
+mod replies;
 
 pub use convert::{
     Job, MAX_WIRE_GENES, MAX_WIRE_MODULES, WIRE_REVISION, WireError, evaluation_from_proto,
@@ -70,3 +71,4 @@ pub use convert::{
     job_from_proto, job_to_proto, settings_from_proto, settings_to_proto,
 };
 pub use jobs::{EVALUATE_STREAM_PATH, EncodedJob, EncodedRequest, JobClient, WireGenome};
+pub use replies::{MAX_RESULTS_PER_REPLY, Replies, ResultSender};

@@ -27,15 +27,14 @@ use crate::service::client::ServiceClient;
 use crate::store::ExperimentState;
 use modbots_common::experiment::ExperimentConfig;
 use modbots_common::{ControllerKind, Genome, Status};
-use modbots_proto::{EncodedRequest, pb};
+use modbots_proto::{EncodedRequest, Replies, ResultSender, pb};
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tokio::sync::{Semaphore, mpsc};
+use tokio::sync::Semaphore;
 use tokio_stream::StreamExt;
-use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Streaming};
 
 /// What to simulate.
@@ -189,13 +188,28 @@ impl Lengths {
     }
 }
 
-/// FNV-1a of a genome's wire message (its bytes as the master sent them): what a simulated
+/// A hash of a genome's wire message (its bytes as the master sent them): what a simulated
 /// job's length and fitness come from. Stable across builds and machines, unlike the standard
-/// library's hasher.
+/// library's hasher. Eight bytes at a time (little-endian words, the last one padded with
+/// zeros and the length mixed in), each multiplied in as FNV-1a does a byte, then mixed by
+/// SplitMix64's finalizer so that every bit of the result depends on every word. FNV-1a byte
+/// by byte was a fifth of this process's CPU: one dependent multiplication per byte of genome
+/// (8.3 KB for a centralized one), on the cores the master is measured on.
 fn genome_key(wire: &[u8]) -> u64 {
-    wire.iter().fold(0xcbf2_9ce4_8422_2325, |h: u64, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
+    const PRIME: u64 = 0x0000_0100_0000_01b3;
+    let mut words = wire.chunks_exact(8);
+    let mut h = words.by_ref().fold(0xcbf2_9ce4_8422_2325, |h: u64, w| {
+        (h ^ u64::from_le_bytes(w.try_into().expect("eight bytes"))).wrapping_mul(PRIME)
+    });
+    let mut last = [0u8; 8];
+    let tail = words.remainder();
+    last[..tail.len()].copy_from_slice(tail);
+    h = (h ^ u64::from_le_bytes(last)).wrapping_mul(PRIME);
+    h = (h ^ wire.len() as u64).wrapping_mul(PRIME);
+    // SplitMix64's finalizer.
+    h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    h ^ (h >> 31)
 }
 
 /// A `modbots.v1.Genome` message read only as far as its module count: what a simulated worker
@@ -252,7 +266,7 @@ impl SimWorker {
     fn enqueue(
         &self,
         message: &EncodedRequest,
-        results: &mpsc::Sender<Result<pb::EvaluateReply, tonic::Status>>,
+        results: &ResultSender,
         unstarted: &Arc<Mutex<HashSet<String>>>,
     ) -> Result<(), tonic::Status> {
         self.tally.messages.fetch_add(1, Ordering::Relaxed);
@@ -274,13 +288,11 @@ impl SimWorker {
                 sim_steps: None,
             };
             let sleep = sleep.mul_f64(self.factor);
-            let reply = pb::EvaluateReply {
-                results: vec![modbots_proto::evaluation_to_proto(
-                    &job.job_id,
-                    &evaluation,
-                    sleep.as_secs_f64() * 1e3,
-                )],
-            };
+            let result = modbots_proto::evaluation_to_proto(
+                &job.job_id,
+                &evaluation,
+                sleep.as_secs_f64() * 1e3,
+            );
             let (slots, tally, results) = (self.slots.clone(), self.tally.clone(), results.clone());
             let (unstarted, id) = (unstarted.clone(), job.job_id.clone());
             lock(&unstarted).insert(id.clone());
@@ -297,22 +309,20 @@ impl SimWorker {
                 tally
                     .busy_ns
                     .fetch_add(sleep.as_nanos() as u64, Ordering::Relaxed);
-                let _ = results.send(Ok(reply)).await;
+                let _ = results.send(Ok(result));
             });
         }
         Ok(())
     }
 
     /// Serves one `EvaluateStream` call: queues each message's jobs, skips the ones it
-    /// cancels, and streams the results as they come; a malformed message ends the call with
-    /// its error, as on a real worker.
-    fn evaluate_stream(
-        &self,
-        request: Request<Streaming<EncodedRequest>>,
-    ) -> Response<ReceiverStream<Result<pb::EvaluateReply, tonic::Status>>> {
+    /// cancels, and streams the results as they come, those ready together in one reply
+    /// ([`Replies`]); a malformed message ends the call with its error. All as on a real
+    /// worker.
+    fn evaluate_stream(&self, request: Request<Streaming<EncodedRequest>>) -> Response<Replies> {
         self.tally.calls.fetch_add(1, Ordering::Relaxed);
         let mut requests = request.into_inner();
-        let (tx, rx) = mpsc::channel(1024);
+        let (tx, replies) = Replies::channel();
         let worker = self.clone();
         tokio::spawn(async move {
             let unstarted = Arc::default();
@@ -326,12 +336,12 @@ impl SimWorker {
                     Ok(())
                 });
                 if let Err(status) = queued {
-                    let _ = tx.send(Err(status)).await;
+                    let _ = tx.send(Err(status));
                     return;
                 }
             }
         });
-        Response::new(ReceiverStream::new(rx))
+        Response::new(replies)
     }
 }
 
@@ -397,7 +407,7 @@ struct StreamCall(SimWorker);
 
 impl tonic::server::StreamingService<EncodedRequest> for StreamCall {
     type Response = pb::EvaluateReply;
-    type ResponseStream = ReceiverStream<Result<pb::EvaluateReply, tonic::Status>>;
+    type ResponseStream = Replies;
     type Future = std::future::Ready<Result<Response<Self::ResponseStream>, tonic::Status>>;
 
     fn call(&mut self, request: Request<Streaming<EncodedRequest>>) -> Self::Future {
@@ -838,8 +848,8 @@ mod tests {
 
     /// A simulated worker reads a job's genome from its bytes alone: the module count of the
     /// decoded genome, and the hash of exactly the bytes a decoded and re-encoded message has
-    /// (so the draws are those of earlier builds, which hashed the re-encoded message). A
-    /// malformed genome is an error saying so.
+    /// (what the master sends is a message's encoding, so a worker that decoded it would draw
+    /// the same). A malformed genome is an error saying so.
     #[test]
     fn a_genome_s_bytes_give_its_module_count_and_key() {
         use modbots_common::body::InitialBody;
@@ -871,5 +881,38 @@ mod tests {
         }
         let e = module_count(&[0x1a, 0x05, 0x00]).unwrap_err();
         assert!(e.message().contains("malformed"), "{e}");
+    }
+
+    /// The key is a fixed function of the bytes (pinned to values computed by a separate Python
+    /// transcription of the definition above, so that a change of it, which changes every
+    /// simulated campaign, is seen), depends on bytes in the padded last word and on the
+    /// length, and spreads over the whole range: the draws take its top bits, the fitness
+    /// its low 53.
+    #[test]
+    fn the_key_is_pinned_and_depends_on_every_byte() {
+        assert_eq!(genome_key(b""), 0x7bc2_1004_6bd6_16cc);
+        assert_eq!(genome_key(b"modbots genome"), 0xe58e_3dc2_e979_8664);
+        let bytes: Vec<u8> = (0..=255).collect();
+        let mut keys = std::collections::HashSet::new();
+        for n in 0..bytes.len() {
+            assert!(keys.insert(genome_key(&bytes[..n])), "length {n}");
+            let mut flipped = bytes[..n].to_vec();
+            if let Some(b) = flipped.last_mut() {
+                *b ^= 1;
+                assert!(keys.insert(genome_key(&flipped)), "flipped at {n}");
+            }
+        }
+        // Zero bytes are not the padding: a message with a trailing zero differs.
+        assert_ne!(genome_key(&[1, 2, 3]), genome_key(&[1, 2, 3, 0]));
+        let top = keys.iter().filter(|k| *k >> 63 == 1).count();
+        let odd = keys.iter().filter(|k| *k & 1 == 1).count();
+        for count in [top, odd] {
+            // 511 keys: a fair bit lands within 4 standard deviations (about 45) of half.
+            assert!(
+                count.abs_diff(keys.len() / 2) < 46,
+                "{count} of {}",
+                keys.len()
+            );
+        }
     }
 }

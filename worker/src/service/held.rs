@@ -9,14 +9,11 @@
 //! not stopped when its caller goes away).
 
 use modbots_common::{EvalSettings, Genome};
-use modbots_proto::pb;
 use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, Mutex};
-use tonic::Status;
 
-/// Where a call's results go. Unbounded: a call has at most the jobs it sent outstanding, so
-/// an evaluation thread never waits on a slow client.
-pub(crate) type Results = tokio::sync::mpsc::UnboundedSender<Result<pb::EvalResult, Status>>;
+/// Where a call's results go (unbounded, so an evaluation thread never waits on a slow client).
+pub(crate) type Results = modbots_proto::ResultSender;
 
 /// What a job computes: its genome and settings, as text (compared in full, so two different
 /// jobs never share a key).
@@ -153,6 +150,8 @@ impl Held {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use modbots_proto::pb;
+    use tonic::Status;
 
     fn caller(
         id: &str,

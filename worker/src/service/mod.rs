@@ -26,14 +26,12 @@ use crate::episode::evaluate;
 use modbots_common::ModelVersion;
 use modbots_proto::auth::{RequireToken, Token};
 use modbots_proto::pb::evaluator_server::{Evaluator, EvaluatorServer};
-use modbots_proto::{Job, evaluation_to_proto, job_from_proto, pb};
-use std::pin::Pin;
+use modbots_proto::{Job, Replies, evaluation_to_proto, job_from_proto, pb};
 use std::sync::{Arc, Mutex};
-use std::task::{Context, Poll};
 use std::time::Instant;
 use tokio::sync::{mpsc, watch};
+use tokio_stream::StreamExt;
 use tokio_stream::wrappers::UnboundedReceiverStream;
-use tokio_stream::{Stream, StreamExt};
 use tonic::service::interceptor::InterceptedService;
 use tonic::{Request, Response, Status, Streaming};
 
@@ -47,9 +45,6 @@ struct Task {
     key: Key,
     job: Job,
 }
-
-/// The most results one reply of `EvaluateStream` carries.
-const MAX_RESULTS_PER_REPLY: usize = 1024;
 
 /// The service state.
 #[derive(Clone)]
@@ -138,7 +133,7 @@ impl Evaluator for EvaluatorService {
         request: Request<Streaming<pb::EvaluateRequest>>,
     ) -> Result<Response<Self::EvaluateStreamStream>, Status> {
         let mut requests = request.into_inner();
-        let (tx, rx) = mpsc::unbounded_channel();
+        let (tx, replies) = Replies::channel();
         let service = self.clone();
         let mut closing = self.closing.clone();
         // Reads the client's messages until it half-closes or goes away, or the server shuts
@@ -172,10 +167,7 @@ impl Evaluator for EvaluatorService {
                 }
             }
         });
-        Ok(Response::new(Replies {
-            results: rx,
-            error: None,
-        }))
+        Ok(Response::new(replies))
     }
 
     async fn info(
@@ -212,49 +204,6 @@ fn evaluation_thread(tasks: &Mutex<std::sync::mpsc::Receiver<Task>>, held: &Held
                 .results()
                 .send(Ok(evaluation_to_proto(&job_id, &r, wall_ms)));
         }
-    }
-}
-
-/// The replies of one `EvaluateStream` call: every result ready when the client's transport
-/// asks for the next message goes into one reply. An error ends the replies after the results
-/// before it.
-pub struct Replies {
-    results: mpsc::UnboundedReceiver<Result<pb::EvalResult, Status>>,
-    /// An error received with results, sent after them.
-    error: Option<Status>,
-}
-
-impl Stream for Replies {
-    type Item = Result<pb::EvaluateReply, Status>;
-
-    fn poll_next(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Option<Self::Item>> {
-        let this = self.get_mut();
-        if this.error.is_none() {
-            let mut ready = Vec::new();
-            if std::task::ready!(
-                this.results
-                    .poll_recv_many(cx, &mut ready, MAX_RESULTS_PER_REPLY)
-            ) == 0
-            {
-                return Poll::Ready(None);
-            }
-            let mut results = Vec::with_capacity(ready.len());
-            for r in ready {
-                match r {
-                    Ok(result) => results.push(result),
-                    Err(status) => {
-                        this.error = Some(status);
-                        break;
-                    }
-                }
-            }
-            if !results.is_empty() {
-                return Poll::Ready(Some(Ok(pb::EvaluateReply { results })));
-            }
-        }
-        // An error, alone or after the results before it: it ends the replies.
-        this.results.close();
-        Poll::Ready(this.error.take().map(Err))
     }
 }
 
