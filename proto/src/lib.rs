@@ -71,4 +71,4 @@ pub use convert::{
     job_from_proto, job_to_proto, settings_from_proto, settings_to_proto,
 };
 pub use jobs::{EVALUATE_STREAM_PATH, EncodedJob, EncodedRequest, JobClient, WireGenome};
-pub use replies::{MAX_RESULTS_PER_REPLY, Replies, ResultSender};
+pub use replies::{Replies, ResultSender};

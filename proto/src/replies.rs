@@ -12,7 +12,7 @@ use tokio_stream::Stream;
 use tonic::Status;
 
 /// The most results one reply carries.
-pub const MAX_RESULTS_PER_REPLY: usize = 1024;
+const MAX_RESULTS_PER_REPLY: usize = 1024;
 
 /// Where a call's results go. Unbounded: a call has at most the jobs it sent outstanding, so an
 /// evaluation never waits on a slow client. An error ends the replies after the results sent

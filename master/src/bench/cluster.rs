@@ -197,14 +197,15 @@ impl Lengths {
 /// (8.3 KB for a centralized one), on the cores the master is measured on.
 fn genome_key(wire: &[u8]) -> u64 {
     const PRIME: u64 = 0x0000_0100_0000_01b3;
-    let mut words = wire.chunks_exact(8);
-    let mut h = words.by_ref().fold(0xcbf2_9ce4_8422_2325, |h: u64, w| {
-        (h ^ u64::from_le_bytes(w.try_into().expect("eight bytes"))).wrapping_mul(PRIME)
-    });
+    let (words, tail) = wire.as_chunks::<8>();
     let mut last = [0u8; 8];
-    let tail = words.remainder();
     last[..tail.len()].copy_from_slice(tail);
-    h = (h ^ u64::from_le_bytes(last)).wrapping_mul(PRIME);
+    let mut h = words
+        .iter()
+        .chain([&last])
+        .fold(0xcbf2_9ce4_8422_2325, |h: u64, w| {
+            (h ^ u64::from_le_bytes(*w)).wrapping_mul(PRIME)
+        });
     h = (h ^ wire.len() as u64).wrapping_mul(PRIME);
     // SplitMix64's finalizer.
     h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);

@@ -9,11 +9,9 @@
 //! not stopped when its caller goes away).
 
 use modbots_common::{EvalSettings, Genome};
+use modbots_proto::ResultSender;
 use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, Mutex};
-
-/// Where a call's results go (unbounded, so an evaluation thread never waits on a slow client).
-pub(crate) type Results = modbots_proto::ResultSender;
 
 /// What a job computes: its genome and settings, as text (compared in full, so two different
 /// jobs never share a key).
@@ -32,14 +30,15 @@ pub(crate) fn key(genome: &Genome, settings: &EvalSettings) -> Key {
 /// is connected (`EvaluateStream`) outlives many of its jobs, so a job abandoned by the master
 /// is skipped because it is cancelled, not because its call went away.
 pub(crate) struct Call {
-    results: Results,
+    /// Unbounded, so an evaluation thread never waits on a slow client.
+    results: ResultSender,
     /// The ids of the call's jobs admitted and not yet started or answered.
     unstarted: Mutex<HashSet<String>>,
 }
 
 impl Call {
     /// A call whose results go to `results`.
-    pub(crate) fn new(results: Results) -> Arc<Call> {
+    pub(crate) fn new(results: ResultSender) -> Arc<Call> {
         Arc::new(Call {
             results,
             unstarted: Mutex::default(),
@@ -47,7 +46,7 @@ impl Call {
     }
 
     /// Where the call's results go.
-    pub(crate) fn results(&self) -> &Results {
+    pub(crate) fn results(&self) -> &ResultSender {
         &self.results
     }
 
