@@ -74,6 +74,18 @@ fn check(report: &serde_json::Value) {
     );
     assert!(number(report, "master_cpu_s") > 0.0, "{report}");
     assert!(number(report, "master_peak_mib") > 1.0, "{report}");
+    // The master's CPU splits into its runtime's threads' and the rest. The rest is mostly
+    // the experiments' threads, which breed and store every genome: about 0.1 s here. (The
+    // runtime's part, a few clock ticks in a campaign this small, may round to none.)
+    let (runtime, rest) = (
+        number(report, "master_runtime_cpu_s"),
+        number(report, "master_experiments_cpu_s"),
+    );
+    assert!(runtime >= 0.0 && rest > 0.0, "{report}");
+    assert!(
+        (runtime + rest - number(report, "master_cpu_s")).abs() < 1e-9,
+        "{report}"
+    );
 }
 
 /// The same campaign on 12 slots and on 4 slots of which half are three times slower: every

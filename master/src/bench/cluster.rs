@@ -118,6 +118,17 @@ pub struct ClusterReport {
     pub master_cpu_s: f64,
     /// The master's CPU per job run, µs.
     pub master_cpu_us_per_job: f64,
+    /// Of the master's CPU, its async runtime's threads' (the threads that outlive the
+    /// experiments): the scheduler, gRPC both ways, the service's calls. Seconds.
+    pub master_runtime_cpu_s: f64,
+    /// The rest of the master's CPU, nearly all of it the experiments' own threads (one per
+    /// experiment, gone by the end): the GA, encoding and hashing genomes, the run stores.
+    /// Seconds.
+    pub master_experiments_cpu_s: f64,
+    /// `master_runtime_cpu_s` per job run, µs.
+    pub master_runtime_cpu_us_per_job: f64,
+    /// `master_experiments_cpu_s` per job run, µs.
+    pub master_experiments_cpu_us_per_job: f64,
     /// The master's peak resident memory, MiB.
     pub master_peak_mib: f64,
     /// This process's CPU seconds over the makespan (the simulated workers and the client).
@@ -468,21 +479,7 @@ impl Master {
         let pid = self.child.id();
         let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))
             .map_err(|e| anyhow::anyhow!("cannot read the master's CPU time (Linux only): {e}"))?;
-        // Fields after the command name (which may hold spaces) in parentheses.
-        let fields: Vec<&str> = stat
-            .rsplit_once(')')
-            .map(|(_, rest)| rest.split_whitespace().collect())
-            .unwrap_or_default();
-        let ticks = |i: usize| -> anyhow::Result<f64> {
-            Ok(fields
-                .get(i)
-                .ok_or_else(|| anyhow::anyhow!("short /proc/{pid}/stat"))?
-                .parse::<f64>()?)
-        };
-        // SAFETY: sysconf has no preconditions.
-        let per_second = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
-        // utime and stime are the 14th and 15th fields; the 3rd is the first after the name.
-        let cpu = (ticks(11)? + ticks(12)?) / per_second;
+        let cpu = stat_cpu(&stat).ok_or_else(|| anyhow::anyhow!("short /proc/{pid}/stat"))?;
         let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
         let peak_kib = status
             .lines()
@@ -490,6 +487,11 @@ impl Master {
             .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
             .ok_or_else(|| anyhow::anyhow!("no VmHWM in /proc/{pid}/status"))?;
         Ok((cpu, peak_kib / 1024.0))
+    }
+
+    /// The master's threads alive now, each with its name and CPU seconds so far.
+    fn threads(&self) -> anyhow::Result<ThreadCpu> {
+        thread_cpu(self.child.id())
     }
 
     /// Asks the master to stop (SIGTERM) and waits for it.
@@ -521,6 +523,61 @@ fn own_cpu() -> f64 {
     };
     let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
     seconds(usage.ru_utime) + seconds(usage.ru_stime)
+}
+
+/// User + system CPU seconds in a `/proc` `stat` line of a process or thread.
+fn stat_cpu(stat: &str) -> Option<f64> {
+    // Fields after the command name (which may hold spaces) in parentheses; utime and stime
+    // are the 14th and 15th fields, and the 3rd is the first after the name.
+    let (_, rest) = stat.rsplit_once(')')?;
+    let mut fields = rest.split_whitespace().skip(11);
+    let utime: f64 = fields.next()?.parse().ok()?;
+    let stime: f64 = fields.next()?.parse().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let per_second = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Some((utime + stime) / per_second)
+}
+
+/// The name of a thread in its `/proc` `stat` line (between the first `(` and the last `)`).
+fn stat_name(stat: &str) -> Option<&str> {
+    let (_, rest) = stat.split_once('(')?;
+    Some(rest.rsplit_once(')')?.0)
+}
+
+/// A process's threads: by thread id, each one's name and CPU seconds so far.
+type ThreadCpu = std::collections::HashMap<u64, (String, f64)>;
+
+/// Every thread of process `pid` alive now. A thread that ends while they are read is left
+/// out.
+fn thread_cpu(pid: u32) -> anyhow::Result<ThreadCpu> {
+    let tasks = format!("/proc/{pid}/task");
+    let mut threads = ThreadCpu::new();
+    let entries = std::fs::read_dir(&tasks)
+        .map_err(|e| anyhow::anyhow!("cannot list the master's threads in {tasks}: {e}"))?;
+    for entry in entries {
+        let entry = entry?;
+        let Some(tid) = entry.file_name().to_str().and_then(|t| t.parse().ok()) else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(entry.path().join("stat")) else {
+            continue;
+        };
+        if let (Some(name), Some(cpu)) = (stat_name(&stat), stat_cpu(&stat)) {
+            threads.insert(tid, (name.to_string(), cpu));
+        }
+    }
+    Ok(threads)
+}
+
+/// The CPU seconds between `before` and `after` of the threads alive at `after` that are not
+/// an experiment's (the service names each experiment's thread by its id, `exp-0001` and so
+/// on): the runtime's. Threads that started in between count from zero.
+fn runtime_cpu_since(before: &ThreadCpu, after: &ThreadCpu) -> f64 {
+    after
+        .iter()
+        .filter(|(_, (name, _))| !name.starts_with("exp-"))
+        .map(|(tid, (_, now))| now - before.get(tid).map_or(0.0, |(_, then)| *then))
+        .sum()
 }
 
 /// Serves the simulated workers on loopback and joins each to `master`. Their servers and
@@ -632,6 +689,7 @@ async fn campaign(
     })?;
 
     let (cpu_before, _) = master.usage()?;
+    let threads_before = master.threads()?;
     let own_before = own_cpu();
     let started = Instant::now();
     let kinds = options
@@ -675,6 +733,7 @@ async fn campaign(
     };
     let makespan = started.elapsed().as_secs_f64();
     let (cpu_after, peak_mib) = master.usage()?;
+    let runtime_cpu = runtime_cpu_since(&threads_before, &master.threads()?);
     let workers_cpu = own_cpu() - own_before;
     workers.abort_all();
     while workers.join_next().await.is_some() {}
@@ -724,6 +783,11 @@ async fn campaign(
         jobs_per_second: jobs_run as f64 / makespan,
         master_cpu_s: master_cpu,
         master_cpu_us_per_job: master_cpu / jobs_run.max(1) as f64 * 1e6,
+        master_runtime_cpu_s: runtime_cpu,
+        master_experiments_cpu_s: master_cpu - runtime_cpu,
+        master_runtime_cpu_us_per_job: runtime_cpu / jobs_run.max(1) as f64 * 1e6,
+        master_experiments_cpu_us_per_job: (master_cpu - runtime_cpu) / jobs_run.max(1) as f64
+            * 1e6,
         master_peak_mib: peak_mib,
         workers_cpu_s: workers_cpu,
         calls: tally.calls.load(Ordering::Relaxed),
@@ -831,6 +895,113 @@ fn experiments_bounds(data: &Path, ids: &[String], lengths: &Lengths) -> anyhow:
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A thread's CPU and name are read from `/proc` as the thread sees them: a thread that
+    /// spins for 200 ms of its own CPU is found by its name with that much (less one clock
+    /// tick), a thread named as an experiment's is not the runtime's, and a thread that did not
+    /// exist before counts from zero.
+    #[test]
+    fn threads_are_read_with_their_names_and_cpu() {
+        fn own_thread_cpu() -> f64 {
+            // SAFETY: clock_gettime writes into the struct it is given.
+            let t = unsafe {
+                let mut t: libc::timespec = std::mem::zeroed();
+                libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t);
+                t
+            };
+            t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
+        }
+        let spin = |name: &str| {
+            let (spun, spun_rx) = std::sync::mpsc::channel();
+            let (end, end_rx) = std::sync::mpsc::channel::<()>();
+            let thread = std::thread::Builder::new()
+                .name(name.into())
+                .spawn(move || {
+                    let mut x = 0u64;
+                    while own_thread_cpu() < 0.2 {
+                        x = std::hint::black_box(x.wrapping_mul(6364136223846793005) + 1);
+                    }
+                    spun.send(own_thread_cpu()).unwrap();
+                    end_rx.recv().unwrap();
+                })
+                .unwrap();
+            (spun_rx.recv().unwrap(), end, thread)
+        };
+        let pid = std::process::id();
+        let before = thread_cpu(pid).unwrap();
+        let (busy_cpu, busy_end, busy) = spin("busy-test");
+        let (exp_cpu, exp_end, exp) = spin("exp-test");
+        let after = thread_cpu(pid).unwrap();
+        let find = |name: &str| {
+            after
+                .values()
+                .find(|(n, _)| n == name)
+                .map(|(_, cpu)| *cpu)
+                .unwrap_or_else(|| panic!("no thread {name} in /proc/{pid}/task"))
+        };
+        // SAFETY: sysconf has no preconditions.
+        let tick = 1.0 / unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+        let busy_seen = find("busy-test");
+        let exp_seen = find("exp-test");
+        assert!(
+            busy_seen >= 0.2 - tick && busy_seen <= busy_cpu + tick,
+            "{busy_seen}"
+        );
+        assert!(
+            exp_seen >= 0.2 - tick && exp_seen <= exp_cpu + tick,
+            "{exp_seen}"
+        );
+        // Of the two, the busy thread is the runtime's, counted whole (it did not exist
+        // before), and the experiment's is not.
+        let ours: ThreadCpu = after
+            .iter()
+            .filter(|(_, (name, _))| name.ends_with("-test"))
+            .map(|(&tid, t)| (tid, t.clone()))
+            .collect();
+        assert_eq!(ours.len(), 2);
+        assert_eq!(runtime_cpu_since(&before, &ours), busy_seen);
+        for (end, thread) in [(busy_end, busy), (exp_end, exp)] {
+            end.send(()).unwrap();
+            thread.join().unwrap();
+        }
+    }
+
+    /// The runtime's CPU is what its threads alive at the end spent since the start: a thread
+    /// alive then counts from its CPU then, a new one from zero, an experiment's not at all,
+    /// and one that ended is gone.
+    #[test]
+    fn the_runtime_s_cpu_is_its_threads_since_the_start() {
+        let threads = |list: &[(u64, &str, f64)]| -> ThreadCpu {
+            list.iter()
+                .map(|&(tid, name, cpu)| (tid, (name.to_string(), cpu)))
+                .collect()
+        };
+        let before = threads(&[
+            (1, "modbots", 0.5),
+            (2, "tokio-rt-worker", 2.0),
+            (3, "x", 1.0),
+        ]);
+        let after = threads(&[
+            (1, "modbots", 0.75),
+            (2, "tokio-rt-worker", 5.0),
+            (4, "tokio-rt-worker", 1.5),
+            (5, "exp-0007", 9.0),
+        ]);
+        assert_eq!(runtime_cpu_since(&before, &after), 0.25 + 3.0 + 1.5);
+    }
+
+    /// The name and the CPU of a `stat` line whose name holds spaces and parentheses.
+    #[test]
+    fn stat_lines_give_the_name_and_the_cpu() {
+        let fields: Vec<String> = (3..=52).map(|i| i.to_string()).collect();
+        let line = format!("42 (a (b) c) S {}", fields[1..].join(" "));
+        assert_eq!(stat_name(&line), Some("a (b) c"));
+        // SAFETY: sysconf has no preconditions.
+        let per_second = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+        // utime is field 14 and stime field 15.
+        assert_eq!(stat_cpu(&line), Some((14.0 + 15.0) / per_second));
+        assert_eq!(stat_cpu("42 (short) S 1 2"), None);
+    }
 
     /// Draws cover the sorted lengths from the first to the last, and the fitness stays in
     /// [0, 10).
