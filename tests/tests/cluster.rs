@@ -88,8 +88,9 @@ fn check(report: &serde_json::Value) {
     );
 }
 
-/// The same campaign on 12 slots and on 4 slots of which half are three times slower: every
-/// experiment's stored individuals are the same, bit for bit.
+/// The same campaign on 12 slots and on 4 slots of which half are three times slower, the
+/// second with at most 3 of its 8 experiments running at once: every experiment's stored
+/// individuals are the same, bit for bit.
 #[test]
 fn a_simulated_campaign_s_results_do_not_depend_on_the_cluster() {
     let (a, b) = (scratch_dir("cluster-a"), scratch_dir("cluster-b"));
@@ -105,6 +106,8 @@ fn a_simulated_campaign_s_results_do_not_depend_on_the_cluster() {
             "2",
             "--slow-factor",
             "3",
+            "--max-running",
+            "3",
         ],
     );
     check(&wide);
@@ -113,6 +116,10 @@ fn a_simulated_campaign_s_results_do_not_depend_on_the_cluster() {
     assert_eq!(
         (narrow["slots"].as_u64(), narrow["slow_workers"].as_u64()),
         (Some(4), Some(1))
+    );
+    assert_eq!(
+        (wide["max_running"].clone(), narrow["max_running"].as_u64()),
+        (serde_json::Value::Null, Some(3))
     );
     assert_eq!(
         wide["individuals_evaluated"], narrow["individuals_evaluated"],
@@ -130,8 +137,8 @@ fn a_simulated_campaign_s_results_do_not_depend_on_the_cluster() {
     }
 }
 
-/// A lengths source that is not a run, a mean that is not positive, and a scratch directory
-/// already used, are refused with a message naming them.
+/// A lengths source that is not a run, a mean that is not positive, an admission limit of 0,
+/// and a scratch directory already used, are refused with a message naming them.
 #[test]
 fn bench_cluster_refuses_bad_input_by_name() {
     let missing = scratch_dir("cluster-no-run");
@@ -167,6 +174,19 @@ fn bench_cluster_refuses_bad_input_by_name() {
         "{}",
         stderr(&out)
     );
+    let out = run(
+        "modbots",
+        &[
+            "bench-cluster",
+            "--lengths-from",
+            &lengths(),
+            "--max-running",
+            "0",
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains("--max-running"), "{}", stderr(&out));
     let used = scratch_dir("cluster-used");
     std::fs::create_dir_all(used.join("service")).unwrap();
     let out = run(

@@ -58,6 +58,8 @@ pub struct ClusterOptions {
     pub slow_every: Option<usize>,
     /// How many times slower a slow worker is.
     pub slow_factor: f64,
+    /// The service's admission limit (`modbots serve --max-running`; None: none).
+    pub max_running: Option<usize>,
     /// The run whose episode lengths the sleeps are drawn from.
     pub lengths_from: PathBuf,
     /// Where the service's data goes (`service/` and `service.stderr` in it; a fresh directory
@@ -92,6 +94,9 @@ pub struct ClusterReport {
     pub slow_workers: usize,
     /// How many times slower.
     pub slow_factor: f64,
+    /// The service's admission limit: at most this many experiments ran at once (None: no
+    /// limit, all of them).
+    pub max_running: Option<usize>,
     /// Where the episode lengths came from, and how many there were.
     pub lengths_from: String,
     /// Episode lengths drawn from.
@@ -452,11 +457,12 @@ struct Master {
 
 impl Master {
     /// Starts `modbots serve` on a loopback port of the system's choosing with `data`, with no
-    /// local workers; it logs to `data/serve.log`, and its standard error goes to
-    /// `data.stderr`.
-    fn start(data: &Path) -> anyhow::Result<Master> {
+    /// local workers and the admission limit `max_running` (if any); it logs to
+    /// `data/serve.log`, and its standard error goes to `data.stderr`.
+    fn start(data: &Path, max_running: Option<usize>) -> anyhow::Result<Master> {
         let stderr = std::fs::File::create(data.with_extension("stderr"))?;
-        let child = std::process::Command::new(std::env::current_exe()?)
+        let mut command = std::process::Command::new(std::env::current_exe()?);
+        command
             .args([
                 "serve",
                 "--local-workers",
@@ -465,7 +471,11 @@ impl Master {
                 "127.0.0.1:0",
                 "--data",
             ])
-            .arg(data)
+            .arg(data);
+        if let Some(m) = max_running {
+            command.arg("--max-running").arg(m.to_string());
+        }
+        let child = command
             .env_remove("MODBOTS_TOKEN")
             .stdout(std::process::Stdio::null())
             .stderr(stderr)
@@ -661,7 +671,7 @@ async fn campaign(
     scratch: &Path,
 ) -> anyhow::Result<ClusterReport> {
     let data = scratch.join("service");
-    let master = Master::start(&data)?;
+    let master = Master::start(&data, options.max_running)?;
     let log = data.join("serve.log");
     let listen = wait_for_log(&log, Duration::from_secs(30), |text| {
         let (_, rest) = text.split_once("serving experiments on ")?;
@@ -770,6 +780,7 @@ async fn campaign(
         } else {
             1.0
         },
+        max_running: options.max_running,
         lengths_from: options.lengths_from.display().to_string(),
         lengths: lengths.stop_times.len(),
         makespan_s: makespan,

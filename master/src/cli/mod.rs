@@ -307,6 +307,10 @@ struct BenchClusterArgs {
     /// How many times slower a slow worker is.
     #[arg(long, default_value_t = 10.0)]
     slow_factor: f64,
+    /// The service's admission limit (`modbots serve --max-running`): at most this many
+    /// experiments run at once, the others queued in submission order (default: no limit).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    max_running: Option<u64>,
     /// Scratch directory for the service's data (`service/` and `service.stderr` in it;
     /// default: a fresh directory under the system's temporary one), removed afterwards unless
     /// --keep.
@@ -331,6 +335,7 @@ impl BenchClusterArgs {
             mean_ms,
             slow_every,
             slow_factor,
+            max_running,
             scratch,
             keep,
         } = self;
@@ -349,6 +354,7 @@ impl BenchClusterArgs {
             mean: std::time::Duration::from_secs_f64(mean_ms / 1e3),
             slow_every,
             slow_factor,
+            max_running: max_running.map(|m| m as usize),
             lengths_from,
             scratch,
             keep,
