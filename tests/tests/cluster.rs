@@ -125,6 +125,24 @@ fn a_simulated_campaign_s_results_do_not_depend_on_the_cluster() {
         wide["individuals_evaluated"], narrow["individuals_evaluated"],
         "the same individuals were evaluated"
     );
+    // The narrow service ran at most 3 at once: its log, in order, never has more experiments
+    // started and not yet finished.
+    let log = std::fs::read_to_string(b.join("service/serve.log")).unwrap();
+    let (mut running, mut most, mut started) = (0i32, 0, 0);
+    for line in log.lines() {
+        if line.contains("experiment started") {
+            running += 1;
+            started += 1;
+            most = most.max(running);
+        } else if line.contains("experiment finished") {
+            running -= 1;
+        }
+    }
+    assert_eq!(started, 8, "{log}");
+    assert!(
+        most <= 3,
+        "{most} experiments ran at once under --max-running 3: {log}"
+    );
     for k in 1..=8 {
         let id = format!("exp-{k:04}");
         let run = |scratch: &Path| stored_results(&scratch.join("service/runs").join(&id));
