@@ -24,7 +24,7 @@
 //! (each generation waits for its longest job).
 
 use crate::service::client::ServiceClient;
-use crate::store::ExperimentState;
+use crate::store::{EXPERIMENT_ID_PREFIX, ExperimentState};
 use modbots_common::experiment::ExperimentConfig;
 use modbots_common::{ControllerKind, Genome, Status};
 use modbots_proto::{EncodedRequest, Replies, ResultSender, pb};
@@ -580,12 +580,12 @@ fn thread_cpu(pid: u32) -> anyhow::Result<ThreadCpu> {
 }
 
 /// The CPU seconds between `before` and `after` of the threads alive at `after` that are not
-/// an experiment's (the service names each experiment's thread by its id, `exp-0001` and so
-/// on): the runtime's. Threads that started in between count from zero.
+/// an experiment's (the service names each experiment's thread by its id, which begins with
+/// [`EXPERIMENT_ID_PREFIX`]): the runtime's. Threads that started in between count from zero.
 fn runtime_cpu_since(before: &ThreadCpu, after: &ThreadCpu) -> f64 {
     after
         .iter()
-        .filter(|(_, (name, _))| !name.starts_with("exp-"))
+        .filter(|(_, (name, _))| !name.starts_with(EXPERIMENT_ID_PREFIX))
         .map(|(tid, (_, now))| now - before.get(tid).map_or(0.0, |(_, then)| *then))
         .sum()
 }
@@ -762,6 +762,8 @@ async fn campaign(
         (0..options.workers).filter(|w| w % k == k - 1).count()
     });
     let master_cpu = cpu_after - cpu_before;
+    let experiments_cpu = master_cpu - runtime_cpu;
+    let per_job_us = |cpu_s: f64| cpu_s / jobs_run.max(1) as f64 * 1e6;
     Ok(ClusterReport {
         experiments: options.experiments,
         controllers: options
@@ -793,12 +795,11 @@ async fn campaign(
         individuals_evaluated: evaluated,
         jobs_per_second: jobs_run as f64 / makespan,
         master_cpu_s: master_cpu,
-        master_cpu_us_per_job: master_cpu / jobs_run.max(1) as f64 * 1e6,
+        master_cpu_us_per_job: per_job_us(master_cpu),
         master_runtime_cpu_s: runtime_cpu,
-        master_experiments_cpu_s: master_cpu - runtime_cpu,
-        master_runtime_cpu_us_per_job: runtime_cpu / jobs_run.max(1) as f64 * 1e6,
-        master_experiments_cpu_us_per_job: (master_cpu - runtime_cpu) / jobs_run.max(1) as f64
-            * 1e6,
+        master_experiments_cpu_s: experiments_cpu,
+        master_runtime_cpu_us_per_job: per_job_us(runtime_cpu),
+        master_experiments_cpu_us_per_job: per_job_us(experiments_cpu),
         master_peak_mib: peak_mib,
         workers_cpu_s: workers_cpu,
         calls: tally.calls.load(Ordering::Relaxed),
@@ -941,7 +942,8 @@ mod tests {
         let pid = std::process::id();
         let before = thread_cpu(pid).unwrap();
         let (busy_cpu, busy_end, busy) = spin("busy-test");
-        let (exp_cpu, exp_end, exp) = spin("exp-test");
+        let exp_name = format!("{EXPERIMENT_ID_PREFIX}test");
+        let (exp_cpu, exp_end, exp) = spin(&exp_name);
         let after = thread_cpu(pid).unwrap();
         let find = |name: &str| {
             after
@@ -953,7 +955,7 @@ mod tests {
         // SAFETY: sysconf has no preconditions.
         let tick = 1.0 / unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
         let busy_seen = find("busy-test");
-        let exp_seen = find("exp-test");
+        let exp_seen = find(&exp_name);
         assert!(
             busy_seen >= 0.2 - tick && busy_seen <= busy_cpu + tick,
             "{busy_seen}"
@@ -996,7 +998,7 @@ mod tests {
             (1, "modbots", 0.75),
             (2, "tokio-rt-worker", 5.0),
             (4, "tokio-rt-worker", 1.5),
-            (5, "exp-0007", 9.0),
+            (5, &format!("{EXPERIMENT_ID_PREFIX}0007"), 9.0),
         ]);
         assert_eq!(runtime_cpu_since(&before, &after), 0.25 + 3.0 + 1.5);
     }

@@ -8,6 +8,11 @@ use anyhow::Context;
 use rusqlite::{Connection, OptionalExtension, params};
 use std::path::Path;
 
+/// How every experiment's id begins (`exp-0001`, `exp-0002`, …, in submission order). The
+/// service names an experiment's thread by its id, which `modbots bench-cluster` relies on to
+/// tell the experiments' CPU from the runtime's.
+pub const EXPERIMENT_ID_PREFIX: &str = "exp-";
+
 /// The table's file name, in the service's data directory.
 pub const EXPERIMENT_TABLE_FILE: &str = "experiments.sqlite";
 
@@ -189,7 +194,7 @@ impl ExperimentTable {
             [],
             |r| r.get(0),
         )?;
-        let id = format!("exp-{next:04}");
+        let id = format!("{EXPERIMENT_ID_PREFIX}{next:04}");
         tx.execute(
             "INSERT INTO experiments (seq, id, request_id, name, config, state, submitted_unix, weight)
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",

@@ -17,7 +17,9 @@ mod mutation_logs;
 pub mod run_index;
 mod run_store;
 
-pub use experiments::{EXPERIMENT_TABLE_FILE, ExperimentRow, ExperimentState, ExperimentTable};
+pub use experiments::{
+    EXPERIMENT_ID_PREFIX, EXPERIMENT_TABLE_FILE, ExperimentRow, ExperimentState, ExperimentTable,
+};
 pub use genomes::{EncodedGenome, GenomeDigest};
 pub use run_index::{RUN_INDEX_FILE, RunEntry};
 pub use run_store::{
