@@ -86,6 +86,13 @@ fn check(report: &serde_json::Value) {
         (runtime + rest - number(report, "master_cpu_s")).abs() < 1e-9,
         "{report}"
     );
+    // Every job's result came back in some reply, a reply carrying at least one.
+    let (jobs, replies) = (number(report, "jobs_run"), number(report, "replies"));
+    assert!(replies >= 1.0 && replies <= jobs, "{report}");
+    assert!(
+        (number(report, "results_per_reply") - jobs / replies).abs() < 1e-9,
+        "{report}"
+    );
 }
 
 /// The same campaign on 12 slots and on 4 slots of which half are three times slower, the

@@ -144,6 +144,10 @@ pub struct ClusterReport {
     pub messages: u64,
     /// Mean jobs per message.
     pub jobs_per_message: f64,
+    /// Replies the workers sent (each carries the results ready together).
+    pub replies: u64,
+    /// Mean results per reply.
+    pub results_per_reply: f64,
 }
 
 /// Simulated episode lengths, drawn by a genome's hash.
@@ -262,6 +266,7 @@ struct Tally {
     busy_ns: AtomicU64,
     calls: AtomicU64,
     messages: AtomicU64,
+    replies: AtomicU64,
 }
 
 /// A simulated worker, whose jobs sleep. Its clones share its slots and tally (one per call).
@@ -336,7 +341,10 @@ impl SimWorker {
     /// cancels, and streams the results as they come, those ready together in one reply
     /// ([`Replies`]); a malformed message ends the call with its error. All as on a real
     /// worker.
-    fn evaluate_stream(&self, request: Request<Streaming<EncodedRequest>>) -> Response<Replies> {
+    fn evaluate_stream(
+        &self,
+        request: Request<Streaming<EncodedRequest>>,
+    ) -> Response<CountedReplies> {
         self.tally.calls.fetch_add(1, Ordering::Relaxed);
         let mut requests = request.into_inner();
         let (tx, replies) = Replies::channel();
@@ -358,7 +366,26 @@ impl SimWorker {
                 }
             }
         });
-        Response::new(replies)
+        Response::new(CountedReplies(replies, self.tally.clone()))
+    }
+}
+
+/// A call's replies, counted in the tally, so that the report says how the results came back
+/// as well as how the jobs went out.
+struct CountedReplies(Replies, Arc<Tally>);
+
+impl tokio_stream::Stream for CountedReplies {
+    type Item = <Replies as tokio_stream::Stream>::Item;
+
+    fn poll_next(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<Option<Self::Item>> {
+        let polled = std::pin::Pin::new(&mut self.0).poll_next(cx);
+        if let std::task::Poll::Ready(Some(Ok(_))) = polled {
+            self.1.replies.fetch_add(1, Ordering::Relaxed);
+        }
+        polled
     }
 }
 
@@ -424,7 +451,7 @@ struct StreamCall(SimWorker);
 
 impl tonic::server::StreamingService<EncodedRequest> for StreamCall {
     type Response = pb::EvaluateReply;
-    type ResponseStream = Replies;
+    type ResponseStream = CountedReplies;
     type Future = std::future::Ready<Result<Response<Self::ResponseStream>, tonic::Status>>;
 
     fn call(&mut self, request: Request<Streaming<EncodedRequest>>) -> Self::Future {
@@ -758,6 +785,7 @@ async fn campaign(
     let jobs_run = tally.jobs.load(Ordering::Relaxed);
     let busy = tally.busy_ns.load(Ordering::Relaxed) as f64 * 1e-9;
     let messages = tally.messages.load(Ordering::Relaxed);
+    let replies = tally.replies.load(Ordering::Relaxed);
     let slow_workers = options.slow_every.map_or(0, |k| {
         (0..options.workers).filter(|w| w % k == k - 1).count()
     });
@@ -805,6 +833,8 @@ async fn campaign(
         calls: tally.calls.load(Ordering::Relaxed),
         messages,
         jobs_per_message: jobs_run as f64 / messages.max(1) as f64,
+        replies,
+        results_per_reply: jobs_run as f64 / replies.max(1) as f64,
     })
 }
 

@@ -29,6 +29,14 @@ pub const STORE_FILE: &str = "run.sqlite";
 /// The schema version this build writes (also written to `meta.schema_version`).
 pub const SCHEMA_VERSION: u32 = 3;
 
+/// The page size of a new store file, bytes. A page holds whole rows, and a delta frame of a
+/// centralized genome is about a kilobyte, so with SQLite's default of 4,096 a page held three
+/// or four and left up to a row's worth unfilled; at 16,384 a centralized run's file is 5 %
+/// smaller, and larger pages cost more again (every small table takes a page of its own)
+/// (`docs/store.md`, "Page size"). Not part of the format: readers take a file's page size
+/// from its header.
+const PAGE_SIZE: u32 = 16_384;
+
 const SCHEMA: Schema = Schema {
     kind: "run store",
     migrations: &[
@@ -489,12 +497,15 @@ impl RunStore {
                 Err(e) => e.context(format!("the store {}", path.display())),
             });
         }
-        conn.execute_batch(
-            "PRAGMA locking_mode = EXCLUSIVE;
+        // The page size only takes for a new, empty file (before its journal becomes a WAL);
+        // a file written already keeps its own, which readers take from its header.
+        conn.execute_batch(&format!(
+            "PRAGMA page_size = {PAGE_SIZE};
+             PRAGMA locking_mode = EXCLUSIVE;
              PRAGMA journal_mode = WAL;
              PRAGMA synchronous = FULL;
-             PRAGMA foreign_keys = ON;",
-        )
+             PRAGMA foreign_keys = ON;"
+        ))
         .map_err(in_use)?;
         // Take the lock now (EXCLUSIVE mode locks at the first write), so a second master
         // fails here with a clear message instead of later.
@@ -1159,11 +1170,16 @@ mod tests {
             .expect("second open must fail")
             .to_string();
         assert!(err.contains("in use by another process"), "{err}");
+        // A new file gets the store's page size, and keeps it when it is opened again.
+        assert_eq!(count(&s, "PRAGMA page_size"), i64::from(PAGE_SIZE));
         drop(s);
-        assert!(
-            RunStore::open(&path).is_ok(),
-            "the lock is released when the owner closes"
-        );
+        let again = RunStore::open(&path).expect("the lock is released when the owner closes");
+        assert_eq!(count(&again, "PRAGMA page_size"), i64::from(PAGE_SIZE));
+        assert_eq!(again.individuals(0).unwrap(), rows);
+        again.close().unwrap();
+        let r = RunStore::open_read_only(&path).unwrap();
+        assert_eq!(count(&r, "PRAGMA page_size"), i64::from(PAGE_SIZE));
+        assert_eq!(r.individuals(0).unwrap(), rows);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -1566,6 +1582,8 @@ mod tests {
         let mut w = RunStore::open(&path).unwrap();
         assert_eq!(w.schema_version(), 3);
         assert_eq!(w.all_individuals().unwrap(), rows);
+        // A file written already keeps its page size (SQLite's default here).
+        assert_eq!(count(&w, "PRAGMA page_size"), 4096);
         assert_eq!(w.meta("schema_version").unwrap().as_deref(), Some("3"));
         assert_eq!(
             count(&w, "SELECT COUNT(*) FROM genomes WHERE base IS NOT NULL"),
