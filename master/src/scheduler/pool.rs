@@ -246,6 +246,26 @@ impl State {
         }
     }
 
+    /// Withdraws every result booked from a quarantined worker and returns how many: the
+    /// workers of a disagreement keep no result in the batch, whichever of them was wrong
+    /// (the batches before it are committed). Each job goes back to the queue unless a copy of
+    /// it is still in flight, which then gives it back or answers it.
+    fn withdraw_quarantined(&mut self) -> usize {
+        let mut withdrawn = 0;
+        for i in 0..self.results.len() {
+            if self.booked_by[i].is_some_and(|w| self.quarantined.contains(&w)) {
+                self.booked_by[i] = None;
+                self.results[i] = None;
+                self.remaining += 1;
+                if self.copies[i] == 0 {
+                    self.pending.push_back(i);
+                }
+                withdrawn += 1;
+            }
+        }
+        withdrawn
+    }
+
     /// A worker's address, for messages.
     fn name(&self, worker: Option<u64>) -> &str {
         worker
@@ -1179,6 +1199,12 @@ impl<L: Link> Feeder<L> {
                     // message's answers.
                     let unit = s.median_answer().map(|m| m.max(PACE_UNIT_FLOOR));
                     for (i, e) in answers {
+                        // A worker quarantined since it sent these (by a disagreement found
+                        // here or by another feeder) gets nothing more booked: its jobs stay
+                        // held, and go back when the session ends at the loop's top.
+                        if s.quarantined.contains(&self.worker.id) {
+                            break;
+                        }
                         let sent = held.remove(i);
                         if let (Some(sent), Some(unit)) = (sent, unit)
                             && self.worker.pace.record((now - sent).as_secs_f64() / unit.as_secs_f64())
@@ -1239,20 +1265,19 @@ impl<L: Link> Feeder<L> {
 }
 
 /// Job `i`'s second result, from `worker`, differs from its first: neither is trusted. Both
-/// workers are quarantined, the booked result is withdrawn, and the job is evaluated again.
+/// workers are quarantined, the booked result is withdrawn with every other result either of
+/// them gave the batch, and those jobs are evaluated again.
 fn disagree<L>(batch: &Batch, s: &mut State, i: usize, worker: &Worker<L>) {
-    let other = s.booked_by[i].take();
-    s.results[i] = None;
-    s.remaining += 1;
+    let other = s.booked_by[i];
     s.quarantined.insert(worker.id);
     s.quarantined.extend(other);
-    if s.copies[i] == 0 {
-        s.pending.push_back(i);
-    }
+    let withdrawn = s.withdraw_quarantined();
     tracing::error!(
-        "job {i}: workers {} and {} returned different results; both are quarantined and the job is evaluated again",
+        "job {i}: workers {} and {} returned different results; both are quarantined, and \
+         the job and the {} other results they gave this batch are evaluated again",
         s.name(other),
-        worker.address
+        worker.address,
+        withdrawn - 1
     );
     batch.wake.notify_waiters();
 }
@@ -1284,6 +1309,35 @@ mod tests {
     use modbots_common::rng::{Rng, Stream};
     use modbots_common::{ControllerKind, Genome};
     use std::collections::HashMap;
+
+    /// Once workers 1 and 2 are quarantined, every result either of them gave the batch is
+    /// withdrawn, worker 3's stays: a job with no copy in flight goes back to the queue, one
+    /// with a copy in flight waits for it, and each is counted as remaining again.
+    #[test]
+    fn a_quarantined_worker_s_results_are_withdrawn_from_its_batch() {
+        let mut s = State::new(6);
+        let booked = [Some(1), Some(1), Some(2), Some(3), None, None];
+        for (i, by) in booked.into_iter().enumerate() {
+            if by.is_some() {
+                s.results[i] = Some(crate::bench::null_evaluation(1));
+                s.booked_by[i] = by;
+            }
+        }
+        s.pending = VecDeque::from([4, 5]);
+        s.remaining = 2;
+        // Job 1 was re-issued and its copy is still out.
+        s.copies[1] = 1;
+        s.quarantined.extend([1, 2]);
+        assert_eq!(s.withdraw_quarantined(), 3);
+        assert_eq!(s.remaining, 5);
+        assert_eq!(s.pending, [4, 5, 0, 2]);
+        let kept: Vec<usize> = (0..6).filter(|&i| s.results[i].is_some()).collect();
+        assert_eq!(kept, [3]);
+        assert_eq!(s.booked_by, [None, None, None, Some(3), None, None]);
+        // Nothing is withdrawn twice.
+        assert_eq!(s.withdraw_quarantined(), 0);
+        assert_eq!(s.remaining, 5);
+    }
 
     #[test]
     fn the_running_median_is_the_sorted_list_s_middle_value() {
@@ -1701,9 +1755,11 @@ mod tests {
     /// results come while job 9 (slow everywhere) keeps the batch going, so the two copies are
     /// compared. Equal, the batch ends with every result; different, neither is trusted: both
     /// workers are quarantined and, with no worker left, the batch fails instead of choosing.
+    /// With a third worker, which evaluates again every job the two had results for, the
+    /// batch ends with every result right.
     #[test]
     fn a_straggler_s_two_results_are_compared() {
-        let run = |slow: Behaviour| {
+        let run = |slow: Behaviour, spare: bool| {
             let runtime = tokio::runtime::Runtime::new().unwrap();
             runtime.block_on(async {
                 let hold = Some((9, Duration::from_millis(1500)));
@@ -1711,7 +1767,7 @@ mod tests {
                 // before the fast one has taken them all; it has a thread to spare for
                 // re-issues while it runs job 9.
                 let fast = Behaviour::Slow(Duration::from_millis(20));
-                let links = vec![
+                let mut links = vec![
                     (
                         "slow".into(),
                         TestLink {
@@ -1729,6 +1785,16 @@ mod tests {
                         2,
                     ),
                 ];
+                if spare {
+                    links.push((
+                        "spare".into(),
+                        TestLink {
+                            hold,
+                            ..TestLink::new(fast)
+                        },
+                        1,
+                    ));
+                }
                 let pool = WorkerPool::with_links(links, Duration::from_secs(3600)).unwrap();
                 let genomes = genomes(10);
                 let results = tokio::time::timeout(
@@ -1740,11 +1806,14 @@ mod tests {
                 results.map(|r| assert_eq!(r, genomes.iter().map(answer).collect::<Vec<_>>()))
             })
         };
-        run(Behaviour::Slow(Duration::from_millis(400))).expect("equal copies: every result");
-        let e = run(Behaviour::SlowLiar(Duration::from_millis(400)))
+        run(Behaviour::Slow(Duration::from_millis(400)), false)
+            .expect("equal copies: every result");
+        let e = run(Behaviour::SlowLiar(Duration::from_millis(400)), false)
             .expect_err("different copies: no result is chosen")
             .to_string();
         assert!(e.starts_with("every worker was quarantined"), "{e}");
+        run(Behaviour::SlowLiar(Duration::from_millis(400)), true)
+            .expect("a third worker gives every result, each right");
     }
 
     /// A worker ten times slower than the rest holds more of a batch than the few jobs that
