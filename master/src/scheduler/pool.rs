@@ -246,14 +246,14 @@ impl State {
         }
     }
 
-    /// Withdraws every result booked from a quarantined worker and returns how many: the
-    /// workers of a disagreement keep no result in the batch, whichever of them was wrong
-    /// (the batches before it are committed). Each job goes back to the queue unless a copy of
-    /// it is still in flight, which then gives it back or answers it.
-    fn withdraw_quarantined(&mut self) -> usize {
+    /// Withdraws every result booked from one of `workers` and returns how many: the workers
+    /// of a disagreement keep no result in the batch, whichever of them was wrong (the batches
+    /// before it are committed). Each job goes back to the queue unless a copy of it is still
+    /// in flight, which then gives it back or answers it.
+    fn withdraw_results_of(&mut self, workers: &[u64]) -> usize {
         let mut withdrawn = 0;
         for i in 0..self.results.len() {
-            if self.booked_by[i].is_some_and(|w| self.quarantined.contains(&w)) {
+            if self.booked_by[i].is_some_and(|w| workers.contains(&w)) {
                 self.booked_by[i] = None;
                 self.results[i] = None;
                 self.remaining += 1;
@@ -1271,7 +1271,8 @@ fn disagree<L>(batch: &Batch, s: &mut State, i: usize, worker: &Worker<L>) {
     let other = s.booked_by[i];
     s.quarantined.insert(worker.id);
     s.quarantined.extend(other);
-    let withdrawn = s.withdraw_quarantined();
+    let pair: Vec<u64> = std::iter::once(worker.id).chain(other).collect();
+    let withdrawn = s.withdraw_results_of(&pair);
     tracing::error!(
         "job {i}: workers {} and {} returned different results; both are quarantined, and \
          the job and the {} other results they gave this batch are evaluated again",
@@ -1310,13 +1311,14 @@ mod tests {
     use modbots_common::{ControllerKind, Genome};
     use std::collections::HashMap;
 
-    /// Once workers 1 and 2 are quarantined, every result either of them gave the batch is
-    /// withdrawn, worker 3's stays: a job with no copy in flight goes back to the queue, one
-    /// with a copy in flight waits for it, and each is counted as remaining again.
+    /// When workers 1 and 2 disagree, every result either of them gave the batch is
+    /// withdrawn; worker 3's stays, and so does that of worker 4, quarantined before for
+    /// another reason. A job with no copy in flight goes back to the queue, one with a copy in
+    /// flight waits for it, and each is counted as remaining again.
     #[test]
-    fn a_quarantined_worker_s_results_are_withdrawn_from_its_batch() {
-        let mut s = State::new(6);
-        let booked = [Some(1), Some(1), Some(2), Some(3), None, None];
+    fn a_disagreeing_pair_s_results_are_withdrawn_from_its_batch() {
+        let mut s = State::new(7);
+        let booked = [Some(1), Some(1), Some(2), Some(3), None, None, Some(4)];
         for (i, by) in booked.into_iter().enumerate() {
             if by.is_some() {
                 s.results[i] = Some(crate::bench::null_evaluation(1));
@@ -1327,15 +1329,18 @@ mod tests {
         s.remaining = 2;
         // Job 1 was re-issued and its copy is still out.
         s.copies[1] = 1;
-        s.quarantined.extend([1, 2]);
-        assert_eq!(s.withdraw_quarantined(), 3);
+        s.quarantined.extend([4, 1, 2]);
+        assert_eq!(s.withdraw_results_of(&[1, 2]), 3);
         assert_eq!(s.remaining, 5);
         assert_eq!(s.pending, [4, 5, 0, 2]);
-        let kept: Vec<usize> = (0..6).filter(|&i| s.results[i].is_some()).collect();
-        assert_eq!(kept, [3]);
-        assert_eq!(s.booked_by, [None, None, None, Some(3), None, None]);
+        let kept: Vec<usize> = (0..7).filter(|&i| s.results[i].is_some()).collect();
+        assert_eq!(kept, [3, 6]);
+        assert_eq!(
+            s.booked_by,
+            [None, None, None, Some(3), None, None, Some(4)]
+        );
         // Nothing is withdrawn twice.
-        assert_eq!(s.withdraw_quarantined(), 0);
+        assert_eq!(s.withdraw_results_of(&[1, 2]), 0);
         assert_eq!(s.remaining, 5);
     }
 
