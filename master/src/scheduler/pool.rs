@@ -1198,13 +1198,15 @@ impl<L: Link> Feeder<L> {
                     // Times in flight are measured against the batch's median before this
                     // message's answers.
                     let unit = s.median_answer().map(|m| m.max(PACE_UNIT_FLOOR));
+                    // A quarantined worker gets nothing more booked: its unbooked jobs stay
+                    // held, and go back when the session ends at the loop's top. The lock is
+                    // held over the answers, so only a disagreement among them (which
+                    // quarantines this worker) can quarantine it after this look.
+                    let mut answers = answers;
+                    if s.quarantined.contains(&self.worker.id) {
+                        answers.clear();
+                    }
                     for (i, e) in answers {
-                        // A worker quarantined since it sent these (by a disagreement found
-                        // here or by another feeder) gets nothing more booked: its jobs stay
-                        // held, and go back when the session ends at the loop's top.
-                        if s.quarantined.contains(&self.worker.id) {
-                            break;
-                        }
                         let sent = held.remove(i);
                         if let (Some(sent), Some(unit)) = (sent, unit)
                             && self.worker.pace.record((now - sent).as_secs_f64() / unit.as_secs_f64())
@@ -1238,7 +1240,10 @@ impl<L: Link> Feeder<L> {
                             // A copy that comes after the batch is complete is not compared.
                             Some(_) if s.remaining == 0 => {}
                             Some(first) if first.differences(&e).is_empty() => {}
-                            Some(_) => disagree(&batch, &mut s, i, &self.worker),
+                            Some(_) => {
+                                disagree(&batch, &mut s, i, &self.worker);
+                                break;
+                            }
                         }
                     }
                     if s.remaining == 0 {
@@ -1269,9 +1274,8 @@ impl<L: Link> Feeder<L> {
 /// them gave the batch, and those jobs are evaluated again.
 fn disagree<L>(batch: &Batch, s: &mut State, i: usize, worker: &Worker<L>) {
     let other = s.booked_by[i];
-    s.quarantined.insert(worker.id);
-    s.quarantined.extend(other);
     let pair: Vec<u64> = std::iter::once(worker.id).chain(other).collect();
+    s.quarantined.extend(&pair);
     let withdrawn = s.withdraw_results_of(&pair);
     tracing::error!(
         "job {i}: workers {} and {} returned different results; both are quarantined, and \

@@ -497,8 +497,7 @@ impl RunStore {
                 Err(e) => e.context(format!("the store {}", path.display())),
             });
         }
-        // The page size only takes for a new, empty file (before its journal becomes a WAL);
-        // a file written already keeps its own, which readers take from its header.
+        // The page size only takes for a new, empty file, and must come before the WAL.
         conn.execute_batch(&format!(
             "PRAGMA page_size = {PAGE_SIZE};
              PRAGMA locking_mode = EXCLUSIVE;
