@@ -73,7 +73,7 @@ pub(crate) fn null_results(
 struct NullLink;
 
 /// A [`NullLink`]'s session: answers are ready as soon as jobs are sent.
-struct NullSession(VecDeque<(usize, Evaluation)>);
+struct NullSession(VecDeque<(u64, Evaluation)>);
 
 impl Link for NullLink {
     type Session = NullSession;
@@ -86,11 +86,15 @@ impl Link for NullLink {
 impl Session for NullSession {
     fn send(&mut self, jobs: &[Job<'_>]) -> Result<(), Lost> {
         self.0
-            .extend(jobs.iter().map(|j| (j.index, null_evaluation(j.modules))));
+            .extend(jobs.iter().map(|j| (j.id, null_evaluation(j.modules))));
         Ok(())
     }
 
-    async fn receive(&mut self) -> Result<Vec<(usize, Evaluation)>, Lost> {
+    fn cancel(&mut self, ids: &[u64]) {
+        self.0.retain(|(id, _)| !ids.contains(id));
+    }
+
+    async fn receive(&mut self) -> Result<Vec<(u64, Evaluation)>, Lost> {
         if self.0.is_empty() {
             // Nothing sent is unanswered: nothing will arrive.
             std::future::pending::<()>().await;

@@ -4,11 +4,12 @@
 //! checks them against the genome.
 //!
 //! With [`Dispatch::Batched`], a link keeps one `EvaluateStream` call open to its worker, shared
-//! by every session (every batch, of every experiment, that has jobs there): a session is a
-//! number on that call, its jobs go out with ids `"<session>.<job>"`, and a task reading the
-//! call's replies routes each result to its session. Jobs waiting to go out together, from any
-//! sessions, share a message. A session dropped with jobs unanswered cancels them on the
-//! worker (those not started are skipped). When the call ends or fails, every session on it
+//! by every session on it (the pool's dispatcher has one at a time; tests and benchmarks may
+//! open several): a session is a number on that call, its jobs go out with ids
+//! `"<session>.<job>"`, and a task reading the call's replies routes each result to its
+//! session. Jobs waiting to go out together, from any sessions, share a message. A job
+//! cancelled, or still unanswered when its session is dropped, is cancelled on the worker
+//! (those not started are skipped). When the call ends or fails, every session on it
 //! gets the loss, and the next session opens a new call. [`Dispatch::PerJob`], one `Evaluate`
 //! call per job, is how the scheduler worked before; `modbots bench-scheduler` measures it
 //! beside the batched one, and a worker that does not serve `EvaluateStream` is spoken to that
@@ -114,6 +115,8 @@ impl Link for GrpcLink {
     async fn open(&mut self) -> Result<GrpcSession, Lost> {
         let session = |way| GrpcSession {
             outstanding: HashMap::new(),
+            sent_below: 0,
+            aborts: HashMap::new(),
             way,
         };
         let per_job = || {
@@ -203,7 +206,7 @@ fn lock(routes: &Mutex<Routes>) -> std::sync::MutexGuard<'_, Routes> {
 }
 
 /// The session (and the job) a job id of a shared call names.
-fn parse_job_id(id: &str) -> Option<(u64, usize)> {
+fn parse_job_id(id: &str) -> Option<(u64, u64)> {
     let (session, job) = id.split_once('.')?;
     Some((session.parse().ok()?, job.parse().ok()?))
 }
@@ -295,11 +298,17 @@ impl Stream for Messages {
     }
 }
 
-/// One batch's jobs on one worker.
+/// A session on one worker: the jobs of any batches, each with an id unique on the session.
 pub struct GrpcSession {
-    /// Jobs sent and not answered: their index and module count, which results are checked
-    /// against.
-    outstanding: HashMap<usize, usize>,
+    /// Jobs sent and neither answered nor cancelled: their module count, which results are
+    /// checked against, by id.
+    outstanding: HashMap<u64, usize>,
+    /// One more than the highest id sent: a result for a lower id that is not outstanding is
+    /// of a job answered or cancelled already, and is dropped; one for a higher id is of a job
+    /// never sent, and malformed.
+    sent_below: u64,
+    /// With one call per job, each call's task by its job's id, to cancel it.
+    aborts: HashMap<u64, tokio::task::AbortHandle>,
     way: Way,
 }
 
@@ -311,7 +320,7 @@ enum Way {
         id: u64,
         deliveries: mpsc::UnboundedReceiver<Delivery>,
     },
-    /// One `Evaluate` call per job, each a task; dropping the set cancels them.
+    /// One `Evaluate` call per job, each a task; dropping the set cancels them all.
     Calls {
         client: JobClient,
         calls: JoinSet<Result<pb::EvalResult, Lost>>,
@@ -319,23 +328,32 @@ enum Way {
 }
 
 impl GrpcSession {
-    /// Checks one result against the job it names, which must be in flight on this session.
-    fn accept(&mut self, r: &pb::EvalResult) -> Result<(usize, Evaluation), Lost> {
-        let index = match &self.way {
+    /// Checks one result against the job it names, which must have been sent on this session:
+    /// None for a job no longer outstanding (answered or cancelled).
+    fn accept(&mut self, r: &pb::EvalResult) -> Result<Option<(u64, Evaluation)>, Lost> {
+        let id = match &self.way {
             Way::Stream { id, .. } => parse_job_id(&r.job_id)
                 .filter(|(session, _)| session == id)
                 .map(|(_, job)| job),
-            Way::Calls { .. } => r.job_id.parse::<usize>().ok(),
+            Way::Calls { .. } => {
+                let id = r.job_id.parse::<u64>().ok();
+                if let Some(id) = id {
+                    self.aborts.remove(&id);
+                }
+                id
+            }
         };
-        let modules = index.and_then(|i| self.outstanding.remove(&i).map(|m| (i, m)));
-        let Some((index, modules)) = modules else {
+        let Some(id) = id.filter(|&id| id < self.sent_below) else {
             return Err(Lost::Malformed(format!(
                 "answered job {:?}, which it does not hold",
                 r.job_id
             )));
         };
+        let Some(modules) = self.outstanding.remove(&id) else {
+            return Ok(None);
+        };
         evaluation_from_proto(r, modules)
-            .map(|e| (index, e))
+            .map(|e| Some((id, e)))
             .map_err(|e| Lost::Malformed(format!("sent a malformed result ({e})")))
     }
 }
@@ -348,8 +366,8 @@ impl Drop for GrpcSession {
         } = &self.way
         {
             lock(routes).sessions.remove(id);
-            for index in self.outstanding.keys() {
-                let _ = out.send(Outgoing::Cancel(format!("{id}.{index}")));
+            for job in self.outstanding.keys() {
+                let _ = out.send(Outgoing::Cancel(format!("{id}.{job}")));
             }
         }
     }
@@ -362,21 +380,22 @@ impl Session for GrpcSession {
 
     fn send(&mut self, jobs: &[Job<'_>]) -> Result<(), Lost> {
         for job in jobs {
-            self.outstanding.insert(job.index, job.modules);
+            self.outstanding.insert(job.id, job.modules);
+            self.sent_below = self.sent_below.max(job.id + 1);
         }
         match &mut self.way {
             Way::Stream { out, id, .. } => {
                 for j in jobs {
-                    let job = EncodedJob::new(format!("{id}.{}", j.index), j.genome, j.settings);
+                    let job = EncodedJob::new(format!("{id}.{}", j.id), j.genome, j.settings);
                     out.send(Outgoing::Job(job))?;
                 }
                 Ok(())
             }
             Way::Calls { client, calls } => {
                 for job in jobs {
-                    let message = EncodedJob::new(job.index.to_string(), job.genome, job.settings);
+                    let message = EncodedJob::new(job.id.to_string(), job.genome, job.settings);
                     let mut client = client.clone();
-                    calls.spawn(async move {
+                    let handle = calls.spawn(async move {
                         let id = message.job_id.clone();
                         let mut results = client
                             .evaluate(EncodedRequest {
@@ -395,13 +414,34 @@ impl Session for GrpcSession {
                             Err(status) => Err(Lost::Failed(status.to_string())),
                         }
                     });
+                    self.aborts.insert(job.id, handle);
                 }
                 Ok(())
             }
         }
     }
 
-    async fn receive(&mut self) -> Result<Vec<(usize, Evaluation)>, Lost> {
+    fn cancel(&mut self, ids: &[u64]) {
+        for id in ids {
+            if self.outstanding.remove(id).is_none() {
+                continue;
+            }
+            match &mut self.way {
+                Way::Stream {
+                    out, id: session, ..
+                } => {
+                    let _ = out.send(Outgoing::Cancel(format!("{session}.{id}")));
+                }
+                Way::Calls { .. } => {
+                    if let Some(call) = self.aborts.remove(id) {
+                        call.abort();
+                    }
+                }
+            }
+        }
+    }
+
+    async fn receive(&mut self) -> Result<Vec<(u64, Evaluation)>, Lost> {
         loop {
             let results = match &mut self.way {
                 Way::Stream { deliveries, .. } => match deliveries.recv().await {
@@ -410,13 +450,19 @@ impl Session for GrpcSession {
                 },
                 Way::Calls { calls, .. } => match calls.join_next().await {
                     Some(Ok(result)) => vec![result?],
+                    // A call cancelled with its job.
+                    Some(Err(e)) if e.is_cancelled() => continue,
                     Some(Err(panic)) => return Err(Lost::Failed(panic.to_string())),
                     // Nothing in flight: nothing will arrive.
                     None => std::future::pending().await,
                 },
             };
-            if !results.is_empty() {
-                return results.iter().map(|r| self.accept(r)).collect();
+            let mut answers = Vec::with_capacity(results.len());
+            for r in &results {
+                answers.extend(self.accept(r)?);
+            }
+            if !answers.is_empty() {
+                return Ok(answers);
             }
         }
     }
@@ -569,6 +615,7 @@ mod tests {
             indices
                 .iter()
                 .map(|&index| Job {
+                    id: index as u64,
                     index,
                     genome: &wires[index],
                     modules: genomes[index].module_count(),
@@ -576,8 +623,8 @@ mod tests {
                 })
                 .collect()
         };
-        let indices = |answers: Vec<(usize, Evaluation)>| -> Vec<usize> {
-            let mut i: Vec<usize> = answers.into_iter().map(|(i, _)| i).collect();
+        let indices = |answers: Vec<(u64, Evaluation)>| -> Vec<u64> {
+            let mut i: Vec<u64> = answers.into_iter().map(|(i, _)| i).collect();
             i.sort_unstable();
             i
         };
@@ -591,7 +638,7 @@ mod tests {
             first.send(&jobs(&[0, 2, 4])).unwrap();
             second.send(&jobs(&[2, 6, 7])).unwrap();
             // Results may come over several replies.
-            async fn receive(session: &mut GrpcSession, n: usize) -> Vec<(usize, Evaluation)> {
+            async fn receive(session: &mut GrpcSession, n: usize) -> Vec<(u64, Evaluation)> {
                 let mut got = Vec::new();
                 while got.len() < n {
                     got.extend(session.receive().await.unwrap());

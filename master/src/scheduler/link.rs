@@ -1,5 +1,5 @@
-//! How the pool reaches one worker, in domain types: a [`Link`] opens a [`Session`] per batch,
-//! jobs go out on it several at a time and results come back on it as they finish. The gRPC
+//! How the pool reaches one worker, in domain types: a [`Link`] opens a [`Session`], jobs (of
+//! any batch) go out on it several at a time and results come back on it as they finish. The gRPC
 //! client ([`super::GrpcLink`]) is the real link; benchmarks and tests plug in in-process ones
 //! to time or probe the scheduler alone.
 
@@ -7,10 +7,14 @@ use modbots_common::{EvalSettings, Evaluation};
 use modbots_proto::WireGenome;
 use std::future::Future;
 
-/// One job of a batch: its position (the job id on the wire), the genome and the settings.
+/// One job of a batch: its id on the session, its position in its batch, the genome and the
+/// settings.
 #[derive(Debug, Clone, Copy)]
 pub struct Job<'a> {
-    /// Position in the batch; results come back by it.
+    /// Unique on its session (one session carries the jobs of many batches); results come back
+    /// by it.
+    pub id: u64,
+    /// Position in its batch (for links that treat jobs by it, such as tests').
     pub index: usize,
     /// The genome to evaluate, as it travels.
     pub genome: &'a WireGenome,
@@ -35,7 +39,7 @@ pub enum Lost {
 
 /// A connection to one worker.
 pub trait Link: Clone + Send + Sync + 'static {
-    /// One batch's conversation with the worker.
+    /// A conversation with the worker: the pool keeps one open per worker while it has jobs there.
     type Session: Session;
 
     /// Opens a session. Dropping it abandons its jobs in flight (a worker skips those it has
@@ -45,6 +49,11 @@ pub trait Link: Clone + Send + Sync + 'static {
 
 /// Jobs out, results back, on one worker.
 pub trait Session: Send + 'static {
+    /// Gives up jobs sent on this session and not answered: the worker skips those it has not
+    /// started, and a result of one that still comes is dropped, as is a second result of any
+    /// job. (A result of a job never sent is malformed.)
+    fn cancel(&mut self, ids: &[u64]);
+
     /// Sends jobs to the worker (as one message where the transport can), in order, without
     /// waiting for any result.
     fn send(&mut self, jobs: &[Job<'_>]) -> Result<(), Lost>;
@@ -55,7 +64,8 @@ pub trait Session: Send + 'static {
         true
     }
 
-    /// Waits for results: one or more, each of a job sent on this session and not yet answered,
-    /// with the job's index. Cancel-safe: a result is never lost by dropping the future.
-    fn receive(&mut self) -> impl Future<Output = Result<Vec<(usize, Evaluation)>, Lost>> + Send;
+    /// Waits for results: one or more, each of a job sent on this session and neither answered
+    /// nor cancelled, with the job's id. Cancel-safe: a result is never lost by dropping the
+    /// future.
+    fn receive(&mut self) -> impl Future<Output = Result<Vec<(u64, Evaluation)>, Lost>> + Send;
 }

@@ -6,8 +6,9 @@
 //! The queue is of domain types ([`Job`]: a genome and its settings); protobuf exists only in
 //! the gRPC link ([`GrpcLink`]), the scheduler's transport. A genome comes with the bytes it
 //! travels as ([`Candidate`]), encoded once by the run loop, which stores the same bytes: the
-//! scheduler neither copies a genome nor encodes it again. Jobs go to a worker in batches, on
-//! one session per batch and worker ([`Link`], [`Session`]).
+//! scheduler neither copies a genome nor encodes it again. Jobs go to a worker several to a
+//! message, sent by one dispatcher per worker that serves every batch in progress ([`Link`],
+//! [`Session`]).
 
 mod grpc;
 mod link;

@@ -1,31 +1,36 @@
 //! A pool of workers behind links, with fault-tolerant scheduling.
 //!
-//! Every job is `Pending → InFlight { worker } → Done`. For each batch, every worker is fed by
-//! one task over one session of its link (batched dispatch: one gRPC call, many jobs per
-//! message; see [`Feeder`]). It keeps as many jobs in flight as the worker has slots, plus a
-//! lookahead of queued ones, and the worker holds no more than that over all batches together
-//! (its capacity, see [`WorkerPool::evaluate_batch`]). A worker whose session disconnects, errs, misses the deadline or
+//! Every job is `Pending → InFlight { worker } → Done`. Each worker is fed by one task, its
+//! [`Dispatcher`], over one session of its link at a time (batched dispatch: one gRPC call,
+//! many jobs per message), with the jobs of every batch in progress: it keeps as many jobs in
+//! flight as the worker has threads, plus a lookahead of queued ones (its capacity), and takes
+//! them from the batches with jobs to send in turn, `weight` jobs a turn (see
+//! [`WorkerPool::evaluate_batch`]). What a job costs the master is then the same however many
+//! workers the pool has. A worker whose session disconnects, errs, misses the deadline or
 //! sends a malformed result has produced no result for its jobs in flight: they go back to
 //! `Pending` for any worker, so timing never decides a result. A worker that sends a malformed
-//! result is quarantined; one that fails is retried with exponential backoff. A
-//! `failed` result (the health guard) from a worker of this model version is deterministic and
-//! is recorded at once. A job that loses its workers three times is reported, and still only
-//! re-dispatched. While no worker is usable an open pool (a service's) waits and says so.
+//! result is quarantined in the batches it held jobs of; one that fails is retried with
+//! exponential backoff. A `failed` result (the health guard) from a worker of this model
+//! version is deterministic and is recorded at once. A job that loses its workers three times
+//! is reported, and still only re-dispatched. While no worker is usable an open pool (a
+//! service's) waits and says so.
 //!
-//! **Stragglers.** Once no job is queued and the batch waits on a few jobs ([`REISSUE_FEW`], or
-//! an eighth of the batch), a feeder with an idle slot dispatches again a job
-//! that has been in flight elsewhere for [`REISSUE_AFTER_MEDIANS`] times the batch's median
-//! (and at least [`REISSUE_MIN_AGE`]): a slow or stalled worker then holds its generation up
-//! for little longer than a typical job. A job has at most two copies in flight, never two on
-//! one worker. The first result is booked. When the second arrives while the batch is still
+//! **Stragglers.** Once no job of a batch is queued and it waits on a few jobs
+//! ([`REISSUE_FEW`], or an eighth of the batch), the batch's own task (the caller of
+//! [`WorkerPool::evaluate_batch`]) offers a copy of each job that has been in flight elsewhere
+//! for [`REISSUE_AFTER_MEDIANS`] times the batch's median (and at least [`REISSUE_MIN_AGE`]),
+//! which a worker with an idle thread takes: a slow or stalled worker then holds its generation
+//! up for little longer than a typical job. A job has at most two copies in flight, never two
+//! on one worker. The first result is booked. When the second arrives while the batch is still
 //! going it is compared with it bit for bit: equal, nothing changes; different, both workers
-//! are quarantined, the result is withdrawn and the job is evaluated again, and it is logged as
-//! an error, so a result is never silently chosen between two that disagree.
+//! are quarantined in the batch, every result either gave it is withdrawn and evaluated again,
+//! and it is logged as an error, so a result is never silently chosen between two that
+//! disagree.
 //!
 //! Membership can change while a batch goes: [`WorkerPool::add_worker`] connects a worker that
-//! registered with `modbots serve` (it gets slots in the batch in progress at once), and
-//! [`WorkerPool::remove_worker`] drops one that stopped heartbeating: its jobs in flight go back
-//! to the queue at once instead of waiting for the deadline.
+//! registered with `modbots serve` (its dispatcher takes jobs of the batches in progress at
+//! once), and [`WorkerPool::remove_worker`] drops one that stopped heartbeating: its jobs in
+//! flight go back to the queue at once instead of waiting for the deadline.
 //!
 //! Every fault is logged with the worker's address (`tracing`, so it reaches stderr and the
 //! run's `run.log`).
@@ -43,23 +48,18 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::runtime::Handle;
-use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore, TryAcquireError, watch};
+use tokio::sync::{Notify, watch};
 
-/// One connected worker, shared (behind an `Arc`) by the pool and the feeders of every batch
-/// on it, so that a batch starting on every worker copies nothing of them.
+/// One connected worker, shared (behind an `Arc`) by the pool and its dispatcher.
 struct Worker<L> {
     /// Unique within the pool, never reused.
     id: u64,
     address: String,
     link: L,
     threads: usize,
-    /// Set when the worker is removed from the pool.
-    gone: Arc<watch::Sender<bool>>,
-    /// The jobs it may hold at once over every batch: [`capacity_of`] its threads. Each job
-    /// sent holds a permit until it is answered or given back, so that a worker shared by many
-    /// experiments queues no more than one experiment alone would give it, and the rest wait
-    /// in the master, for whichever worker frees a thread first.
-    capacity: Arc<Semaphore>,
+    /// Set when the worker is removed from the pool (or the pool is dropped): its dispatcher
+    /// gives its jobs back and ends.
+    gone: watch::Sender<bool>,
     /// What it has done, over every batch.
     tally: Arc<Tally>,
     /// How slowly it answers, over every batch.
@@ -88,8 +88,7 @@ impl Pace {
     }
 
     /// Adds one job's time in flight in batch medians; true when the worker became slow with
-    /// it. (Each worker's answers are booked by one session at a time, so updates rarely race;
-    /// one lost to a race costs nothing.)
+    /// it. (Only the worker's dispatcher records, so updates do not race.)
     fn record(&self, medians: f64) -> bool {
         let old = self.get();
         let new = old + (medians - old) * PACE_WEIGHT;
@@ -153,20 +152,86 @@ struct Members<L> {
 /// A pool of workers behind links of type `L`: remote gRPC workers unless a benchmark says
 /// otherwise.
 pub struct WorkerPool<L: Link = GrpcLink> {
-    /// The process's runtime, on which batches are scheduled.
+    /// The process's runtime, on which the dispatchers run.
     runtime: Handle,
     members: Mutex<Members<L>>,
     /// Bumped whenever a worker joins or leaves, so batches in progress notice.
     changed: watch::Sender<u64>,
+    /// The batches with jobs to send, which every dispatcher takes from.
+    shared: Arc<Shared>,
     /// Whether workers may still join (a service's pool): then a batch with no usable worker
     /// waits for one instead of failing.
     open: bool,
     deadline: Duration,
 }
 
+/// What the pool's dispatchers share.
+#[derive(Default)]
+struct Shared {
+    queue: Mutex<Queue>,
+    /// Jobs queued over every batch in progress (kept by [`State`]).
+    queued: Arc<AtomicUsize>,
+    /// Threads over the pool's current workers: while no more jobs than this are queued, no
+    /// worker takes lookahead jobs.
+    threads: AtomicUsize,
+    /// Woken when a batch gets jobs to send (it is listed, a job goes back to it, or it offers
+    /// straggler copies), for the dispatchers with room for them.
+    work: Notify,
+}
+
+/// The batches with jobs to send, in turn order. A batch is in it while its `listed` flag is
+/// set; whoever finds it without jobs to send takes it out (under both locks, the queue's
+/// first), and whoever gives it jobs while it is out puts it back (after its own lock is
+/// released), so a batch with jobs to send is never left out.
+#[derive(Default)]
+struct Queue {
+    batches: VecDeque<Arc<Batch>>,
+    /// Jobs the front batch has had in its current turn.
+    served: usize,
+}
+
+impl Shared {
+    /// Puts `batch`, whose `listed` flag was just set, at the back of the queue, and wakes the
+    /// dispatchers waiting for work.
+    fn list(&self, batch: &Arc<Batch>) {
+        lock_queue(&self.queue).batches.push_back(batch.clone());
+        self.work.notify_waiters();
+    }
+
+    /// After jobs were given to `batch` (and its lock released): puts it back in the queue if
+    /// `relist` (see [`State::claim_listing`]), else wakes the dispatchers waiting for work.
+    fn offer(&self, batch: &Arc<Batch>, relist: bool) {
+        if relist {
+            self.list(batch);
+        } else {
+            self.work.notify_waiters();
+        }
+    }
+
+    /// Takes a finished batch out of the queue, so that it holds no genomes there.
+    fn unlist(&self, batch: &Arc<Batch>) {
+        let mut q = lock_queue(&self.queue);
+        if q.batches.front().is_some_and(|b| Arc::ptr_eq(b, batch)) {
+            q.served = 0;
+        }
+        q.batches.retain(|b| !Arc::ptr_eq(b, batch));
+    }
+}
+
+fn lock_queue(queue: &Mutex<Queue>) -> std::sync::MutexGuard<'_, Queue> {
+    queue.lock().expect("queue lock")
+}
+
 /// One batch's bookkeeping.
 struct State {
+    /// Its jobs queued (changed only through [`State::enqueue`] and [`State::dequeue`], which
+    /// keep `queued`).
     pending: VecDeque<usize>,
+    /// The pool's count of jobs queued over all batches ([`Shared::queued`]).
+    queued: Arc<AtomicUsize>,
+    /// Jobs whose straggler copy is offered (each once, oldest first), for a worker with an
+    /// idle thread that does not hold the job already.
+    reissue: VecDeque<usize>,
     results: Vec<Option<Evaluation>>,
     losses: Vec<u32>,
     remaining: usize,
@@ -176,16 +241,22 @@ struct State {
     copies: Vec<u8>,
     /// Per job: when the copy in flight longest was sent (None while none is).
     since: Vec<Option<Instant>>,
-    /// Per job: the worker its first copy in flight went to.
-    holder: Vec<Option<u64>>,
+    /// Per job: the workers its copies in flight are on.
+    on: Vec<[Option<u64>; 2]>,
+    /// Per job: whether it is in `reissue`.
+    offered: Vec<bool>,
     /// Per job: the worker whose result is booked.
     booked_by: Vec<Option<u64>>,
-    /// The address of every worker feeding the batch, by id (for messages).
+    /// The address of every worker that took a job of the batch, by id (for messages).
     names: HashMap<u64, String>,
-    /// The pace of every worker feeding the batch, by id.
+    /// The pace of every worker that took a job of the batch, by id.
     paces: HashMap<u64, Arc<Pace>>,
     /// How long each answered job was in flight, for the straggler threshold.
     answered_after: RunningMedian,
+    /// Whether the batch is in the pool's queue ([`Queue`]).
+    listed: bool,
+    /// Set when the caller has the results (or gave up): nothing more is booked or sent.
+    closed: bool,
 }
 
 /// The median of a growing list of durations, kept as it grows: the straggler threshold and
@@ -229,21 +300,109 @@ impl RunningMedian {
 }
 
 impl State {
-    fn new(n: usize) -> State {
+    /// A batch of `n` jobs, all queued, counted in `queued`.
+    fn new(n: usize, queued: Arc<AtomicUsize>) -> State {
+        queued.fetch_add(n, Ordering::Relaxed);
         State {
             pending: (0..n).collect(),
+            queued,
+            reissue: VecDeque::new(),
             results: vec![None; n],
             losses: vec![0; n],
             remaining: n,
             quarantined: HashSet::new(),
             copies: vec![0; n],
             since: vec![None; n],
-            holder: vec![None; n],
+            on: vec![[None; 2]; n],
+            offered: vec![false; n],
             booked_by: vec![None; n],
             names: HashMap::new(),
             paces: HashMap::new(),
             answered_after: RunningMedian::default(),
+            listed: false,
+            closed: false,
         }
+    }
+
+    /// Queues job `i`.
+    fn enqueue(&mut self, i: usize) {
+        self.pending.push_back(i);
+        self.queued.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// The next queued job.
+    fn dequeue(&mut self) -> Option<usize> {
+        let i = self.pending.pop_front();
+        if i.is_some() {
+            self.queued.fetch_sub(1, Ordering::Relaxed);
+        }
+        i
+    }
+
+    /// The caller has the results (or gave up): nothing more is booked, sent or queued.
+    fn close(&mut self) {
+        self.closed = true;
+        self.queued.fetch_sub(self.pending.len(), Ordering::Relaxed);
+        self.pending.clear();
+        self.reissue.clear();
+    }
+
+    /// Whether the batch has jobs to send (queued, or straggler copies offered).
+    fn has_work(&self) -> bool {
+        !self.closed && self.remaining > 0 && !(self.pending.is_empty() && self.reissue.is_empty())
+    }
+
+    /// True when the batch has jobs to send but is out of the queue: the caller sets the flag
+    /// here and lists the batch once its lock is released ([`Shared::offer`]).
+    fn claim_listing(&mut self) -> bool {
+        let claim = !self.listed && self.has_work();
+        self.listed |= claim;
+        claim
+    }
+
+    /// Job `i` goes out to worker `to` at `now`.
+    fn send(&mut self, i: usize, to: u64, now: Instant) {
+        self.copies[i] += 1;
+        self.since[i].get_or_insert(now);
+        if let Some(free) = self.on[i].iter_mut().find(|w| w.is_none()) {
+            *free = Some(to);
+        }
+    }
+
+    /// Worker `from` no longer holds job `i` (it answered, or the job was given back). True
+    /// when it is then neither done nor in flight, so that it must go back to the queue.
+    fn release(&mut self, i: usize, from: u64) -> bool {
+        self.copies[i] = self.copies[i].saturating_sub(1);
+        if let Some(w) = self.on[i].iter_mut().find(|w| **w == Some(from)) {
+            *w = None;
+        }
+        if self.copies[i] > 0 {
+            return false;
+        }
+        self.since[i] = None;
+        // (A closed batch's results are the caller's.)
+        !self.closed && self.results[i].is_none()
+    }
+
+    /// The jobs in flight.
+    fn in_flight(&self) -> usize {
+        self.copies.iter().map(|&c| usize::from(c)).sum()
+    }
+
+    /// The worker of job `i`'s copy in flight (the first, if two are).
+    fn holder(&self, i: usize) -> Option<u64> {
+        self.on[i].iter().flatten().next().copied()
+    }
+
+    /// Whether worker `me` may take a straggler copy of job `i`: it is in flight once, not on
+    /// `me`, and not done.
+    fn copy_for(&self, i: usize, me: u64) -> bool {
+        self.results[i].is_none() && self.copies[i] == 1 && !self.on[i].contains(&Some(me))
+    }
+
+    /// How few jobs a batch waits on before any late one is re-issued.
+    fn few(&self) -> usize {
+        REISSUE_FEW.max(self.results.len() / 8)
     }
 
     /// Withdraws every result booked from one of `workers` and returns how many: the workers
@@ -258,7 +417,7 @@ impl State {
                 self.results[i] = None;
                 self.remaining += 1;
                 if self.copies[i] == 0 {
-                    self.pending.push_back(i);
+                    self.enqueue(i);
                 }
                 withdrawn += 1;
             }
@@ -294,9 +453,9 @@ impl State {
             .is_some_and(|p| p.slow())
     }
 
-    /// With nothing queued: the stragglers a feeder holding `held` may take now (oldest first,
-    /// at most `room`), and when the next one will be old enough.
-    fn stragglers(&self, held: &Held, room: usize, now: Instant) -> (Vec<usize>, Option<Instant>) {
+    /// With nothing queued: the stragglers to offer copies of now (oldest first; none offered
+    /// already), and when the next one will be old enough.
+    fn stragglers(&self, now: Instant) -> (Vec<usize>, Option<Instant>) {
         // A generation waiting on a few jobs re-issues any that are late. When many are late
         // at once, the cause is rarely a slow worker (rather the master itself lagging behind
         // its results, or a lost node, which the deadline and the heartbeats handle), and
@@ -305,17 +464,13 @@ impl State {
         // known to be slow are re-issued: a slow worker can hold more of a batch than the few
         // (its threads and lookahead), and one run in five of a cluster with one slow worker
         // in 64 took 30-50 % longer waiting for it (docs/campaign.md).
-        let few = REISSUE_FEW.max(self.results.len() / 8);
-        if room == 0 || !self.pending.is_empty() {
+        if !self.pending.is_empty() || self.closed {
             return (Vec::new(), None);
         }
-        let only_slow = self.remaining > few;
+        let only_slow = self.remaining > self.few();
         // Most of a batch's life no worker is slow: one look at the paces of the batch's
-        // workers spares a lookup per job (this scan was 3.7 % of the master's CPU in
-        // `modbots bench-cluster`, which calls it whenever a feeder looks for work).
-        if only_slow
-            && !(self.paces.values().any(|p| p.slow()) && self.holder.iter().any(|&h| self.slow(h)))
-        {
+        // workers spares a lookup per job.
+        if only_slow && !self.paces.values().any(|p| p.slow()) {
             return (Vec::new(), None);
         }
         let Some(age) = self.straggler_age() else {
@@ -327,8 +482,8 @@ impl State {
             let Some(since) = *since else { continue };
             if self.results[i].is_some()
                 || self.copies[i] != 1
-                || held.jobs.contains_key(&i)
-                || (only_slow && !self.slow(self.holder[i]))
+                || self.offered[i]
+                || (only_slow && !self.slow(self.holder(i)))
             {
                 continue;
             }
@@ -340,7 +495,6 @@ impl State {
             }
         }
         ripe.sort_unstable();
-        ripe.truncate(room);
         (ripe.into_iter().map(|(_, i)| i).collect(), next)
     }
 }
@@ -353,19 +507,31 @@ struct BatchGenome {
     modules: usize,
 }
 
-/// A batch shared by its slots.
+/// A batch in progress, shared by its caller and the dispatchers holding its jobs.
 struct Batch {
     genomes: Vec<BatchGenome>,
     settings: EvalSettings,
     state: Mutex<State>,
-    /// Woken when a job goes back to the queue or the batch completes.
+    /// Wakes the batch's own task, which looks for stragglers, for a pool left without a
+    /// usable worker, and for the end: when its last queued job is taken, its median becomes
+    /// trusted, it is down to its few last jobs, a worker is quarantined in it or found slow,
+    /// and after every answer once it is stopped.
     wake: Notify,
-    /// Requested when every job is done, so that a feeder backing off a failing worker does
-    /// not hold the batch up.
-    done: Stop,
-    /// Slots over the pool's current workers (weight × threads): while no more jobs than this
-    /// are pending, no worker takes lookahead jobs.
-    slots: AtomicUsize,
+    /// The caller's: once requested, no more of its jobs are sent.
+    stop: Stop,
+    /// Jobs a turn while batches take turns for workers.
+    weight: usize,
+}
+
+impl Batch {
+    /// Whether worker `me` may take jobs of the batch (given its state `s`).
+    fn open_to(&self, s: &State, me: u64) -> bool {
+        s.has_work() && !self.stop.requested() && !s.quarantined.contains(&me)
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, State> {
+        self.state.lock().expect("batch lock")
+    }
 }
 
 impl WorkerPool {
@@ -422,30 +588,42 @@ impl<L: Link> WorkerPool<L> {
                 workers: Vec::new(),
             }),
             changed: watch::channel(0).0,
+            shared: Arc::default(),
             open,
             deadline,
         }
     }
 
+    /// Adds a worker and starts its dispatcher.
     fn insert(&self, address: String, link: L, threads: usize) -> u64 {
         let threads = threads.max(1);
-        let id = {
+        let worker = {
             let mut m = self.members.lock().expect("members lock");
             let id = m.next_id;
             m.next_id += 1;
-            m.workers.push(Arc::new(Worker {
+            let worker = Arc::new(Worker {
                 id,
                 address,
                 link,
                 threads,
-                gone: Arc::new(watch::channel(false).0),
-                capacity: Arc::new(Semaphore::new(capacity_of(threads))),
+                gone: watch::channel(false).0,
                 tally: Arc::default(),
                 pace: Arc::default(),
                 joined: Instant::now(),
-            }));
-            id
+            });
+            m.workers.push(worker.clone());
+            self.shared.threads.fetch_add(threads, Ordering::Relaxed);
+            worker
         };
+        let id = worker.id;
+        let dispatcher = Dispatcher {
+            gone: worker.gone.subscribe(),
+            worker,
+            shared: self.shared.clone(),
+            deadline: self.deadline,
+            backoff: BACKOFF_FIRST,
+        };
+        self.runtime.spawn(dispatcher.run());
         self.changed.send_modify(|v| *v += 1);
         id
     }
@@ -460,6 +638,7 @@ impl<L: Link> WorkerPool<L> {
         };
         match removed {
             Some(w) => {
+                self.shared.threads.fetch_sub(w.threads, Ordering::Relaxed);
                 w.gone.send_replace(true);
                 self.changed.send_modify(|v| *v += 1);
                 true
@@ -500,12 +679,15 @@ impl<L: Link> WorkerPool<L> {
     ///
     /// Several experiments may call this at once on one pool; this is how `modbots serve` shares
     /// workers. A worker holds at most its threads plus a lookahead of jobs over all calls
-    /// (its capacity); a call that finds it full queues for its next free permits, and calls
-    /// take turns, `weight` jobs a turn (at most the worker's capacity), so experiments share
-    /// in proportion to their weights, whatever their population sizes: a large experiment
-    /// cannot starve a small one, and jobs wait in the master for the first free thread rather
-    /// than in one worker's queue. A call alone on the pool uses every worker's whole capacity.
+    /// (its capacity); while the batches have more jobs than the workers have room for, they
+    /// take turns for each worker's free room, `weight` jobs a turn, so experiments share in
+    /// proportion to their weights, whatever their population sizes: a large experiment cannot
+    /// starve a small one, and jobs wait in the master for the first free thread rather than
+    /// in one worker's queue. A call alone on the pool uses every worker's whole capacity.
     /// The weight never changes a result.
+    ///
+    /// The call's own task looks after the batch meanwhile: it offers straggler copies when
+    /// they are due, and notices a pool left without a usable worker.
     pub async fn evaluate_batch(
         &self,
         genomes: &[Candidate<'_>],
@@ -524,44 +706,49 @@ impl<L: Link> WorkerPool<L> {
                 })
                 .collect(),
             settings,
-            state: Mutex::new(State::new(n)),
+            state: Mutex::new(State::new(n, self.shared.queued.clone())),
             wake: Notify::new(),
-            done: Stop::new(),
-            slots: AtomicUsize::new(0),
+            stop: stop.clone(),
+            weight,
         });
-        let deadline = self.deadline;
-        let mut tasks = tokio::task::JoinSet::new();
-        let mut started = HashSet::new();
         let mut changes = self.changed.subscribe();
-        let mut said_waiting = false;
-        // Whether the pool's members may have changed since they were last looked at (a feeder
-        // ending alone does not change them: its worker stays started).
+        let mut members: Vec<u64> = Vec::new();
         let mut members_changed = true;
-        loop {
+        let mut said_waiting = false;
+        let ended = loop {
             if members_changed {
                 changes.borrow_and_update();
                 members_changed = false;
-                // A feeder for every worker that is new to this batch.
-                let workers: Vec<Arc<Worker<L>>> =
-                    self.members.lock().expect("members lock").workers.clone();
-                let slots: usize = weight * workers.iter().map(|w| w.threads).sum::<usize>();
-                batch.slots.store(slots, Ordering::Relaxed);
-                for worker in workers {
-                    if started.insert(worker.id) {
-                        let feeder =
-                            Feeder::new(worker, weight, batch.clone(), deadline, stop.clone());
-                        tasks.spawn(feeder.run());
-                    }
+                let m = self.members.lock().expect("members lock");
+                members = m.workers.iter().map(|w| w.id).collect();
+            }
+            let (next, relist, offered, unusable) = {
+                let mut s = batch.lock();
+                if s.remaining == 0 {
+                    break Ended::Finished;
                 }
+                if stop.requested() {
+                    if s.in_flight() == 0 {
+                        break Ended::Stopped;
+                    }
+                    (None, false, false, false)
+                } else {
+                    let (ripe, next) = s.stragglers(Instant::now());
+                    for &i in &ripe {
+                        s.offered[i] = true;
+                        s.reissue.push_back(i);
+                    }
+                    let unusable = members.iter().all(|w| s.quarantined.contains(w));
+                    (next, s.claim_listing(), !ripe.is_empty(), unusable)
+                }
+            };
+            if relist || offered {
+                self.shared.offer(&batch, relist);
             }
-            let remaining = batch.state.lock().expect("batch lock").remaining;
-            if remaining == 0 || stop.requested() {
-                break;
-            }
-            if tasks.is_empty() {
-                // No feeder left: every worker has gone or been quarantined.
+            if unusable {
+                let remaining = batch.lock().remaining;
                 if !self.open {
-                    break;
+                    break Ended::Unusable(remaining);
                 }
                 if !said_waiting {
                     tracing::warn!(
@@ -569,32 +756,49 @@ impl<L: Link> WorkerPool<L> {
                     );
                     said_waiting = true;
                 }
-                tokio::select! {
-                    _ = changes.changed() => members_changed = true,
-                    () = stop.stopped() => {}
-                }
-                continue;
             }
             tokio::select! {
+                () = batch.wake.notified() => {}
+                () = sleep_until(next) => {}
                 _ = changes.changed() => members_changed = true,
-                _ = tasks.join_next() => {}
+                () = stop.stopped(), if !stop.requested() => {}
+            }
+        };
+        let results = {
+            let mut s = batch.lock();
+            s.close();
+            std::mem::take(&mut s.results)
+        };
+        self.shared.unlist(&batch);
+        match ended {
+            Ended::Finished => Ok(results
+                .into_iter()
+                .map(|r| r.expect("every job done"))
+                .collect()),
+            Ended::Stopped => Err(Stopped.into()),
+            Ended::Unusable(remaining) => {
+                bail!("every worker was quarantined with {remaining} of {n} jobs not done")
             }
         }
-        while tasks.join_next().await.is_some() {}
-        let mut s = batch.state.lock().expect("batch lock");
-        if s.remaining > 0 && stop.requested() {
-            return Err(Stopped.into());
+    }
+}
+
+/// How a batch's call ended.
+enum Ended {
+    /// Every job has its result.
+    Finished,
+    /// The caller asked to stop, and no job is in flight any more.
+    Stopped,
+    /// Every worker of a closed pool was quarantined with this many jobs not done.
+    Unusable(usize),
+}
+
+impl<L: Link> Drop for WorkerPool<L> {
+    /// Ends the dispatchers: a pool that is gone has no batch for them.
+    fn drop(&mut self) {
+        for w in &self.members.get_mut().expect("members lock").workers {
+            w.gone.send_replace(true);
         }
-        if s.remaining > 0 {
-            bail!(
-                "every worker was quarantined with {} of {n} jobs not done",
-                s.remaining
-            );
-        }
-        Ok(s.results
-            .iter_mut()
-            .map(|r| r.take().expect("every job done"))
-            .collect())
     }
 }
 
@@ -669,111 +873,51 @@ const PACE_WEIGHT: f64 = 0.25;
 /// hiccup. It is half of [`REISSUE_MIN_AGE`], the shortest a straggler waits at twice the
 /// median.
 const PACE_UNIT_FLOOR: Duration = Duration::from_millis(50);
+/// The first wait before a worker whose session was lost is tried again; it doubles with
+/// every loss in a row, up to [`BACKOFF_MOST`].
+const BACKOFF_FIRST: Duration = Duration::from_millis(100);
+const BACKOFF_MOST: Duration = Duration::from_secs(30);
 
 /// What ended a session.
-enum Ended {
-    /// The batch is done, stopped, or the worker was quarantined: the feeder ends.
-    Finished,
-    /// The session holds nothing and has nothing to send: the feeder waits for work.
+enum Over {
+    /// It holds nothing and has nothing to send: the dispatcher waits for work.
     Idle,
-    /// The worker was removed from the pool.
+    /// The worker was removed from the pool (or the pool dropped): the dispatcher ends.
     Gone,
     /// The session produced no result for its jobs in flight; why, and whether the worker is
-    /// quarantined for it.
+    /// quarantined for it (in every batch it held jobs of).
     Lost { why: String, quarantine: bool },
 }
 
-impl From<Lost> for Ended {
+impl From<Lost> for Over {
     /// How a loss is logged, and whether it quarantines the worker.
-    fn from(lost: Lost) -> Ended {
+    fn from(lost: Lost) -> Over {
         let (why, quarantine) = match lost {
             Lost::Malformed(why) => (why, true),
             Lost::Closed => ("closed the stream without a result".into(), false),
             Lost::Failed(why) => (format!("failed: {why}"), false),
         };
-        Ended::Lost { why, quarantine }
+        Over::Lost { why, quarantine }
     }
 }
 
-/// Permits of a worker's capacity ([`Worker::capacity`]): one for every job a session holds,
-/// and those a feeder has acquired and not used yet. Dropped permits go back to the worker's
-/// capacity, to the feeder (of any batch) that has waited longest.
-#[derive(Default)]
-struct Permits(Option<OwnedSemaphorePermit>);
-
-impl Permits {
-    fn count(&self) -> usize {
-        self.0.as_ref().map_or(0, OwnedSemaphorePermit::num_permits)
-    }
-
-    fn add(&mut self, more: Permits) {
-        match (&mut self.0, more.0) {
-            (Some(p), Some(q)) => p.merge(q),
-            (held @ None, q) => *held = q,
-            (Some(_), None) => {}
-        }
-    }
-
-    /// Splits `n` permits off (all of them if fewer are held).
-    fn take(&mut self, n: usize) -> Permits {
-        if n == 0 {
-            Permits::default()
-        } else if n >= self.count() {
-            Permits(self.0.take())
-        } else {
-            Permits(self.0.as_mut().and_then(|p| p.split(n)))
-        }
-    }
-
-    /// Up to `n` of `capacity`'s free permits, without waiting. Free means not owed to a
-    /// waiting feeder: a permit given back goes to the longest waiter first.
-    fn try_acquire(capacity: &Arc<Semaphore>, n: usize) -> Permits {
-        loop {
-            let free = capacity.available_permits().min(n);
-            if free == 0 {
-                return Permits::default();
-            }
-            match capacity.clone().try_acquire_many_owned(free as u32) {
-                Ok(p) => return Permits(Some(p)),
-                // Another feeder took some in between: look again.
-                Err(TryAcquireError::NoPermits) => {}
-                Err(TryAcquireError::Closed) => return Permits::default(),
-            }
-        }
-    }
+/// A job a session holds.
+struct HeldJob {
+    batch: Arc<Batch>,
+    /// Its position in the batch.
+    index: usize,
+    sent: Instant,
 }
 
-/// A feeder's place in the queue for a full worker's capacity. It is kept across the feeder's
-/// other wake-ups, so that the feeder keeps its turn.
-type Acquiring = std::pin::Pin<Box<dyn std::future::Future<Output = Permits> + Send>>;
-
-/// Queues for `n` permits of `capacity`.
-fn acquire(capacity: &Arc<Semaphore>, n: usize) -> Acquiring {
-    let capacity = capacity.clone();
-    Box::pin(async move { Permits(capacity.acquire_many_owned(n as u32).await.ok()) })
-}
-
-/// The permits `waiting` was queued for, once they are there (never without a queued request).
-/// Cancel-safe: dropped early, the request keeps its place.
-async fn acquired(waiting: &mut Option<Acquiring>) -> Permits {
-    let Some(request) = waiting.as_mut() else {
-        return std::future::pending().await;
-    };
-    let permits = request.await;
-    *waiting = None;
-    permits
-}
-
-/// The jobs a session holds, and the order they were sent in, so that the oldest (whose
-/// deadline comes first) is found without scanning them all on every result.
+/// The jobs a session holds, by their ids on it, and the order they were sent in, so that
+/// the oldest (whose deadline comes first) is found without scanning them all on every result.
 #[derive(Default)]
 struct Held {
-    /// Each job held, with when it was sent.
-    jobs: HashMap<usize, Instant>,
-    /// In the order sent; answered jobs are dropped from the front lazily.
-    sent: VecDeque<(usize, Instant)>,
-    /// One permit of the worker's capacity per job held.
-    permits: Permits,
+    jobs: HashMap<u64, HeldJob>,
+    /// Ids in the order sent; answered jobs are dropped from the front lazily.
+    sent: VecDeque<(u64, Instant)>,
+    /// The next job's id.
+    next: u64,
 }
 
 impl Held {
@@ -781,377 +925,177 @@ impl Held {
         self.jobs.len()
     }
 
-    /// Holds `job`, sent `at`, with its `permit`.
-    fn insert(&mut self, job: usize, at: Instant, permit: Permits) {
-        self.jobs.insert(job, at);
-        self.sent.push_back((job, at));
-        self.permits.add(permit);
-    }
-
-    /// Drops an answered job and gives its permit back; when it was sent.
-    fn remove(&mut self, job: usize) -> Option<Instant> {
-        let sent = self.jobs.remove(&job);
-        if sent.is_some() {
-            drop(self.permits.take(1));
-        }
-        sent
+    /// Holds job `index` of `batch`, sent `at`; returns its id on the session.
+    fn insert(&mut self, batch: Arc<Batch>, index: usize, at: Instant) -> u64 {
+        let id = self.next;
+        self.next += 1;
+        self.jobs.insert(
+            id,
+            HeldJob {
+                batch,
+                index,
+                sent: at,
+            },
+        );
+        self.sent.push_back((id, at));
+        id
     }
 
     /// When the oldest job still held was sent.
     fn oldest(&mut self) -> Option<Instant> {
-        while let Some(&(job, at)) = self.sent.front() {
-            if self.jobs.get(&job) == Some(&at) {
+        while let Some(&(id, at)) = self.sent.front() {
+            if self.jobs.contains_key(&id) {
                 return Some(at);
             }
             self.sent.pop_front();
         }
         None
     }
+
+    /// Takes out every job of `batch`: their ids and positions.
+    fn take_batch(&mut self, batch: &Arc<Batch>) -> Vec<(u64, usize)> {
+        let ids: Vec<(u64, usize)> = self
+            .jobs
+            .iter()
+            .filter(|(_, j)| Arc::ptr_eq(&j.batch, batch))
+            .map(|(&id, j)| (id, j.index))
+            .collect();
+        for (id, _) in &ids {
+            self.jobs.remove(id);
+        }
+        ids
+    }
+
+    /// Every job held, grouped by batch.
+    fn by_batch(self) -> Vec<(Arc<Batch>, Vec<usize>)> {
+        let mut groups: Vec<(Arc<Batch>, Vec<usize>)> = Vec::new();
+        for (_, job) in self.jobs {
+            match groups.iter_mut().find(|(b, _)| Arc::ptr_eq(b, &job.batch)) {
+                Some((_, jobs)) => jobs.push(job.index),
+                None => groups.push((job.batch, vec![job.index])),
+            }
+        }
+        groups
+    }
 }
 
-/// What a feeder takes from its batch at one time.
-struct Taken {
-    /// The jobs to send now.
-    jobs: Vec<usize>,
-    /// When the next straggler will be old enough to re-issue.
-    next: Option<Instant>,
-    /// How many more it would have taken had the worker had room for them.
-    short: usize,
-}
-
-/// Feeds one worker a batch's jobs over one session at a time, until no job is left for it.
+/// Feeds one worker the jobs of every batch in progress, over one session at a time, for as
+/// long as the worker is in the pool.
 ///
-/// Keeps `slots` jobs in flight, plus a lookahead of up to `slots` (at most [`MAX_LOOKAHEAD`])
-/// taken only from the jobs beyond what the pool's slots would take: the last jobs of a
-/// generation go to idle threads rather than queue behind busy ones. An idle slot is filled at
-/// once; over a link that packs jobs into messages, the lookahead is topped up once half of it
-/// has been taken by the worker, so jobs go out several to a message while the worker always has
-/// some queued.
+/// Keeps a job on every thread, plus a lookahead of up to as many (at most [`MAX_LOOKAHEAD`]),
+/// taken only while more jobs are queued over all batches than the pool has threads: the last
+/// jobs of a generation go to idle threads rather than queue behind busy ones, and with many
+/// experiments a thread that finishes an episode has the next one there. An idle thread is filled
+/// at once; over a link that packs jobs into messages, the lookahead is topped up once half of
+/// it is free, so jobs go out several to a message while the worker always has some queued.
+/// A session is opened only when there is a job for it, and closed when it holds nothing.
 ///
-/// Every job sent also holds a permit of the worker's capacity, which all batches share (see
-/// [`Worker::capacity`]): with many experiments, a worker holds no more than its threads plus a
-/// lookahead, and the batches waiting for it take turns, `weight` jobs a turn. A session is
-/// opened only when there is a job and room for it, and closed when it holds nothing.
-///
-/// When a session is lost, its unanswered jobs go back to the queue, and the worker is tried
-/// again after a backoff (doubling from 100 ms to 30 s) unless quarantined.
-struct Feeder<L: Link> {
+/// When a session is lost, its unanswered jobs go back to their batches' queues, and the
+/// worker is tried again after a backoff (doubling from [`BACKOFF_FIRST`] to [`BACKOFF_MOST`]).
+struct Dispatcher<L: Link> {
     worker: Arc<Worker<L>>,
-    slots: usize,
-    lookahead: usize,
-    /// Permits asked for at a time while the worker is full.
-    weight: usize,
-    batch: Arc<Batch>,
+    shared: Arc<Shared>,
     deadline: Duration,
-    stop: Stop,
     gone: watch::Receiver<bool>,
     backoff: Duration,
 }
 
-impl<L: Link> Feeder<L> {
-    fn new(
-        worker: Arc<Worker<L>>,
-        weight: usize,
-        batch: Arc<Batch>,
-        deadline: Duration,
-        stop: Stop,
-    ) -> Self {
-        {
-            let mut s = batch.state.lock().expect("batch lock");
-            s.names.insert(worker.id, worker.address.clone());
-            s.paces.insert(worker.id, worker.pace.clone());
-        }
-        let slots = weight * worker.threads;
-        Feeder {
-            gone: worker.gone.subscribe(),
-            worker,
-            slots,
-            lookahead: slots.min(MAX_LOOKAHEAD),
-            weight,
-            batch,
-            deadline,
-            stop,
-            backoff: Duration::from_millis(100),
-        }
-    }
-
-    /// The most jobs a session holding `held` may still take.
-    fn room(&self, held: usize) -> usize {
-        (self.slots + self.lookahead).saturating_sub(held)
-    }
-
-    /// How many straggler copies the worker may take with `idle` slots idle: none while it is
-    /// slow itself, since they would be late again.
-    fn straggler_room(&self, idle: usize) -> usize {
-        if self.worker.pace.slow() { 0 } else { idle }
-    }
-
-    /// Permits to queue for when `short` more are wanted and the worker is full.
-    fn turn(&self, short: usize) -> usize {
-        short
-            .min(self.weight)
-            .min(capacity_of(self.worker.threads))
-            .max(1)
-    }
-
+impl<L: Link> Dispatcher<L> {
     async fn run(mut self) {
         loop {
-            let Some(permits) = self.wait_for_work().await else {
+            if !self.wait_for_work().await {
                 return;
-            };
+            }
             // Its own handle on the worker's link (clones share the connection).
             let mut link = self.worker.link.clone();
             let opened = tokio::select! {
                 opened = link.open() => opened,
-                () = self.stop.stopped() => return,
-                () = self.batch.done.stopped() => return,
                 _ = self.gone.wait_for(|g| *g) => return,
             };
             let mut held = Held::default();
             // Dropping the session at the end of the arm abandons what the worker still holds.
-            let ended = match opened {
-                Ok(mut session) => self.converse(&mut session, &mut held, permits).await,
+            let over = match opened {
+                Ok(mut session) => self.converse(&mut session, &mut held).await,
                 Err(lost) => lost.into(),
             };
-            let again = self.give_back(&held, &ended);
-            // Its permits go back to the worker's capacity before any backoff.
-            drop(held);
-            if !again {
-                return;
-            }
-            if matches!(ended, Ended::Idle) {
-                continue;
+            self.give_back(held, &over);
+            match over {
+                Over::Idle => continue,
+                Over::Gone => return,
+                Over::Lost { .. } => {}
             }
             // Back off before trying this worker again (tonic re-dials a lost connection
             // lazily).
             tokio::select! {
                 () = tokio::time::sleep(self.backoff) => {}
-                () = self.stop.stopped() => return,
-                () = self.batch.done.stopped() => return,
                 _ = self.gone.wait_for(|g| *g) => return,
             }
-            self.backoff = (self.backoff * 2).min(Duration::from_secs(30));
+            self.backoff = (self.backoff * 2).min(BACKOFF_MOST);
         }
     }
 
-    /// Waits until a job is pending (or a straggler is ripe) and the worker has room for it;
-    /// returns the permits for it (a session is opened only then). None when the feeder should
-    /// end instead.
-    async fn wait_for_work(&mut self) -> Option<Permits> {
-        let capacity = self.worker.capacity.clone();
-        let mut waiting: Option<Acquiring> = None;
-        let mut permits = Permits::default();
+    /// Waits until a batch has a job this worker may take (a session is opened only then).
+    /// False when the worker is gone instead.
+    async fn wait_for_work(&mut self) -> bool {
         loop {
-            let woken = self.batch.wake.notified();
-            tokio::pin!(woken);
-            woken.as_mut().enable();
-            let next = {
-                let s = self.batch.state.lock().expect("batch lock");
-                if s.remaining == 0
-                    || s.quarantined.contains(&self.worker.id)
-                    || self.stop.requested()
-                    || *self.gone.borrow()
-                {
-                    return None;
-                }
-                let room = self.straggler_room(self.slots);
-                let (ripe, next) = s.stragglers(&Held::default(), room, Instant::now());
-                let work = (s.pending.len() + ripe.len()).min(self.room(0));
-                if work == 0 {
-                    // Nothing to wait for room for.
-                    waiting = None;
-                    permits = Permits::default();
-                } else {
-                    let more = work.saturating_sub(permits.count());
-                    permits.add(Permits::try_acquire(&capacity, more));
-                    if permits.count() > 0 {
-                        return Some(permits);
-                    }
-                    if waiting.is_none() {
-                        waiting = Some(acquire(&capacity, self.turn(work)));
-                    }
-                }
-                next
-            };
+            // Registered before looking, so that work offered in between is not missed.
+            let offered = self.shared.work.notified();
+            tokio::pin!(offered);
+            offered.as_mut().enable();
+            if *self.gone.borrow() {
+                return false;
+            }
+            if self.work_waits() {
+                return true;
+            }
             tokio::select! {
-                () = woken => {}
-                () = sleep_until(next) => {}
-                p = acquired(&mut waiting) => permits.add(p),
-                () = self.stop.stopped() => return None,
-                () = self.batch.done.stopped() => return None,
-                _ = self.gone.wait_for(|g| *g) => return None,
+                () = offered => {}
+                _ = self.gone.wait_for(|g| *g) => return false,
             }
         }
     }
 
-    /// Puts the jobs a session left unanswered back in the queue and logs why. True when the
-    /// worker is to be tried again.
-    fn give_back(&self, held: &Held, ended: &Ended) -> bool {
-        let mut s = self.batch.state.lock().expect("batch lock");
-        // A job goes back unless it is done or its other copy is still in flight.
-        let mut back = Vec::new();
-        for &i in held.jobs.keys() {
-            s.copies[i] = s.copies[i].saturating_sub(1);
-            if s.copies[i] == 0 {
-                s.since[i] = None;
-                if s.results[i].is_none() {
-                    back.push(i);
-                }
-            }
-        }
-        back.sort_unstable();
-        let counted = matches!(ended, Ended::Lost { .. });
-        if counted {
-            self.worker.tally.lost.fetch_add(1, Ordering::Relaxed);
-        }
-        for &i in &back {
-            s.pending.push_back(i);
-            if counted {
-                s.losses[i] += 1;
-                if s.losses[i] == 3 {
-                    tracing::warn!(
-                        "WARNING: job {i} has lost its worker 3 times; it is still re-dispatched"
-                    );
-                }
-            }
-        }
-        if !back.is_empty() {
-            self.batch.wake.notify_waiters();
-        }
-        let jobs = jobs_back(&back);
-        let address = &self.worker.address;
-        match ended {
-            Ended::Finished => false,
-            Ended::Idle => true,
-            Ended::Gone => {
-                tracing::warn!("worker {address} left the pool{jobs}");
-                false
-            }
-            Ended::Lost { why, quarantine } => {
-                if *quarantine {
-                    s.quarantined.insert(self.worker.id);
-                }
-                let note = if *quarantine { "; quarantined" } else { "" };
-                tracing::warn!("worker {address} {why}{note}{jobs}");
-                !*quarantine
-            }
-        }
+    /// Whether a batch has a job this worker may take now.
+    fn work_waits(&self) -> bool {
+        let me = self.worker.id;
+        let copies = !self.worker.pace.slow();
+        lock_queue(&self.shared.queue).batches.iter().any(|b| {
+            let s = b.lock();
+            b.open_to(&s, me)
+                && (!s.pending.is_empty()
+                    || (copies && s.reissue.iter().any(|&i| s.copy_for(i, me))))
+        })
     }
 
-    /// Takes the jobs to send now, each with a permit from `permits` (topped up from the
-    /// worker's free capacity by just what is wanted): every idle slot's, and the lookahead's
-    /// when enough of it is free (`group`); with nothing queued, stragglers for the idle slots.
-    /// None are taken once the batch is done or stopped.
-    fn take(&self, s: &mut State, held: &Held, group: usize, permits: &mut Permits) -> Taken {
-        if s.remaining == 0 || self.stop.requested() {
-            return Taken {
-                jobs: Vec::new(),
-                next: None,
-                short: 0,
-            };
-        }
-        let now = Instant::now();
-        let (mut jobs, mut short) = self.take_queued(s, held.len(), group, permits);
-        for &i in &jobs {
-            s.copies[i] += 1;
-            s.since[i].get_or_insert(now);
-            s.holder[i] = Some(self.worker.id);
-        }
-        let room = self.straggler_room(self.slots.saturating_sub(held.len() + jobs.len()));
-        let (mut ripe, next) = s.stragglers(held, room, now);
-        let wanted = jobs.len() + ripe.len();
-        permits.add(Permits::try_acquire(
-            &self.worker.capacity,
-            wanted.saturating_sub(permits.count()),
-        ));
-        let left = permits.count().saturating_sub(jobs.len());
-        short += ripe.len().saturating_sub(left);
-        ripe.truncate(left);
-        for &i in &ripe {
-            s.copies[i] += 1;
-            let age = now - s.since[i].expect("a job in flight has a send time");
-            tracing::info!(
-                "job {i}, in flight on worker {} for {:.2} s, re-issued to worker {}",
-                s.name(s.holder[i]),
-                age.as_secs_f64(),
-                self.worker.address
-            );
-        }
-        jobs.extend(ripe);
-        Taken { jobs, next, short }
-    }
-
-    /// The queued jobs [`Feeder::take`] sends now (at most as many as it has or gets
-    /// permits for), and how many more it would send had it the permits.
-    fn take_queued(
-        &self,
-        s: &mut State,
-        held: usize,
-        group: usize,
-        permits: &mut Permits,
-    ) -> (Vec<usize>, usize) {
-        let idle = self.slots.saturating_sub(held);
-        // Lookahead jobs come only from the jobs beyond what the pool's slots would take.
-        let spare = s
-            .pending
-            .len()
-            .saturating_sub(self.batch.slots.load(Ordering::Relaxed));
-        let ahead = (self.slots + self.lookahead)
-            .saturating_sub(held.max(self.slots))
-            .min(spare);
-        if idle == 0 && ahead < group {
-            return (Vec::new(), 0);
-        }
-        let wanted = (idle + ahead).min(s.pending.len());
-        permits.add(Permits::try_acquire(
-            &self.worker.capacity,
-            wanted.saturating_sub(permits.count()),
-        ));
-        let n = wanted.min(permits.count());
-        (s.pending.drain(..n).collect(), wanted - n)
-    }
-
-    /// One session: sends jobs as there is room (`permits` to start with), books results as
-    /// they come, until the batch has nothing left for this worker or the session is lost.
-    /// `held` is left with the jobs sent and not answered, for the caller to requeue.
-    async fn converse<S: Session>(
-        &mut self,
-        session: &mut S,
-        held: &mut Held,
-        mut permits: Permits,
-    ) -> Ended {
-        let batch = self.batch.clone();
-        let capacity = self.worker.capacity.clone();
+    /// One session: sends jobs as there is room, books results as they come, until the
+    /// session holds nothing and has nothing to send, or is lost. `held` is left with the jobs
+    /// sent and not answered, for the caller to give back.
+    async fn converse<S: Session>(&mut self, session: &mut S, held: &mut Held) -> Over {
+        let threads = self.worker.threads;
+        let capacity = capacity_of(threads);
         // How many lookahead jobs are worth a send.
         let group = if session.packs_jobs() {
-            (self.lookahead / 2).max(1)
+            ((capacity - threads) / 2).max(1)
         } else {
             1
         };
-        let mut waiting: Option<Acquiring> = None;
+        let shared = self.shared.clone();
         loop {
-            // Registered before looking at the queue, so a requeue in between is not missed.
-            let woken = batch.wake.notified();
-            tokio::pin!(woken);
-            woken.as_mut().enable();
-            let Taken { jobs, next, short } = {
-                let mut s = batch.state.lock().expect("batch lock");
-                if s.quarantined.contains(&self.worker.id) {
-                    return Ended::Finished;
-                }
-                self.take(&mut s, held, group, &mut permits)
-            };
-            if !jobs.is_empty() {
+            // Registered before looking at the queue, so that work offered in between is not
+            // missed.
+            let offered = shared.work.notified();
+            tokio::pin!(offered);
+            offered.as_mut().enable();
+            let taken = self.take(held.len(), group);
+            if !taken.is_empty() {
                 let now = Instant::now();
-                for &i in &jobs {
-                    held.insert(i, now, permits.take(1));
-                }
-                let jobs: Vec<Job<'_>> = jobs
+                let jobs: Vec<Job<'_>> = taken
                     .iter()
-                    .map(|&i| Job {
-                        index: i,
-                        genome: &batch.genomes[i].wire,
-                        modules: batch.genomes[i].modules,
+                    .map(|(batch, i)| Job {
+                        id: held.insert(batch.clone(), *i, now),
+                        index: *i,
+                        genome: &batch.genomes[*i].wire,
+                        modules: batch.genomes[*i].modules,
                         settings: &batch.settings,
                     })
                     .collect();
@@ -1159,132 +1103,327 @@ impl<L: Link> Feeder<L> {
                     return lost.into();
                 }
             }
-            // What was not used goes back at once.
-            drop(permits.take(permits.count()));
-            if short == 0 {
-                waiting = None;
-            } else if waiting.is_none() {
-                waiting = Some(acquire(&capacity, self.turn(short)));
-            }
             let Some(oldest) = held.oldest() else {
-                if short == 0 {
-                    // Nothing held and nothing to send: the session ends, and the feeder waits
-                    // for work.
-                    return Ended::Idle;
-                }
-                // Jobs wait for room on the worker.
-                tokio::select! {
-                    p = acquired(&mut waiting) => permits.add(p),
-                    () = woken => {}
-                    () = sleep_until(next) => {}
-                    () = self.stop.stopped() => return Ended::Finished,
-                    () = batch.done.stopped() => return Ended::Finished,
-                    _ = self.gone.wait_for(|g| *g) => return Ended::Gone,
-                }
-                continue;
+                // Nothing held and nothing to send: the session ends, and the dispatcher waits
+                // for work.
+                return Over::Idle;
             };
-            tokio::select! {
-                answers = session.receive() => {
-                    let answers = match answers {
-                        Ok(answers) => answers,
-                        Err(lost) => return lost.into(),
-                    };
-                    let now = Instant::now();
-                    let tally = &self.worker.tally;
-                    tally.answered.fetch_add(answers.len() as u64, Ordering::Relaxed);
-                    let failed = answers.iter().filter(|(_, e)| e.fitness.is_none()).count();
-                    tally.failed.fetch_add(failed as u64, Ordering::Relaxed);
-                    let mut s = batch.state.lock().expect("batch lock");
-                    // Times in flight are measured against the batch's median before this
-                    // message's answers.
-                    let unit = s.median_answer().map(|m| m.max(PACE_UNIT_FLOOR));
-                    // A quarantined worker gets nothing more booked: its unbooked jobs stay
-                    // held, and go back when the session ends at the loop's top. The lock is
-                    // held over the answers, so only a disagreement among them (which
-                    // quarantines this worker) can quarantine it after this look.
-                    let mut answers = answers;
-                    if s.quarantined.contains(&self.worker.id) {
-                        answers.clear();
-                    }
-                    for (i, e) in answers {
-                        let sent = held.remove(i);
-                        if let (Some(sent), Some(unit)) = (sent, unit)
-                            && self.worker.pace.record((now - sent).as_secs_f64() / unit.as_secs_f64())
-                        {
-                            tracing::info!(
-                                "worker {} answers at about {:.1} times its batches' median time: \
-                                 its late jobs are re-issued however many a batch waits on",
-                                self.worker.address,
-                                self.worker.pace.get()
-                            );
-                            // Idle feeders may now find its jobs late.
-                            batch.wake.notify_waiters();
-                        }
-                        s.copies[i] = s.copies[i].saturating_sub(1);
-                        if s.copies[i] == 0 {
-                            s.since[i] = None;
-                        }
-                        match &s.results[i] {
-                            None => {
-                                s.results[i] = Some(e);
-                                s.booked_by[i] = Some(self.worker.id);
-                                s.remaining -= 1;
-                                if let Some(sent) = sent {
-                                    s.answered_after.push(now - sent);
-                                    if s.answered_after.len() == REISSUE_MIN_ANSWERED {
-                                        // Idle feeders may now look for stragglers.
-                                        batch.wake.notify_waiters();
-                                    }
-                                }
-                            }
-                            // A copy that comes after the batch is complete is not compared.
-                            Some(_) if s.remaining == 0 => {}
-                            Some(first) if first.differences(&e).is_empty() => {}
-                            Some(_) => {
-                                disagree(&batch, &mut s, i, &self.worker);
-                                break;
-                            }
-                        }
-                    }
-                    if s.remaining == 0 {
-                        batch.done.request();
-                        batch.wake.notify_waiters();
-                    }
-                    self.backoff = Duration::from_millis(100);
-                }
+            let room = held.len() < threads || capacity.saturating_sub(held.len()) >= group;
+            let answers = tokio::select! {
+                answers = session.receive() => answers,
                 () = tokio::time::sleep_until((oldest + self.deadline).into()) => {
-                    return Ended::Lost {
+                    return Over::Lost {
                         why: format!("missed the {}s deadline", self.deadline.as_secs()),
                         quarantine: false,
                     };
                 }
-                p = acquired(&mut waiting) => permits.add(p),
-                _ = self.gone.wait_for(|g| *g) => return Ended::Gone,
-                () = woken => {}
-                () = sleep_until(next) => {}
-                // What is still held are copies whose results are booked already.
-                () = batch.done.stopped() => return Ended::Finished,
+                () = &mut offered, if room => continue,
+                _ = self.gone.wait_for(|g| *g) => return Over::Gone,
+            };
+            match answers {
+                Ok(answers) => self.book(session, held, answers),
+                Err(lost) => return lost.into(),
+            }
+        }
+    }
+
+    /// Takes the jobs to send now, from the batches in the queue in turn: one for every idle
+    /// thread, and the lookahead's when enough of it is free (`group`) and more jobs are queued
+    /// than the pool has threads; straggler copies for idle threads only, and none while the
+    /// worker is slow itself, since they would be late again.
+    fn take(&self, held: usize, group: usize) -> Vec<(Arc<Batch>, usize)> {
+        let threads = self.worker.threads;
+        let mut idle = threads.saturating_sub(held);
+        // Lookahead jobs come only from the jobs beyond what the pool's threads would take.
+        let spare = self
+            .shared
+            .queued
+            .load(Ordering::Relaxed)
+            .saturating_sub(self.shared.threads.load(Ordering::Relaxed));
+        let mut ahead = capacity_of(threads)
+            .saturating_sub(held.max(threads))
+            .min(spare);
+        if idle == 0 && ahead < group {
+            return Vec::new();
+        }
+        let me = self.worker.id;
+        let copies = !self.worker.pace.slow();
+        let now = Instant::now();
+        let mut taken = Vec::new();
+        let mut q = lock_queue(&self.shared.queue);
+        let mut at = 0;
+        while idle + ahead > 0 && at < q.batches.len() {
+            let batch = q.batches[at].clone();
+            let mut s = batch.lock();
+            if !batch.open_to(&s, me) {
+                if s.quarantined.contains(&me) && s.has_work() && !batch.stop.requested() {
+                    // Others may take its jobs.
+                    at += 1;
+                    continue;
+                }
+                s.listed = false;
+                drop(s);
+                q.batches.remove(at);
+                if at == 0 {
+                    q.served = 0;
+                }
+                continue;
+            }
+            // A batch alone in the queue takes what there is room for; else its turn's rest.
+            let turn = if q.batches.len() == 1 {
+                usize::MAX
+            } else if at == 0 {
+                batch.weight.saturating_sub(q.served).max(1)
+            } else {
+                batch.weight
+            };
+            let before = taken.len();
+            let n = s.pending.len().min(turn).min(idle + ahead);
+            for _ in 0..n {
+                let i = s.dequeue().expect("n jobs are queued");
+                s.send(i, me, now);
+                taken.push((batch.clone(), i));
+            }
+            let into_idle = n.min(idle);
+            idle -= into_idle;
+            ahead -= n - into_idle;
+            if n > 0 && s.pending.is_empty() {
+                // Its task may now look for stragglers.
+                batch.wake.notify_one();
+            }
+            if copies && idle > 0 && n < turn && !s.reissue.is_empty() {
+                let mut left = turn - n;
+                let mut kept = VecDeque::new();
+                while let Some(i) = s.reissue.pop_front() {
+                    if s.results[i].is_some() || s.copies[i] != 1 {
+                        // Done, or back in the queue, since it was offered.
+                        s.offered[i] = false;
+                    } else if idle == 0 || left == 0 || !s.copy_for(i, me) {
+                        kept.push_back(i);
+                    } else {
+                        s.offered[i] = false;
+                        let age = now - s.since[i].expect("a job in flight has a send time");
+                        tracing::info!(
+                            "job {i}, in flight on worker {} for {:.2} s, re-issued to worker {}",
+                            s.name(s.holder(i)),
+                            age.as_secs_f64(),
+                            self.worker.address
+                        );
+                        s.send(i, me, now);
+                        taken.push((batch.clone(), i));
+                        idle -= 1;
+                        left -= 1;
+                    }
+                }
+                s.reissue = kept;
+            }
+            let took = taken.len() - before;
+            if took > 0 && !s.names.contains_key(&me) {
+                s.names.insert(me, self.worker.address.clone());
+                s.paces.insert(me, self.worker.pace.clone());
+            }
+            let more = s.has_work();
+            if !more {
+                s.listed = false;
+            }
+            drop(s);
+            if !more {
+                q.batches.remove(at);
+                if at == 0 {
+                    q.served = 0;
+                }
+            } else if took > 0 && at == 0 && q.batches.len() > 1 {
+                q.served += took;
+                if q.served >= batch.weight {
+                    // Its turn is over: to the back.
+                    q.batches.rotate_left(1);
+                    q.served = 0;
+                } else {
+                    at += 1;
+                }
+            } else {
+                at += 1;
+            }
+        }
+        taken
+    }
+
+    /// Books the results of a reply into their batches.
+    fn book<S: Session>(
+        &mut self,
+        session: &mut S,
+        held: &mut Held,
+        answers: Vec<(u64, Evaluation)>,
+    ) {
+        let now = Instant::now();
+        let me = self.worker.id;
+        let tally = &self.worker.tally;
+        tally
+            .answered
+            .fetch_add(answers.len() as u64, Ordering::Relaxed);
+        let failed = answers.iter().filter(|(_, e)| e.fitness.is_none()).count();
+        tally.failed.fetch_add(failed as u64, Ordering::Relaxed);
+        self.backoff = BACKOFF_FIRST;
+        for (id, e) in answers {
+            // A session gives results of the jobs it holds only.
+            let Some(HeldJob { batch, index, sent }) = held.jobs.remove(&id) else {
+                continue;
+            };
+            let i = index;
+            let mut s = batch.lock();
+            let free = s.release(i, me);
+            if s.closed {
+                continue;
+            }
+            let mut wake = batch.stop.requested();
+            let mut back = Vec::new();
+            let mut withdrawn = false;
+            // Quarantined here, it gets nothing more booked in the batch, and gives back the
+            // rest of its jobs of it.
+            let mut abandon = s.quarantined.contains(&me);
+            if abandon {
+                if free {
+                    back.push(i);
+                }
+            } else {
+                // Times in flight are measured against the batch's median before this answer.
+                let unit = s.median_answer().map(|m| m.max(PACE_UNIT_FLOOR));
+                if let Some(unit) = unit
+                    && self
+                        .worker
+                        .pace
+                        .record((now - sent).as_secs_f64() / unit.as_secs_f64())
+                {
+                    tracing::info!(
+                        "worker {} answers at about {:.1} times its batches' median time: \
+                         its late jobs are re-issued however many a batch waits on",
+                        self.worker.address,
+                        self.worker.pace.get()
+                    );
+                    wake = true;
+                }
+                match &s.results[i] {
+                    None => {
+                        s.results[i] = Some(e);
+                        s.booked_by[i] = Some(me);
+                        s.remaining -= 1;
+                        s.answered_after.push(now - sent);
+                        // Its median is now trusted, or it is down to its last few jobs: its
+                        // task looks for stragglers.
+                        wake |= s.answered_after.len() == REISSUE_MIN_ANSWERED
+                            || s.remaining <= s.few();
+                    }
+                    // A copy that comes after the batch is complete is not compared.
+                    Some(_) if s.remaining == 0 => {}
+                    Some(first) if first.differences(&e).is_empty() => {}
+                    Some(_) => {
+                        disagree(&mut s, i, me, &self.worker.address);
+                        withdrawn = true;
+                        abandon = true;
+                        wake = true;
+                    }
+                }
+                // Its copies of a batch complete are of no use.
+                abandon |= s.remaining == 0;
+            }
+            if abandon {
+                let jobs = held.take_batch(&batch);
+                let ids: Vec<u64> = jobs.iter().map(|&(id, _)| id).collect();
+                for (_, j) in jobs {
+                    if s.release(j, me) && s.remaining > 0 {
+                        back.push(j);
+                    }
+                }
+                session.cancel(&ids);
+            }
+            back.sort_unstable();
+            let added = withdrawn || !back.is_empty();
+            for i in back {
+                s.enqueue(i);
+            }
+            let relist = s.claim_listing();
+            drop(s);
+            if wake {
+                batch.wake.notify_one();
+            }
+            if added {
+                self.shared.offer(&batch, relist);
+            }
+        }
+    }
+
+    /// Puts the jobs a session left unanswered back in their batches' queues and logs why.
+    fn give_back(&self, held: Held, over: &Over) {
+        let me = self.worker.id;
+        let counted = matches!(over, Over::Lost { .. });
+        let quarantine = matches!(
+            over,
+            Over::Lost {
+                quarantine: true,
+                ..
+            }
+        );
+        if counted {
+            self.worker.tally.lost.fetch_add(1, Ordering::Relaxed);
+        }
+        let mut returned = Vec::new();
+        for (batch, jobs) in held.by_batch() {
+            let mut s = batch.lock();
+            // A job goes back unless it is done or its other copy is still in flight.
+            let mut back: Vec<usize> = jobs.into_iter().filter(|&i| s.release(i, me)).collect();
+            back.sort_unstable();
+            for &i in &back {
+                s.enqueue(i);
+                if counted {
+                    s.losses[i] += 1;
+                    if s.losses[i] == 3 {
+                        tracing::warn!(
+                            "WARNING: job {i} has lost its worker 3 times; it is still \
+                             re-dispatched"
+                        );
+                    }
+                }
+            }
+            if quarantine {
+                s.quarantined.insert(me);
+            }
+            let relist = s.claim_listing();
+            drop(s);
+            if quarantine || batch.stop.requested() {
+                batch.wake.notify_one();
+            }
+            if !back.is_empty() {
+                self.shared.offer(&batch, relist);
+                returned.push(back);
+            }
+        }
+        let jobs = jobs_back(&returned);
+        let address = &self.worker.address;
+        match over {
+            Over::Idle => {}
+            Over::Gone => tracing::warn!("worker {address} left the pool{jobs}"),
+            Over::Lost { why, quarantine } => {
+                let note = if *quarantine { "; quarantined" } else { "" };
+                tracing::warn!("worker {address} {why}{note}{jobs}");
             }
         }
     }
 }
 
-/// Job `i`'s second result, from `worker`, differs from its first: neither is trusted. Both
-/// workers are quarantined, the booked result is withdrawn with every other result either of
-/// them gave the batch, and those jobs are evaluated again.
-fn disagree<L>(batch: &Batch, s: &mut State, i: usize, worker: &Worker<L>) {
+/// Job `i`'s second result, from worker `me` (at `address`), differs from its first: neither is
+/// trusted. Both workers are quarantined in the batch, the booked result is withdrawn with
+/// every other result either of them gave the batch, and those jobs are evaluated again.
+fn disagree(s: &mut State, i: usize, me: u64, address: &str) {
     let other = s.booked_by[i];
-    let pair: Vec<u64> = std::iter::once(worker.id).chain(other).collect();
+    let pair: Vec<u64> = std::iter::once(me).chain(other).collect();
     s.quarantined.extend(&pair);
     let withdrawn = s.withdraw_results_of(&pair);
     tracing::error!(
-        "job {i}: workers {} and {} returned different results; both are quarantined, and \
-         the job and the {} other results they gave this batch are evaluated again",
+        "job {i}: workers {} and {address} returned different results; both are quarantined, \
+         and the job and the {} other results they gave this batch are evaluated again",
         s.name(other),
-        worker.address,
         withdrawn - 1
     );
-    batch.wake.notify_waiters();
 }
 
 /// Sleeps until `at`, or forever without one.
@@ -1295,14 +1434,26 @@ async fn sleep_until(at: Option<Instant>) {
     }
 }
 
-/// "; jobs 3, 5 go back to the queue", or nothing when no job does.
-fn jobs_back(back: &[usize]) -> String {
+/// "; jobs 3, 5 go back to the queue", or nothing when no job does; the jobs of each batch
+/// are listed apart.
+fn jobs_back(back: &[Vec<usize>]) -> String {
+    let list = |jobs: &[usize]| {
+        jobs.iter()
+            .map(ToString::to_string)
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     match back {
         [] => String::new(),
-        [i] => format!("; job {i} goes back to the queue"),
-        _ => {
-            let list: Vec<String> = back.iter().map(ToString::to_string).collect();
-            format!("; jobs {} go back to the queue", list.join(", "))
+        [one] if one.len() == 1 => format!("; job {} goes back to the queue", one[0]),
+        [one] => format!("; jobs {} go back to the queue", list(one)),
+        many => {
+            let each: Vec<String> = many.iter().map(|jobs| list(jobs)).collect();
+            format!(
+                "; jobs {} of {} batches go back to their queues",
+                each.join(" / "),
+                many.len()
+            )
         }
     }
 }
@@ -1321,7 +1472,7 @@ mod tests {
     /// flight waits for it, and each is counted as remaining again.
     #[test]
     fn a_disagreeing_pair_s_results_are_withdrawn_from_its_batch() {
-        let mut s = State::new(7);
+        let mut s = State::new(7, Arc::default());
         let booked = [Some(1), Some(1), Some(2), Some(3), None, None, Some(4)];
         for (i, by) in booked.into_iter().enumerate() {
             if by.is_some() {
@@ -1380,8 +1531,10 @@ mod tests {
 
     /// A session whose results come from tasks, through a channel.
     struct Channelled {
-        tx: tokio::sync::mpsc::UnboundedSender<(usize, Evaluation)>,
-        rx: tokio::sync::mpsc::UnboundedReceiver<(usize, Evaluation)>,
+        tx: tokio::sync::mpsc::UnboundedSender<(u64, Evaluation)>,
+        rx: tokio::sync::mpsc::UnboundedReceiver<(u64, Evaluation)>,
+        /// Jobs cancelled: their results are dropped.
+        cancelled: HashSet<u64>,
         /// Whether to answer at all.
         answer: bool,
         /// Results left before the session closes (for a flaky worker).
@@ -1402,7 +1555,7 @@ mod tests {
                     self.gate.clone(),
                     answer(&job.genome.genome().expect("a job's genome decodes")),
                 );
-                let index = job.index;
+                let (id, index) = (job.id, job.index);
                 if self.lie {
                     result.fitness = result.fitness.map(|f| f + 1.0);
                 }
@@ -1419,21 +1572,29 @@ mod tests {
                         if !delay.is_zero() {
                             tokio::time::sleep(delay).await;
                         }
-                        let _ = tx.send((index, result));
+                        let _ = tx.send((id, result));
                     });
                 }
             }
             Ok(())
         }
 
-        async fn receive(&mut self) -> Result<Vec<(usize, Evaluation)>, Lost> {
+        fn cancel(&mut self, ids: &[u64]) {
+            self.cancelled.extend(ids);
+        }
+
+        async fn receive(&mut self) -> Result<Vec<(u64, Evaluation)>, Lost> {
             if self.left == Some(0) {
                 return Err(Lost::Closed);
             }
-            let first = self.rx.recv().await.expect("the session holds a sender");
-            let mut ready = vec![first];
-            while let Ok(more) = self.rx.try_recv() {
-                ready.push(more);
+            let mut ready = Vec::new();
+            while ready.is_empty() {
+                let first = self.rx.recv().await.expect("the session holds a sender");
+                ready.push(first);
+                while let Ok(more) = self.rx.try_recv() {
+                    ready.push(more);
+                }
+                ready.retain(|(id, _)| !self.cancelled.contains(id));
             }
             if let Some(left) = &mut self.left {
                 ready.truncate(*left);
@@ -1502,7 +1663,11 @@ mod tests {
             self.inner.send(jobs)
         }
 
-        async fn receive(&mut self) -> Result<Vec<(usize, Evaluation)>, Lost> {
+        fn cancel(&mut self, ids: &[u64]) {
+            self.inner.cancel(ids);
+        }
+
+        async fn receive(&mut self) -> Result<Vec<(u64, Evaluation)>, Lost> {
             let results = self.inner.receive().await?;
             if let Behaviour::Garbage = self.link.behaviour {
                 return Err(Lost::Malformed("answered a job it does not hold".into()));
@@ -1519,6 +1684,7 @@ mod tests {
             let inner = Channelled {
                 tx,
                 rx,
+                cancelled: HashSet::new(),
                 answer: !matches!(self.behaviour, Behaviour::Hang),
                 left: match self.behaviour {
                     Behaviour::Flaky(n) => Some(n),
