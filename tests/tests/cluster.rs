@@ -55,6 +55,8 @@ fn number(report: &serde_json::Value, key: &str) -> f64 {
 /// Checks what holds of every report.
 fn check(report: &serde_json::Value) {
     let makespan = number(report, "makespan_s");
+    let submitted = number(report, "submitted_s");
+    assert!(submitted > 0.0 && submitted <= makespan, "{report}");
     assert!(makespan >= number(report, "work_bound_s"), "{report}");
     assert!(makespan >= number(report, "chain_bound_s"), "{report}");
     assert!(

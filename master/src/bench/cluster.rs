@@ -103,6 +103,9 @@ pub struct ClusterReport {
     pub lengths: usize,
     /// Wall seconds from the first submission until every experiment had finished.
     pub makespan_s: f64,
+    /// Wall seconds from the first submission until the last was accepted (the experiments
+    /// are submitted one after another, as `modbots submit` would; the first run meanwhile).
+    pub submitted_s: f64,
     /// Lower bound: the work of every job evaluated ÷ slots.
     pub work_bound_s: f64,
     /// Lower bound: the longest experiment's sum over generations of its longest job.
@@ -748,6 +751,7 @@ async fn campaign(
             .await
             .map_err(|s| anyhow::anyhow!("submitting experiment {k}: {}", s.message()))?;
     }
+    let submitted = started.elapsed().as_secs_f64();
     let ids = loop {
         let list = client
             .list()
@@ -814,6 +818,7 @@ async fn campaign(
         lengths_from: options.lengths_from.display().to_string(),
         lengths: lengths.stop_times.len(),
         makespan_s: makespan,
+        submitted_s: submitted,
         work_bound_s: work / slots as f64,
         chain_bound_s: chain,
         makespan_over_bound: makespan / (work / slots as f64).max(chain),

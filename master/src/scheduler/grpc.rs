@@ -320,10 +320,11 @@ enum Way {
         id: u64,
         deliveries: mpsc::UnboundedReceiver<Delivery>,
     },
-    /// One `Evaluate` call per job, each a task; dropping the set cancels them all.
+    /// One `Evaluate` call per job, each a task giving its job's id and outcome; dropping
+    /// the set cancels them all.
     Calls {
         client: JobClient,
-        calls: JoinSet<Result<pb::EvalResult, Lost>>,
+        calls: JoinSet<(u64, Result<pb::EvalResult, Lost>)>,
     },
 }
 
@@ -395,24 +396,28 @@ impl Session for GrpcSession {
                 for job in jobs {
                     let message = EncodedJob::new(job.id.to_string(), job.genome, job.settings);
                     let mut client = client.clone();
+                    let job_id = job.id;
                     let handle = calls.spawn(async move {
-                        let id = message.job_id.clone();
-                        let mut results = client
-                            .evaluate(EncodedRequest {
-                                jobs: vec![message],
-                                cancel: Vec::new(),
-                            })
-                            .await
-                            .map_err(|s| Lost::Failed(s.to_string()))?;
-                        match results.message().await {
-                            Ok(Some(r)) if r.job_id == id => Ok(r),
-                            Ok(Some(r)) => Err(Lost::Malformed(format!(
-                                "answered job {id} with job {}",
-                                r.job_id
-                            ))),
-                            Ok(None) => Err(Lost::Closed),
-                            Err(status) => Err(Lost::Failed(status.to_string())),
-                        }
+                        let outcome = async {
+                            let id = message.job_id.clone();
+                            let mut results = client
+                                .evaluate(EncodedRequest {
+                                    jobs: vec![message],
+                                    cancel: Vec::new(),
+                                })
+                                .await
+                                .map_err(|s| Lost::Failed(s.to_string()))?;
+                            match results.message().await {
+                                Ok(Some(r)) if r.job_id == id => Ok(r),
+                                Ok(Some(r)) => Err(Lost::Malformed(format!(
+                                    "answered job {id} with job {}",
+                                    r.job_id
+                                ))),
+                                Ok(None) => Err(Lost::Closed),
+                                Err(status) => Err(Lost::Failed(status.to_string())),
+                            }
+                        };
+                        (job_id, outcome.await)
                     });
                     self.aborts.insert(job.id, handle);
                 }
@@ -449,7 +454,12 @@ impl Session for GrpcSession {
                     None => return Err(Lost::Closed),
                 },
                 Way::Calls { calls, .. } => match calls.join_next().await {
-                    Some(Ok(result)) => vec![result?],
+                    // The call of a job cancelled meanwhile: whatever it ended with is dropped.
+                    Some(Ok((id, _))) if !self.outstanding.contains_key(&id) => {
+                        self.aborts.remove(&id);
+                        continue;
+                    }
+                    Some(Ok((_, result))) => vec![result?],
                     // A call cancelled with its job.
                     Some(Err(e)) if e.is_cancelled() => continue,
                     Some(Err(panic)) => return Err(Lost::Failed(panic.to_string())),

@@ -64,6 +64,9 @@ struct Worker<L> {
     tally: Arc<Tally>,
     /// How slowly it answers, over every batch.
     pace: Arc<Pace>,
+    /// Tells its dispatcher that a batch it holds jobs of no longer wants them from it (the
+    /// batch ended, or quarantined it), so that it gives them back and cancels them now.
+    poke: Arc<Notify>,
     joined: Instant,
 }
 
@@ -194,7 +197,12 @@ impl Shared {
     /// Puts `batch`, whose `listed` flag was just set, at the back of the queue, and wakes the
     /// dispatchers waiting for work.
     fn list(&self, batch: &Arc<Batch>) {
-        lock_queue(&self.queue).batches.push_back(batch.clone());
+        let mut q = lock_queue(&self.queue);
+        // (It may have been closed since it claimed the listing.)
+        if !batch.lock().closed {
+            q.batches.push_back(batch.clone());
+        }
+        drop(q);
         self.work.notify_waiters();
     }
 
@@ -239,10 +247,8 @@ struct State {
     quarantined: HashSet<u64>,
     /// Per job: its copies in flight (at most 2, the second a straggler's re-issue).
     copies: Vec<u8>,
-    /// Per job: when the copy in flight longest was sent (None while none is).
-    since: Vec<Option<Instant>>,
-    /// Per job: the workers its copies in flight are on.
-    on: Vec<[Option<u64>; 2]>,
+    /// Per job: the workers its copies in flight are on, and when each was sent.
+    on: Vec<[Option<(u64, Instant)>; 2]>,
     /// Per job: whether it is in `reissue`.
     offered: Vec<bool>,
     /// Per job: the worker whose result is booked.
@@ -251,6 +257,9 @@ struct State {
     names: HashMap<u64, String>,
     /// The pace of every worker that took a job of the batch, by id.
     paces: HashMap<u64, Arc<Pace>>,
+    /// How to tell each worker that took a job of the batch that it no longer wants them
+    /// ([`Worker::poke`]), by id.
+    pokes: HashMap<u64, Arc<Notify>>,
     /// How long each answered job was in flight, for the straggler threshold.
     answered_after: RunningMedian,
     /// Whether the batch is in the pool's queue ([`Queue`]).
@@ -312,12 +321,12 @@ impl State {
             remaining: n,
             quarantined: HashSet::new(),
             copies: vec![0; n],
-            since: vec![None; n],
             on: vec![[None; 2]; n],
             offered: vec![false; n],
             booked_by: vec![None; n],
             names: HashMap::new(),
             paces: HashMap::new(),
+            pokes: HashMap::new(),
             answered_after: RunningMedian::default(),
             listed: false,
             closed: false,
@@ -363,23 +372,34 @@ impl State {
     /// Job `i` goes out to worker `to` at `now`.
     fn send(&mut self, i: usize, to: u64, now: Instant) {
         self.copies[i] += 1;
-        self.since[i].get_or_insert(now);
         if let Some(free) = self.on[i].iter_mut().find(|w| w.is_none()) {
-            *free = Some(to);
+            *free = Some((to, now));
         }
+    }
+
+    /// When job `i`'s copy in flight longest was sent (None while none is).
+    fn since(&self, i: usize) -> Option<Instant> {
+        self.on[i].iter().flatten().map(|&(_, at)| at).min()
+    }
+
+    /// Whether worker `w` holds a copy of job `i`.
+    fn holds(&self, i: usize, w: u64) -> bool {
+        self.on[i].iter().flatten().any(|&(on, _)| on == w)
     }
 
     /// Worker `from` no longer holds job `i` (it answered, or the job was given back). True
     /// when it is then neither done nor in flight, so that it must go back to the queue.
     fn release(&mut self, i: usize, from: u64) -> bool {
         self.copies[i] = self.copies[i].saturating_sub(1);
-        if let Some(w) = self.on[i].iter_mut().find(|w| **w == Some(from)) {
+        if let Some(w) = self.on[i]
+            .iter_mut()
+            .find(|w| w.is_some_and(|(on, _)| on == from))
+        {
             *w = None;
         }
         if self.copies[i] > 0 {
             return false;
         }
-        self.since[i] = None;
         // (A closed batch's results are the caller's.)
         !self.closed && self.results[i].is_none()
     }
@@ -389,15 +409,42 @@ impl State {
         self.copies.iter().map(|&c| usize::from(c)).sum()
     }
 
-    /// The worker of job `i`'s copy in flight (the first, if two are).
+    /// The worker of job `i`'s copy in flight longest.
     fn holder(&self, i: usize) -> Option<u64> {
-        self.on[i].iter().flatten().next().copied()
+        self.on[i]
+            .iter()
+            .flatten()
+            .min_by_key(|&&(_, at)| at)
+            .map(|&(w, _)| w)
+    }
+
+    /// Tells worker `w`, if it took jobs of the batch, to look at those it holds.
+    fn poke(&self, w: Option<u64>) {
+        if let Some(poke) = w.and_then(|w| self.pokes.get(&w)) {
+            poke.notify_one();
+        }
+    }
+
+    /// Tells every worker holding a job of the batch to look at those it holds.
+    fn poke_holders(&self) {
+        let mut holders: Vec<u64> = self
+            .on
+            .iter()
+            .flatten()
+            .flatten()
+            .map(|&(w, _)| w)
+            .collect();
+        holders.sort_unstable();
+        holders.dedup();
+        for w in holders {
+            self.poke(Some(w));
+        }
     }
 
     /// Whether worker `me` may take a straggler copy of job `i`: it is in flight once, not on
     /// `me`, and not done.
     fn copy_for(&self, i: usize, me: u64) -> bool {
-        self.results[i].is_none() && self.copies[i] == 1 && !self.on[i].contains(&Some(me))
+        self.results[i].is_none() && self.copies[i] == 1 && !self.holds(i, me)
     }
 
     /// How few jobs a batch waits on before any late one is re-issued.
@@ -478,8 +525,8 @@ impl State {
         };
         let mut ripe = Vec::new();
         let mut next: Option<Instant> = None;
-        for (i, since) in self.since.iter().enumerate() {
-            let Some(since) = *since else { continue };
+        for i in 0..self.on.len() {
+            let Some(since) = self.since(i) else { continue };
             if self.results[i].is_some()
                 || self.copies[i] != 1
                 || self.offered[i]
@@ -609,6 +656,7 @@ impl<L: Link> WorkerPool<L> {
                 gone: watch::channel(false).0,
                 tally: Arc::default(),
                 pace: Arc::default(),
+                poke: Arc::default(),
                 joined: Instant::now(),
             });
             m.workers.push(worker.clone());
@@ -767,6 +815,8 @@ impl<L: Link> WorkerPool<L> {
         let results = {
             let mut s = batch.lock();
             s.close();
+            // Copies still out (of stragglers, or on workers quarantined here) are of no use.
+            s.poke_holders();
             std::mem::take(&mut s.results)
         };
         self.shared.unlist(&batch);
@@ -1080,6 +1130,7 @@ impl<L: Link> Dispatcher<L> {
             1
         };
         let shared = self.shared.clone();
+        let poke = self.worker.poke.clone();
         loop {
             // Registered before looking at the queue, so that work offered in between is not
             // missed.
@@ -1109,8 +1160,9 @@ impl<L: Link> Dispatcher<L> {
                 return Over::Idle;
             };
             let room = held.len() < threads || capacity.saturating_sub(held.len()) >= group;
+            // Answers, or None when poked.
             let answers = tokio::select! {
-                answers = session.receive() => answers,
+                answers = session.receive() => Some(answers),
                 () = tokio::time::sleep_until((oldest + self.deadline).into()) => {
                     return Over::Lost {
                         why: format!("missed the {}s deadline", self.deadline.as_secs()),
@@ -1118,11 +1170,13 @@ impl<L: Link> Dispatcher<L> {
                     };
                 }
                 () = &mut offered, if room => continue,
+                () = poke.notified() => None,
                 _ = self.gone.wait_for(|g| *g) => return Over::Gone,
             };
             match answers {
-                Ok(answers) => self.book(session, held, answers),
-                Err(lost) => return lost.into(),
+                Some(Ok(answers)) => self.book(session, held, answers),
+                Some(Err(lost)) => return lost.into(),
+                None => self.drop_unwanted(session, held),
             }
         }
     }
@@ -1202,7 +1256,7 @@ impl<L: Link> Dispatcher<L> {
                         kept.push_back(i);
                     } else {
                         s.offered[i] = false;
-                        let age = now - s.since[i].expect("a job in flight has a send time");
+                        let age = now - s.since(i).expect("a job in flight has a send time");
                         tracing::info!(
                             "job {i}, in flight on worker {} for {:.2} s, re-issued to worker {}",
                             s.name(s.holder(i)),
@@ -1221,6 +1275,7 @@ impl<L: Link> Dispatcher<L> {
             if took > 0 && !s.names.contains_key(&me) {
                 s.names.insert(me, self.worker.address.clone());
                 s.paces.insert(me, self.worker.pace.clone());
+                s.pokes.insert(me, self.worker.poke.clone());
             }
             let more = s.has_work();
             if !more {
@@ -1352,6 +1407,42 @@ impl<L: Link> Dispatcher<L> {
         }
     }
 
+    /// Gives back and cancels the jobs held of batches that no longer want them from this
+    /// worker: ended, or having quarantined it (they go back to the queue for the others).
+    fn drop_unwanted<S: Session>(&self, session: &mut S, held: &mut Held) {
+        let me = self.worker.id;
+        let mut batches: Vec<Arc<Batch>> = Vec::new();
+        for job in held.jobs.values() {
+            if !batches.iter().any(|b| Arc::ptr_eq(b, &job.batch)) {
+                batches.push(job.batch.clone());
+            }
+        }
+        for batch in batches {
+            let mut s = batch.lock();
+            if !(s.closed || s.remaining == 0 || s.quarantined.contains(&me)) {
+                continue;
+            }
+            let jobs = held.take_batch(&batch);
+            let ids: Vec<u64> = jobs.iter().map(|&(id, _)| id).collect();
+            let mut back: Vec<usize> = jobs
+                .into_iter()
+                .map(|(_, i)| i)
+                .filter(|&i| s.release(i, me))
+                .collect();
+            back.sort_unstable();
+            for &i in &back {
+                s.enqueue(i);
+            }
+            let relist = s.claim_listing();
+            drop(s);
+            session.cancel(&ids);
+            if !back.is_empty() {
+                batch.wake.notify_one();
+                self.shared.offer(&batch, relist);
+            }
+        }
+    }
+
     /// Puts the jobs a session left unanswered back in their batches' queues and logs why.
     fn give_back(&self, held: Held, over: &Over) {
         let me = self.worker.id;
@@ -1389,9 +1480,10 @@ impl<L: Link> Dispatcher<L> {
             }
             let relist = s.claim_listing();
             drop(s);
-            if quarantine || batch.stop.requested() {
-                batch.wake.notify_one();
-            }
+            // Its task looks again (for a pool left without a usable worker, for the end of
+            // a stopped batch, and for stragglers: a job whose re-issued copy came back
+            // unanswered may be late again).
+            batch.wake.notify_one();
             if !back.is_empty() {
                 self.shared.offer(&batch, relist);
                 returned.push(back);
@@ -1417,6 +1509,8 @@ fn disagree(s: &mut State, i: usize, me: u64, address: &str) {
     let other = s.booked_by[i];
     let pair: Vec<u64> = std::iter::once(me).chain(other).collect();
     s.quarantined.extend(&pair);
+    // The other gives back its jobs of the batch now, not as they come back.
+    s.poke(other);
     let withdrawn = s.withdraw_results_of(&pair);
     tracing::error!(
         "job {i}: workers {} and {address} returned different results; both are quarantined, \
@@ -1628,6 +1722,8 @@ mod tests {
         behaviour: Behaviour,
         gate: Option<Arc<tokio::sync::Semaphore>>,
         sent: Arc<Mutex<HashMap<u32, usize>>>,
+        /// Jobs cancelled on its sessions.
+        cancelled: Arc<AtomicUsize>,
         /// A job that takes this long on this worker.
         hold: Option<(usize, Duration)>,
     }
@@ -1638,6 +1734,7 @@ mod tests {
                 behaviour,
                 gate: None,
                 sent: Arc::default(),
+                cancelled: Arc::default(),
                 hold: None,
             }
         }
@@ -1664,6 +1761,7 @@ mod tests {
         }
 
         fn cancel(&mut self, ids: &[u64]) {
+            self.link.cancelled.fetch_add(ids.len(), Ordering::Relaxed);
             self.inner.cancel(ids);
         }
 
@@ -1905,12 +2003,14 @@ mod tests {
 
     /// A worker that takes jobs and never answers holds its generation up only until its jobs
     /// are stragglers, not until the (hour-long) deadline: they are dispatched again elsewhere.
+    /// Once the batch is complete, the stalled worker's copies are cancelled at once.
     #[test]
     fn a_stalled_workers_jobs_are_dispatched_again_long_before_the_deadline() {
         let runtime = tokio::runtime::Runtime::new().unwrap();
         runtime.block_on(async {
+            let hang = TestLink::new(Behaviour::Hang);
             let links = vec![
-                ("hang".into(), TestLink::new(Behaviour::Hang), 2),
+                ("hang".into(), hang.clone(), 2),
                 ("good".into(), TestLink::new(Behaviour::Good), 2),
             ];
             let pool = WorkerPool::with_links(links, Duration::from_secs(3600)).unwrap();
@@ -1923,6 +2023,19 @@ mod tests {
             .expect("the stalled worker's jobs are re-issued")
             .unwrap();
             assert_eq!(results, genomes.iter().map(answer).collect::<Vec<_>>());
+            let held = hang.sent.lock().unwrap().values().sum::<usize>();
+            assert!(held > 0, "the stalled worker took jobs");
+            for _ in 0..500 {
+                if hang.cancelled.load(Ordering::Relaxed) == held {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+            assert_eq!(
+                hang.cancelled.load(Ordering::Relaxed),
+                held,
+                "every job the stalled worker holds is cancelled"
+            );
         });
     }
 
