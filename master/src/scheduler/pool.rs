@@ -1382,6 +1382,8 @@ impl<L: Link> Dispatcher<L> {
                 abandon |= s.remaining == 0;
             }
             if abandon {
+                // Its task looks again, as after any give-back.
+                wake = true;
                 let jobs = held.take_batch(&batch);
                 let ids: Vec<u64> = jobs.iter().map(|&(id, _)| id).collect();
                 for (_, j) in jobs {
@@ -1436,8 +1438,10 @@ impl<L: Link> Dispatcher<L> {
             let relist = s.claim_listing();
             drop(s);
             session.cancel(&ids);
+            // Its task looks again: a stopped batch may have nothing in flight now, and a
+            // job whose copy was given back may be late again.
+            batch.wake.notify_one();
             if !back.is_empty() {
-                batch.wake.notify_one();
                 self.shared.offer(&batch, relist);
             }
         }
