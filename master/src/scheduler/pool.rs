@@ -1834,7 +1834,7 @@ mod tests {
     }
 
     /// Two experiments share one worker of 4 threads, which holds at most 8 jobs over both. While
-    /// it is full, each answer frees one permit, and the one of weight 3 gets three jobs out
+    /// it is full, each answer frees one place, and the one of weight 3 gets three jobs out
     /// for every one of the one of weight 1; both still get every result.
     #[test]
     fn batches_waiting_for_a_full_worker_take_turns_by_weight() {
