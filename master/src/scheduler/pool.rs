@@ -193,6 +193,16 @@ struct Queue {
     served: usize,
 }
 
+impl Queue {
+    /// Takes the batch at `at` out (a new front starts its turn afresh).
+    fn remove(&mut self, at: usize) {
+        self.batches.remove(at);
+        if at == 0 {
+            self.served = 0;
+        }
+    }
+}
+
 impl Shared {
     /// Puts `batch`, whose `listed` flag was just set, at the back of the queue, and wakes the
     /// dispatchers waiting for work.
@@ -337,6 +347,14 @@ impl State {
     fn enqueue(&mut self, i: usize) {
         self.pending.push_back(i);
         self.queued.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Queues `back` (jobs given back), in order.
+    fn requeue(&mut self, back: &mut [usize]) {
+        back.sort_unstable();
+        for &i in back.iter() {
+            self.enqueue(i);
+        }
     }
 
     /// The next queued job.
@@ -1209,18 +1227,15 @@ impl<L: Link> Dispatcher<L> {
         while idle + ahead > 0 && at < q.batches.len() {
             let batch = q.batches[at].clone();
             let mut s = batch.lock();
-            if !batch.open_to(&s, me) {
-                if s.quarantined.contains(&me) && s.has_work() && !batch.stop.requested() {
-                    // Others may take its jobs.
-                    at += 1;
-                    continue;
-                }
+            if !s.has_work() || batch.stop.requested() {
                 s.listed = false;
                 drop(s);
-                q.batches.remove(at);
-                if at == 0 {
-                    q.served = 0;
-                }
+                q.remove(at);
+                continue;
+            }
+            if s.quarantined.contains(&me) {
+                // Others may take its jobs.
+                at += 1;
                 continue;
             }
             // A batch alone in the queue takes what there is room for; else its turn's rest.
@@ -1283,10 +1298,7 @@ impl<L: Link> Dispatcher<L> {
             }
             drop(s);
             if !more {
-                q.batches.remove(at);
-                if at == 0 {
-                    q.served = 0;
-                }
+                q.remove(at);
             } else if took > 0 && at == 0 && q.batches.len() > 1 {
                 q.served += took;
                 if q.served >= batch.weight {
@@ -1384,20 +1396,10 @@ impl<L: Link> Dispatcher<L> {
             if abandon {
                 // Its task looks again, as after any give-back.
                 wake = true;
-                let jobs = held.take_batch(&batch);
-                let ids: Vec<u64> = jobs.iter().map(|&(id, _)| id).collect();
-                for (_, j) in jobs {
-                    if s.release(j, me) && s.remaining > 0 {
-                        back.push(j);
-                    }
-                }
-                session.cancel(&ids);
+                back.extend(self.abandon(&mut s, &batch, session, held));
             }
-            back.sort_unstable();
             let added = withdrawn || !back.is_empty();
-            for i in back {
-                s.enqueue(i);
-            }
+            s.requeue(&mut back);
             let relist = s.claim_listing();
             drop(s);
             if wake {
@@ -1407,6 +1409,25 @@ impl<L: Link> Dispatcher<L> {
                 self.shared.offer(&batch, relist);
             }
         }
+    }
+
+    /// Takes every job of `batch` (state `s`) out of `held` and cancels it on the worker;
+    /// returns those that must go back to the queue (neither done nor in flight elsewhere),
+    /// for the caller to queue.
+    fn abandon<S: Session>(
+        &self,
+        s: &mut State,
+        batch: &Arc<Batch>,
+        session: &mut S,
+        held: &mut Held,
+    ) -> Vec<usize> {
+        let jobs = held.take_batch(batch);
+        let ids: Vec<u64> = jobs.iter().map(|&(id, _)| id).collect();
+        session.cancel(&ids);
+        jobs.into_iter()
+            .map(|(_, i)| i)
+            .filter(|&i| s.release(i, self.worker.id))
+            .collect()
     }
 
     /// Gives back and cancels the jobs held of batches that no longer want them from this
@@ -1424,20 +1445,10 @@ impl<L: Link> Dispatcher<L> {
             if !(s.closed || s.remaining == 0 || s.quarantined.contains(&me)) {
                 continue;
             }
-            let jobs = held.take_batch(&batch);
-            let ids: Vec<u64> = jobs.iter().map(|&(id, _)| id).collect();
-            let mut back: Vec<usize> = jobs
-                .into_iter()
-                .map(|(_, i)| i)
-                .filter(|&i| s.release(i, me))
-                .collect();
-            back.sort_unstable();
-            for &i in &back {
-                s.enqueue(i);
-            }
+            let mut back = self.abandon(&mut s, &batch, session, held);
+            s.requeue(&mut back);
             let relist = s.claim_listing();
             drop(s);
-            session.cancel(&ids);
             // Its task looks again: a stopped batch may have nothing in flight now, and a
             // job whose copy was given back may be late again.
             batch.wake.notify_one();
@@ -1466,9 +1477,8 @@ impl<L: Link> Dispatcher<L> {
             let mut s = batch.lock();
             // A job goes back unless it is done or its other copy is still in flight.
             let mut back: Vec<usize> = jobs.into_iter().filter(|&i| s.release(i, me)).collect();
-            back.sort_unstable();
+            s.requeue(&mut back);
             for &i in &back {
-                s.enqueue(i);
                 if counted {
                     s.losses[i] += 1;
                     if s.losses[i] == 3 {
