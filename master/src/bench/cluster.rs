@@ -8,7 +8,8 @@
 //! `Evaluator` service's `EvaluateStream` and `Info` calls on loopback ([`SimService`]) and has
 //! a number of slots (threads); a job waits for a free slot in arrival order, as on a real
 //! worker, and then *sleeps* instead of simulating, so the workers cost this machine little CPU
-//! and the master's cost per job is what is measured.
+//! and the master's cost per job is what is measured. A slot is free again from the instant
+//! its job's sleep ends, however late the worker's timer fires ([`run_slots`]).
 //!
 //! How long a job sleeps is drawn from a stored run: every evaluated individual's simulated
 //! episode length (`stop_time`, settle included; with early stop most are short), which is
@@ -33,7 +34,6 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tokio::sync::Semaphore;
 use tokio_stream::StreamExt;
 use tonic::{Request, Response, Streaming};
 
@@ -139,6 +139,12 @@ pub struct ClusterReport {
     pub master_experiments_cpu_us_per_job: f64,
     /// The master's peak resident memory, MiB.
     pub master_peak_mib: f64,
+    /// What the master wrote to storage over the makespan (run stores with their write-ahead
+    /// logs, the experiment table), MiB.
+    pub master_written_mib: f64,
+    /// The same per individual evaluated, bytes: what a committed individual costs the disk,
+    /// all copies of its rows and pages included.
+    pub master_written_bytes_per_individual: f64,
     /// This process's CPU seconds over the makespan (the simulated workers and the client).
     pub workers_cpu_s: f64,
     /// `EvaluateStream` calls the workers were sent, and job messages on them.
@@ -151,6 +157,10 @@ pub struct ClusterReport {
     pub replies: u64,
     /// Mean results per reply.
     pub results_per_reply: f64,
+    /// Utilization in each second from the first submission on (busy slot-seconds in that
+    /// second ÷ slots; the last second is partly past the makespan): where the idle slots were,
+    /// at the start, throughout or at the end.
+    pub utilization_by_second: Vec<f64>,
 }
 
 /// Simulated episode lengths, drawn by a genome's hash.
@@ -267,17 +277,148 @@ fn simulated_fitness(key: u64) -> f64 {
 struct Tally {
     jobs: AtomicU64,
     busy_ns: AtomicU64,
+    /// Busy slot-nanoseconds in each second since `origin` (set when the first experiment is
+    /// submitted): the utilization's course over the makespan.
+    timeline: Mutex<Vec<u64>>,
+    origin: std::sync::OnceLock<Instant>,
     calls: AtomicU64,
     messages: AtomicU64,
     replies: AtomicU64,
+}
+
+impl Tally {
+    /// Adds a job's time on its slot, from `start` to `end`, to the seconds it spans.
+    fn record(&self, start: Instant, end: Instant) {
+        let Some(origin) = self.origin.get() else {
+            return;
+        };
+        let ns = |t: Instant| t.saturating_duration_since(*origin).as_nanos() as u64;
+        let (mut from, to) = (ns(start), ns(end));
+        let mut timeline = self
+            .timeline
+            .lock()
+            .expect("the timeline's lock is never poisoned");
+        while from < to {
+            let second = (from / 1_000_000_000) as usize;
+            let until = to.min((second as u64 + 1) * 1_000_000_000);
+            if timeline.len() <= second {
+                timeline.resize(second + 1, 0);
+            }
+            timeline[second] += until - from;
+            from = until;
+        }
+    }
+}
+
+/// A job that has reached a simulated worker, for its slots ([`run_slots`]).
+struct Arrival {
+    id: String,
+    /// How long it sleeps once it has a slot.
+    sleep: Duration,
+    result: pb::EvalResult,
+    /// Its call's results.
+    results: ResultSender,
+    /// Its call's jobs not yet started (a job no longer in it is skipped).
+    unstarted: Arc<Mutex<HashSet<String>>>,
+    arrived: tokio::time::Instant,
+}
+
+/// A job on a slot, until its sleep ends.
+struct Running {
+    end: tokio::time::Instant,
+    /// Arrival order, so that jobs ending at the same instant end in it.
+    seq: u64,
+    job: Arrival,
+}
+
+impl PartialEq for Running {
+    fn eq(&self, other: &Self) -> bool {
+        (self.end, self.seq) == (other.end, other.seq)
+    }
+}
+
+impl Eq for Running {}
+
+impl PartialOrd for Running {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Running {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        (self.end, self.seq).cmp(&(other.end, other.seq))
+    }
+}
+
+/// A simulated worker's `threads` slots: jobs start in arrival order over all its calls, each
+/// once a slot is free, sleep, and send their results. A slot is free from the instant its
+/// job's sleep ends, not from when this task wakes to see it (on a machine as loaded as this
+/// benchmark's, a timer fires milliseconds late): the next job's sleep is counted from the end
+/// of the last one, as a real worker starts its next episode (a lookahead job it holds) the
+/// moment the last one ends. Only the results are sent late, as a real worker's replies
+/// reach the master after a delay. Ends when every sender of `arrivals` has gone.
+async fn run_slots(
+    threads: usize,
+    mut arrivals: tokio::sync::mpsc::UnboundedReceiver<Arrival>,
+    tally: Arc<Tally>,
+) {
+    let mut waiting: std::collections::VecDeque<Arrival> = Default::default();
+    // The free slots, each with the instant it became free.
+    let mut free = vec![tokio::time::Instant::now(); threads];
+    let mut running: std::collections::BinaryHeap<std::cmp::Reverse<Running>> = Default::default();
+    let mut seq = 0;
+    loop {
+        while !free.is_empty() {
+            let Some(job) = waiting.pop_front() else {
+                break;
+            };
+            // A job cancelled, or whose call was dropped, before it started is skipped.
+            if !lock(&job.unstarted).remove(&job.id) || job.results.is_closed() {
+                continue;
+            }
+            let (slot, &since) = free
+                .iter()
+                .enumerate()
+                .min_by_key(|&(_, t)| *t)
+                .expect("a free slot");
+            free.swap_remove(slot);
+            let start = since.max(job.arrived);
+            let end = start + job.sleep;
+            tally.record(start.into_std(), end.into_std());
+            running.push(std::cmp::Reverse(Running { end, seq, job }));
+            seq += 1;
+        }
+        let next_end = running.peek().map(|r| r.0.end);
+        tokio::select! {
+            arrival = arrivals.recv() => match arrival {
+                Some(job) => waiting.push_back(job),
+                None => return,
+            },
+            () = tokio::time::sleep_until(next_end.unwrap_or_else(tokio::time::Instant::now)),
+                if next_end.is_some() => {
+                let now = tokio::time::Instant::now();
+                while running.peek().is_some_and(|r| r.0.end <= now) {
+                    let std::cmp::Reverse(Running { end, job, .. }) =
+                        running.pop().expect("a job that has ended");
+                    tally.jobs.fetch_add(1, Ordering::Relaxed);
+                    tally
+                        .busy_ns
+                        .fetch_add(job.sleep.as_nanos() as u64, Ordering::Relaxed);
+                    let _ = job.results.send(Ok(job.result));
+                    free.push(end);
+                }
+            }
+        }
+    }
 }
 
 /// A simulated worker, whose jobs sleep. Its clones share its slots and tally (one per call).
 #[derive(Clone)]
 struct SimWorker {
     threads: u32,
-    /// Its slots: a job runs once it has one, in arrival order over all calls.
-    slots: Arc<Semaphore>,
+    /// Its slots' task ([`run_slots`]), which every call's jobs go to.
+    slots: tokio::sync::mpsc::UnboundedSender<Arrival>,
     /// How many times the drawn length a job takes here.
     factor: f64,
     lengths: Arc<Lengths>,
@@ -318,24 +459,20 @@ impl SimWorker {
                 &evaluation,
                 sleep.as_secs_f64() * 1e3,
             );
-            let (slots, tally, results) = (self.slots.clone(), self.tally.clone(), results.clone());
-            let (unstarted, id) = (unstarted.clone(), job.job_id.clone());
-            lock(&unstarted).insert(id.clone());
-            tokio::spawn(async move {
-                let Ok(_slot) = slots.acquire_owned().await else {
-                    return;
-                };
-                // A job cancelled, or whose call was dropped, before it started is skipped.
-                if !lock(&unstarted).remove(&id) || results.is_closed() {
-                    return;
-                }
-                tokio::time::sleep(sleep).await;
-                tally.jobs.fetch_add(1, Ordering::Relaxed);
-                tally
-                    .busy_ns
-                    .fetch_add(sleep.as_nanos() as u64, Ordering::Relaxed);
-                let _ = results.send(Ok(result));
-            });
+            lock(unstarted).insert(job.job_id.clone());
+            let arrival = Arrival {
+                id: job.job_id.clone(),
+                sleep,
+                result,
+                results: results.clone(),
+                unstarted: unstarted.clone(),
+                arrived: tokio::time::Instant::now(),
+            };
+            if self.slots.send(arrival).is_err() {
+                return Err(tonic::Status::unavailable(
+                    "the simulated worker has stopped",
+                ));
+            }
         }
         Ok(())
     }
@@ -534,6 +671,20 @@ impl Master {
         thread_cpu(self.child.id())
     }
 
+    /// Bytes the master has caused to be written to storage so far (`write_bytes` of
+    /// `/proc/<pid>/io`: its run stores, their write-ahead logs and the experiment table, not
+    /// its sockets).
+    fn written(&self) -> anyhow::Result<u64> {
+        let pid = self.child.id();
+        let io = std::fs::read_to_string(format!("/proc/{pid}/io")).map_err(|e| {
+            anyhow::anyhow!("cannot read the master's disk writes (Linux only): {e}")
+        })?;
+        io.lines()
+            .find_map(|l| l.strip_prefix("write_bytes:"))
+            .and_then(|v| v.trim().parse().ok())
+            .ok_or_else(|| anyhow::anyhow!("no write_bytes in /proc/{pid}/io"))
+    }
+
     /// Asks the master to stop (SIGTERM) and waits for it.
     fn stop(mut self) -> anyhow::Result<()> {
         // SAFETY: signalling our own child by its pid.
@@ -631,9 +782,11 @@ async fn start_workers(
     let mut tasks = tokio::task::JoinSet::new();
     for w in 0..options.workers {
         let slow = options.slow_every.is_some_and(|k| w % k == k - 1);
+        let (slots, arrivals) = tokio::sync::mpsc::unbounded_channel();
+        tasks.spawn(run_slots(options.threads as usize, arrivals, tally.clone()));
         let worker = SimWorker {
             threads: options.threads,
-            slots: Arc::new(Semaphore::new(options.threads as usize)),
+            slots,
             factor: if slow { options.slow_factor } else { 1.0 },
             lengths: lengths.clone(),
             tally: tally.clone(),
@@ -729,9 +882,11 @@ async fn campaign(
     })?;
 
     let (cpu_before, _) = master.usage()?;
+    let written_before = master.written()?;
     let threads_before = master.threads()?;
     let own_before = own_cpu();
     let started = Instant::now();
+    let _ = tally.origin.set(started);
     let kinds = options
         .controller
         .map_or(ControllerKind::ALL.to_vec(), |k| vec![k]);
@@ -774,6 +929,7 @@ async fn campaign(
     };
     let makespan = started.elapsed().as_secs_f64();
     let (cpu_after, peak_mib) = master.usage()?;
+    let written = master.written()? - written_before;
     let runtime_cpu = runtime_cpu_since(&threads_before, &master.threads()?);
     let workers_cpu = own_cpu() - own_before;
     workers.abort_all();
@@ -834,12 +990,21 @@ async fn campaign(
         master_runtime_cpu_us_per_job: per_job_us(runtime_cpu),
         master_experiments_cpu_us_per_job: per_job_us(experiments_cpu),
         master_peak_mib: peak_mib,
+        master_written_mib: written as f64 / (1 << 20) as f64,
+        master_written_bytes_per_individual: written as f64 / evaluated.max(1) as f64,
         workers_cpu_s: workers_cpu,
         calls: tally.calls.load(Ordering::Relaxed),
         messages,
         jobs_per_message: jobs_run as f64 / messages.max(1) as f64,
         replies,
         results_per_reply: jobs_run as f64 / replies.max(1) as f64,
+        utilization_by_second: tally
+            .timeline
+            .lock()
+            .expect("the timeline's lock is never poisoned")
+            .iter()
+            .map(|&ns| ns as f64 * 1e-9 / slots as f64)
+            .collect(),
     })
 }
 
@@ -1134,5 +1299,62 @@ mod tests {
                 keys.len()
             );
         }
+    }
+
+    /// A simulated worker's slot is free from the instant its job's sleep ends, however late
+    /// the slots' task wakes to see it: on one slot, a job of 50 ms and then one of 50 ms
+    /// (queued behind it) end at 50 and 100 ms even when the task first runs again at 80 ms;
+    /// a job cancelled before it started is skipped, and every result is its own job's.
+    #[test]
+    fn a_slot_s_next_job_starts_when_the_last_one_s_sleep_ends_not_when_seen() {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .start_paused(true)
+            .build()
+            .unwrap();
+        runtime.block_on(async {
+            let tally = Arc::new(Tally::default());
+            let (slots, arrivals) = tokio::sync::mpsc::unbounded_channel();
+            let task = tokio::spawn(run_slots(1, arrivals, tally.clone()));
+            let (results, mut replies) = tokio::sync::mpsc::unbounded_channel();
+            let unstarted: Arc<Mutex<HashSet<String>>> = Arc::default();
+            let t0 = tokio::time::Instant::now();
+            for (id, ms) in [("a", 50), ("cancelled", 10), ("b", 50)] {
+                lock(&unstarted).insert(id.to_string());
+                slots
+                    .send(Arrival {
+                        id: id.to_string(),
+                        sleep: Duration::from_millis(ms),
+                        result: pb::EvalResult {
+                            job_id: id.to_string(),
+                            ..Default::default()
+                        },
+                        results: results.clone(),
+                        unstarted: unstarted.clone(),
+                        arrived: t0,
+                    })
+                    .unwrap();
+            }
+            lock(&unstarted).remove("cancelled");
+            tokio::task::yield_now().await;
+            // The clock jumps to 80 ms before the task runs again: "a" ended 30 ms ago.
+            tokio::time::advance(Duration::from_millis(80)).await;
+            let first = replies.recv().await.unwrap().unwrap();
+            assert_eq!(first.job_id, "a");
+            tokio::time::advance(Duration::from_millis(19)).await;
+            assert!(replies.try_recv().is_err(), "b ends at 100 ms, not before");
+            tokio::time::advance(Duration::from_millis(1)).await;
+            let second = replies.recv().await.unwrap().unwrap();
+            assert_eq!(second.job_id, "b");
+            assert_eq!(tokio::time::Instant::now() - t0, Duration::from_millis(100));
+            assert_eq!(tally.jobs.load(Ordering::Relaxed), 2);
+            assert_eq!(
+                tally.busy_ns.load(Ordering::Relaxed),
+                100_000_000,
+                "busy is the sleeps"
+            );
+            drop(slots);
+            task.await.unwrap();
+        });
     }
 }

@@ -123,7 +123,15 @@ impl ExperimentTable {
         let mut conn = Connection::open(path)
             .with_context(|| format!("cannot open the experiment table {}", path.display()))?;
         conn.busy_timeout(std::time::Duration::from_secs(30))?;
-        conn.execute_batch("PRAGMA synchronous = FULL;")?;
+        // Durable when a statement returns, and readable by other processes meanwhile (a
+        // rollback journal, not WAL, whose shared memory does not work across the hosts of a
+        // network filesystem). The journal is kept between transactions, its header zeroed,
+        // rather than created and deleted in each, so that a change costs no update of the
+        // data directory (docs/campaign.md, "Slots that start on time").
+        conn.execute_batch(
+            "PRAGMA journal_mode = PERSIST;
+             PRAGMA synchronous = FULL;",
+        )?;
         migrate::migrate(&mut conn, &SCHEMA)
             .with_context(|| format!("the experiment table {}", path.display()))?;
         Ok(ExperimentTable { conn })

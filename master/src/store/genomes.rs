@@ -9,7 +9,8 @@
 //! printing and are hashed and compressed in a fraction of the time; the texts of a migrated
 //! store stay as they were ([`Encoding::Json`]). Readers get JSON either way. Each genome is:
 //!
-//! * **Deduplicated.** A genome is looked up by a hash of its content. A child identical to its
+//! * **Deduplicated.** A genome is looked up by a hash of its content (the writer keeps every
+//!   stored key in memory; the table's `key` column is not indexed). A child identical to its
 //!   parent, or to any earlier genome of the run, points at the existing row and stores nothing
 //!   (contents are compared before a row is shared, so a hash collision costs a copy, not a
 //!   wrong genome).
@@ -34,15 +35,20 @@ use sha2::{Digest, Sha256};
 use std::collections::{HashMap, VecDeque};
 use zstd::zstd_safe::{CCtx, CParameter, ParamSwitch};
 
-/// The table's definition (part of the migration to version 2).
+/// The table's definition (part of the migration to version 2). Its `key` column has no
+/// index: the writer keeps the keys in memory ([`GenomeCodec::put`]), and nothing reads by key.
 pub(crate) const CREATE_TABLE: &str = "CREATE TABLE genomes (
         id INTEGER PRIMARY KEY,
         key INTEGER NOT NULL,
         base INTEGER REFERENCES genomes(id),
         depth INTEGER NOT NULL CHECK ((base IS NULL) = (depth = 0)),
         length INTEGER NOT NULL,
-        frame BLOB NOT NULL);
-    CREATE INDEX genomes_by_key ON genomes (key);";
+        frame BLOB NOT NULL);";
+
+/// Stores written before 2026-12-25 index `key`. The index costs every commit a write of the
+/// index pages its random keys land on (most of a long run's write-ahead log, `docs/store.md`,
+/// "The key index"), and the writer does not use it: a store opened for writing drops it.
+pub(crate) const DROP_KEY_INDEX: &str = "DROP INDEX IF EXISTS genomes_by_key;";
 
 /// Version 2 to 3: each genome's encoding. The genomes stored so far are JSON texts; nothing
 /// is rewritten.
@@ -219,6 +225,9 @@ pub(crate) struct GenomeCodec {
     cache: ContentCache,
     /// Whether the table has the `encoding` column (version 3 and later).
     encodings: bool,
+    /// Every stored genome's key with the first genome stored under it, read from the table
+    /// at the first [`GenomeCodec::put`] (None until then, and after [`GenomeCodec::forget`]).
+    keys: Option<HashMap<i64, i64>>,
 }
 
 impl GenomeCodec {
@@ -235,6 +244,7 @@ impl GenomeCodec {
                 .context("cannot set up zstd decompression")?,
             cache: ContentCache::default(),
             encodings: version >= 3,
+            keys: None,
         })
     }
 
@@ -257,15 +267,12 @@ impl GenomeCodec {
             bail!("a version 2 genome table holds JSON texts only");
         }
         let key = digest.key();
-        // Sorted here, not by `ORDER BY id`: with that clause SQLite (built with STAT4)
-        // prepares the statement again on every new key, which was 7 % of the master's CPU in
-        // `modbots bench-cluster`.
-        let mut candidates: Vec<i64> = conn
-            .prepare_cached("SELECT id FROM genomes WHERE key = ?1")?
-            .query_map([key], |r| r.get(0))?
-            .collect::<Result<_, _>>()?;
-        candidates.sort_unstable();
-        for id in candidates {
+        let keys = match &mut self.keys {
+            Some(keys) => keys,
+            unloaded => unloaded.insert(stored_keys(conn)?),
+        };
+        let first = keys.get(&key).copied();
+        if let Some(id) = first {
             let candidate = match parent {
                 Some(p) if p.id == id => p.clone(),
                 _ => self.get(conn, id)?,
@@ -307,8 +314,14 @@ impl GenomeCodec {
                     encoding.column()
                 ])?,
         };
+        let id = conn.last_insert_rowid();
+        if first.is_none()
+            && let Some(keys) = &mut self.keys
+        {
+            keys.insert(key, id);
+        }
         Ok(StoredGenome {
-            id: conn.last_insert_rowid(),
+            id,
             depth,
             encoding: *encoding,
             content: bytes.clone(),
@@ -319,6 +332,7 @@ impl GenomeCodec {
     /// ids are given out again.
     pub(crate) fn forget(&mut self) {
         self.cache = ContentCache::default();
+        self.keys = None;
     }
 
     /// Genome `id` with its bytes and depth, decompressed along its chain (genomes met on the
@@ -355,6 +369,21 @@ impl GenomeCodec {
         }
         Ok(below.expect("the walk ends at a genome"))
     }
+}
+
+/// Every key of the table with the first genome stored under it. A genome whose key is taken by
+/// a different content (two contents whose digests begin alike, about one chance in 10^10 for
+/// a whole paper run) is stored as a row of its own, and a later genome identical to it is
+/// compared with the first one only and stored again: a collision costs copies, never a wrong
+/// genome.
+fn stored_keys(conn: &Connection) -> anyhow::Result<HashMap<i64, i64>> {
+    let mut keys = HashMap::new();
+    let mut q = conn.prepare("SELECT key, id FROM genomes ORDER BY id")?;
+    let mut rows = q.query([])?;
+    while let Some(r) = rows.next()? {
+        keys.entry(r.get(0)?).or_insert(r.get(1)?);
+    }
+    Ok(keys)
 }
 
 /// Compresses children against their parents' contents, which it references as prefixes (raw

@@ -520,6 +520,8 @@ impl RunStore {
         }
         let version = migrate::migrate(&mut conn, &SCHEMA)
             .with_context(|| format!("the store {}", path.display()))?;
+        conn.execute_batch(genomes::DROP_KEY_INDEX)
+            .with_context(|| format!("cannot drop the key index of {}", path.display()))?;
         if from == 1 {
             // The version 1 genome texts are freed pages now: give them back.
             conn.execute_batch("VACUUM")
@@ -1388,13 +1390,53 @@ mod tests {
         let failing = vec![child(1, 0, &t, Some(0)), child(1, 1, &t, Some(0)), bad];
         assert!(s.commit_generation(&stats(1), &failing).is_err());
         assert_eq!(count(&s, "SELECT COUNT(*) FROM genomes"), 1);
-        // The same ids now hold other texts, and they read back as those.
+        // The same ids now hold other texts, and they read back as those; the rolled-back
+        // text is stored again, once for its two rows (its key is not remembered under the
+        // id it had in the failed transaction).
         let good = vec![
             child(1, 0, &text(6, &[]), Some(0)),
             child(1, 1, &text(6, &[9]), Some(0)),
+            child(1, 2, &t, Some(0)),
+            child(1, 3, &t, Some(0)),
         ];
         s.commit_generation(&stats(1), &good).unwrap();
         assert_eq!(s.individuals(1).unwrap(), good);
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM genomes"), 4);
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+
+    /// A writer that opens a store again finds the genomes stored before by their keys, which
+    /// it reads from the table (it has no index on them), and a store written by an earlier
+    /// build, which had the index, loses it when opened for writing, not when read.
+    #[test]
+    fn reopened_writers_store_each_genome_once_and_drop_the_old_key_index() {
+        let index =
+            "SELECT COUNT(*) FROM sqlite_master WHERE type = 'index' AND name = 'genomes_by_key'";
+        let path = scratch("keys");
+        let mut s = RunStore::open(&path).unwrap();
+        let first = vec![
+            child(0, 0, &text(4, &[]), None),
+            child(0, 1, &text(5, &[]), None),
+        ];
+        s.commit_generation(&stats(0), &first).unwrap();
+        assert_eq!(count(&s, index), 0);
+        s.close().unwrap();
+        // As the builds before 2026-12-25 made it.
+        rusqlite::Connection::open(&path)
+            .unwrap()
+            .execute_batch("CREATE INDEX genomes_by_key ON genomes (key);")
+            .unwrap();
+        let reader = RunStore::open_read_only(&path).unwrap();
+        assert_eq!(count(&reader, index), 1, "a reader changes nothing");
+        reader.close().unwrap();
+        let mut s = RunStore::open(&path).unwrap();
+        assert_eq!(count(&s, index), 0);
+        // Individual 0's text again, as the child of individual 1: no new row.
+        let second = vec![child(1, 0, &text(4, &[]), Some(1))];
+        s.commit_generation(&stats(1), &second).unwrap();
+        assert_eq!(count(&s, "SELECT COUNT(*) FROM genomes"), 2);
+        assert_eq!(s.individuals(1).unwrap(), second);
+        s.close().unwrap();
         std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
     }
 
