@@ -88,6 +88,28 @@ fn check(report: &serde_json::Value) {
         (runtime + rest - number(report, "master_cpu_s")).abs() < 1e-9,
         "{report}"
     );
+    // The timeline covers the makespan second by second, each second at most every slot
+    // busy, and sums to the busy time (straggler copies that sleep on past the makespan
+    // aside).
+    let timeline: Vec<f64> = report["utilization_by_second"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no utilization_by_second in {report}"))
+        .iter()
+        .map(|v| v.as_f64().expect("a number"))
+        .collect();
+    assert!(timeline.len() <= makespan.ceil() as usize, "{report}");
+    assert!(
+        timeline.iter().all(|&u| (0.0..=1.0 + 1e-9).contains(&u)),
+        "{report}"
+    );
+    assert!(
+        timeline.iter().sum::<f64>() <= busy * makespan + 1e-6,
+        "{report}"
+    );
+    assert!(
+        timeline.iter().sum::<f64>() >= 0.5 * busy * makespan,
+        "{report}"
+    );
     // Every job's result came back in some reply, a reply carrying at least one.
     let (jobs, replies) = (number(report, "jobs_run"), number(report, "replies"));
     assert!(replies >= 1.0 && replies <= jobs, "{report}");

@@ -142,8 +142,10 @@ pub struct ClusterReport {
     /// What the master wrote to storage over the makespan (run stores with their write-ahead
     /// logs, the experiment table), MiB.
     pub master_written_mib: f64,
-    /// The same per individual evaluated, bytes: what a committed individual costs the disk,
-    /// all copies of its rows and pages included.
+    /// The same per individual committed (cache hits included), bytes: what an individual
+    /// costs the disk, all copies of its rows and pages included. These are bytes written into
+    /// files (`write_bytes`): a write-ahead log deleted before it reached the disk still
+    /// counts, and a scratch directory on tmpfs counts nothing.
     pub master_written_bytes_per_individual: f64,
     /// This process's CPU seconds over the makespan (the simulated workers and the client).
     pub workers_cpu_s: f64,
@@ -157,9 +159,9 @@ pub struct ClusterReport {
     pub replies: u64,
     /// Mean results per reply.
     pub results_per_reply: f64,
-    /// Utilization in each second from the first submission on (busy slot-seconds in that
-    /// second ÷ slots; the last second is partly past the makespan): where the idle slots were,
-    /// at the start, throughout or at the end.
+    /// Utilization in each second from the first submission on, up to the makespan (busy
+    /// slot-seconds in that second ÷ slots; the last second is partly past the makespan):
+    /// where the idle slots were, at the start, throughout or at the end.
     pub utilization_by_second: Vec<f64>,
 }
 
@@ -357,7 +359,12 @@ impl Ord for Running {
 /// benchmark's, a timer fires milliseconds late): the next job's sleep is counted from the end
 /// of the last one, as a real worker starts its next episode (a lookahead job it holds) the
 /// moment the last one ends. Only the results are sent late, as a real worker's replies
-/// reach the master after a delay. Ends when every sender of `arrivals` has gone.
+/// reach the master after a delay. Ends when every sender of `arrivals` has gone (the
+/// benchmark's end), dropping the jobs it still holds.
+///
+/// A job's start may be dated back to when its slot became free, and a cancellation that
+/// arrives between that instant and this task's seeing the job still skips it: a real worker
+/// would have started it. Cancellations are of straggler copies, rare here.
 async fn run_slots(
     threads: usize,
     mut arrivals: tokio::sync::mpsc::UnboundedReceiver<Arrival>,
@@ -991,7 +998,11 @@ async fn campaign(
         master_experiments_cpu_us_per_job: per_job_us(experiments_cpu),
         master_peak_mib: peak_mib,
         master_written_mib: written as f64 / (1 << 20) as f64,
-        master_written_bytes_per_individual: written as f64 / evaluated.max(1) as f64,
+        // Every experiment finished, so each committed its population in every generation
+        // (the fitness cache's hits included, which are rows too).
+        master_written_bytes_per_individual: written as f64
+            / (options.experiments * options.population * (options.generations as usize + 1)).max(1)
+                as f64,
         workers_cpu_s: workers_cpu,
         calls: tally.calls.load(Ordering::Relaxed),
         messages,
@@ -1003,6 +1014,8 @@ async fn campaign(
             .lock()
             .expect("the timeline's lock is never poisoned")
             .iter()
+            // Straggler copies may sleep on after the last experiment has finished.
+            .take(makespan.ceil() as usize)
             .map(|&ns| ns as f64 * 1e-9 / slots as f64)
             .collect(),
     })
