@@ -664,12 +664,7 @@ impl Master {
         let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))
             .map_err(|e| anyhow::anyhow!("cannot read the master's CPU time (Linux only): {e}"))?;
         let cpu = stat_cpu(&stat).ok_or_else(|| anyhow::anyhow!("short /proc/{pid}/stat"))?;
-        let status = std::fs::read_to_string(format!("/proc/{pid}/status"))?;
-        let peak_kib = status
-            .lines()
-            .find_map(|l| l.strip_prefix("VmHWM:"))
-            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
-            .ok_or_else(|| anyhow::anyhow!("no VmHWM in /proc/{pid}/status"))?;
+        let peak_kib: f64 = proc_field(pid, "status", "VmHWM", "kB")?;
         Ok((cpu, peak_kib / 1024.0))
     }
 
@@ -682,14 +677,7 @@ impl Master {
     /// `/proc/<pid>/io`: its run stores, their write-ahead logs and the experiment table, not
     /// its sockets).
     fn written(&self) -> anyhow::Result<u64> {
-        let pid = self.child.id();
-        let io = std::fs::read_to_string(format!("/proc/{pid}/io")).map_err(|e| {
-            anyhow::anyhow!("cannot read the master's disk writes (Linux only): {e}")
-        })?;
-        io.lines()
-            .find_map(|l| l.strip_prefix("write_bytes:"))
-            .and_then(|v| v.trim().parse().ok())
-            .ok_or_else(|| anyhow::anyhow!("no write_bytes in /proc/{pid}/io"))
+        proc_field(self.child.id(), "io", "write_bytes", "")
     }
 
     /// Asks the master to stop (SIGTERM) and waits for it.
@@ -700,6 +688,22 @@ impl Master {
         anyhow::ensure!(status.success(), "modbots serve exited with {status}");
         Ok(())
     }
+}
+
+/// The value of the line `key: value unit` of `/proc/<pid>/<file>` (Linux only).
+fn proc_field<T: std::str::FromStr>(
+    pid: u32,
+    file: &str,
+    key: &str,
+    unit: &str,
+) -> anyhow::Result<T> {
+    let path = format!("/proc/{pid}/{file}");
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| anyhow::anyhow!("cannot read {path} (Linux only): {e}"))?;
+    text.lines()
+        .find_map(|l| l.strip_prefix(key)?.strip_prefix(':'))
+        .and_then(|v| v.trim().trim_end_matches(unit).trim().parse().ok())
+        .ok_or_else(|| anyhow::anyhow!("no {key} in {path}"))
 }
 
 impl Drop for Master {
